@@ -1,0 +1,51 @@
+"""Shared fixtures: small random maps with non-convex obstacles, built once per seed."""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+from voroflock_env.mapgen import random_obstacles  # noqa: E402
+from voroflock_env.navigation import NavigationFunction  # noqa: E402
+
+
+@functools.lru_cache(maxsize=32)
+def random_map(seed: int, size: float = 16.0, n_obstacles: int = 4, resolution: float = 0.1, radius: float = 0.1):
+    """A seeded ``size``×``size`` m map with non-convex obstacles; returns (nav, obstacles)."""
+    rng = np.random.default_rng(seed)
+    goal = (size - 2.0, size - 2.0)
+    obstacles = random_obstacles(
+        rng, (0.0, 0.0, size, size), n_obstacles, size_range=(1.0, 2.5), keep_clear=[goal], clear_radius=1.5, min_gap=0.8
+    )
+    nav = NavigationFunction((0.0, 0.0, size, size), goal, obstacles, resolution=resolution, inflation=radius)
+    return nav, tuple(obstacles)
+
+
+def random_configuration(rng, nav, n: int, radius: float, region=None, min_dist=None, max_tries=20000):
+    """``n`` admissible, reachable positions at least ``min_dist`` apart (default 2.5 radius)."""
+    min_dist = 2.5 * radius + 1e-3 if min_dist is None else min_dist
+    xmin, ymin, xmax, ymax = region if region is not None else nav.bounds
+    pts: list = []
+    for _ in range(max_tries):
+        if len(pts) == n:
+            break
+        q = rng.uniform([xmin, ymin], [xmax, ymax])
+        if not nav.is_admissible(q) or not np.isfinite(nav.value(q)):
+            continue
+        if pts and np.min(np.linalg.norm(np.asarray(pts) - q, axis=1)) < min_dist:
+            continue
+        pts.append(q)
+    assert len(pts) == n, "could not place the vehicles"
+    return np.asarray(pts)
+
+
+@pytest.fixture
+def open_nav():
+    """An obstacle-free 40 m × 40 m map with the goal at the upper right."""
+    return NavigationFunction((0.0, 0.0, 40.0, 40.0), (38.0, 38.0), [], resolution=0.1)

@@ -1,0 +1,820 @@
+"""The coordination algorithm of Lindhé, Ögren and Johansson (ICRA 2005), for a whole flock.
+
+One call, :func:`flock_step`, maps the positions of N vehicles to their next positions, running
+the paper's steps 1–5 for every vehicle at once:
+
+1. *Sensor reading.*  Neighbours ``P_i`` = vehicles in the open disc ``B_R(p_i)`` (cKDTree).
+2. *Mirror neighbours.*  If ``p_i`` is not in the interior of ``conv(P_i)`` (decided by the
+   largest angular gap between neighbour directions: ``>= π`` means not inside; this covers 0, 1
+   and 2 neighbours, collinear neighbours and ``p_i`` on the hull boundary), every neighbour
+   ``p_j`` gets a mirror ``p_i - d (p_j - p_i)/|p_j - p_i|``.
+3. *Safe set* ``W_i = V_i ∩ S_i ∩ B(p_i)``.  V_i is bounded by the bisectors with the real and
+   mirror neighbours, each moved by the vehicle radius r towards p_i (so two safe sets are at
+   least 2r apart); S_i is the part visible from p_i among the navigation function's motion
+   obstacle; the disc has radius ``R/2 - r`` (not ``R/2``: with the radius, two vehicles just
+   beyond R could otherwise both advance R/2 and touch).  W_i is star-shaped about p_i and is
+   held in polar form (see :mod:`voroflock_env.geometry`).
+4. *Optimization.*  The weighted centroid ``C_{W_i}`` with density ``exp(-k f)`` (eq. 1),
+   computed as ``exp(-k (f - f(p_i)))`` so that it never underflows, then problem (3):
+   minimise ``|p - C|²`` over ``p ∈ W_i ∩ B_{u_max}(p_i)`` with ``f(p) < f(p_i) - ε``.
+5. *Actuation.*  The minimiser is the next position.
+
+The one deviation from the paper
+--------------------------------
+The paper solves (3) over W_i and then saturates the step to ``u_max`` (step 5).  Away from
+obstacles f is convex along the step and saturation keeps the descent, but f is not convex
+behind obstacles (it rises towards a ridge), so the saturated point can have
+``f >= f(p_i)``, breaking Prop. 4.2.  We solve (3) over ``W_i ∩ B_{u_max}(p_i)`` instead, with
+the centroid still taken over W_i: the result never needs saturating, and both Prop. 4.1
+(safety) and Prop. 4.2 (descent) hold exactly at every step.  Where the paper's saturated point
+is feasible it is also our answer (the closest point of the disc to C).
+
+Solving (3)
+-----------
+*Fast path*: the point ``p_i + min(|C - p_i|, u_max) · (C - p_i)/|C - p_i|`` is the minimiser
+over the disc; when it lies in W_i (checked with one exact ray) and satisfies the descent
+constraint it is optimal.  This is the common case.  *Slow path*: candidates on every ray of
+W_i's polar form (the projection of C on the ray, the ray's end, and a geometric ladder of
+points towards p_i, so that a descent step is found however short it must be), plus rays along
+``-∇f`` and the four axis directions (f decreases at rate >= 1 along one of them), then a
+feasible pattern search.  Every accepted point is checked exactly (ray length and f), so the
+answer is always in W_i and always descends; if no candidate is feasible the vehicle stands
+still.
+
+Stopping rule for ε
+-------------------
+``ε`` below one ulp of f (the paper's 1e-16 once f > 1) makes the constraint a strict
+``f(p) < f(p_i)`` in float64: vehicles then creep towards the goal forever.  Runs stop either at
+their step limit or when every vehicle has moved less than ``settle_tolerance`` for
+``settle_steps`` consecutive steps (see :func:`is_settled`).
+
+Decentralization
+----------------
+Vehicle i's result depends only on its position, its neighbours within R, the navigation
+function and its grid.  The batch is padded to the largest neighbour count, but every reduction
+is either a ``min`` or a left-to-right sum (:func:`geometry.sequential_sum`), so padding does not
+change a bit of any vehicle's result.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import ConfigError, ConfigurationError
+from .geometry import (
+    TRIANGLE_RULES,
+    fan_centroid,
+    grid_ray_cast,
+    halfplane_extent,
+    star_polygon_area,
+)
+
+__all__ = [
+    "ControllerParams",
+    "SafeSets",
+    "FlockStep",
+    "find_neighbours",
+    "cell_halfplanes",
+    "ray_extent",
+    "needs_mirrors",
+    "compute_safe_sets",
+    "flock_step",
+    "validate_positions",
+    "is_settled",
+    "VoronoiController",
+]
+
+_TWO_PI = 2.0 * math.pi
+_GAP_TOL = 1e-9  # rad; an angular gap within this of π counts as "not inside the hull"
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Parameters of the coordination algorithm.
+
+    Attributes
+    ----------
+    d : float
+        Desired inter-vehicle spacing in open space (m), > 2·radius.
+    R : float
+        Sensing radius (m), > 2·radius.  Neighbours are vehicles in the open disc B_R.
+    k : float
+        Density gain (1/m), >= 0: the trade-off between goal seeking and formation (eq. 1).
+    epsilon : float
+        Required decrease of f per step (m), >= 0 (problem 3).
+    u_max : float
+        Largest step per update (m), > 0.
+    radius : float
+        Vehicle radius r (m), >= 0.  Bisectors are moved by r towards the vehicle.
+    n_rays : int
+        Uniformly spaced rays of W_i's polar form (>= 8).  Cell vertices are added to them, so
+        polygonal cells are exact; n_rays sets the resolution of arcs and of visibility.
+    quadrature : {"deg1", "deg2", "deg5"}
+        Triangle rule of the centroid quadrature.
+    safety_margin : float
+        Extra distance (m) kept inside W_i's boundary, so that two vehicles never pick the same
+        point of a shared bisector when r = 0.
+    mirror_neighbours : bool
+        Step 2 of the algorithm; switch off only to study what the mirrors buy (Remark 3.4).
+    """
+
+    d: float = 1.0
+    R: float = 3.0
+    k: float = 1.0
+    epsilon: float = 1e-9
+    u_max: float = 0.3
+    radius: float = 0.0
+    n_rays: int = 64
+    quadrature: str = "deg5"
+    safety_margin: float = 1e-6
+    mirror_neighbours: bool = True
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "mirror_neighbours":
+                if not isinstance(value, (bool, np.bool_)):
+                    raise ConfigError(f"controller.mirror_neighbours: expected true or false, got {value!r}")
+                continue
+            if f.name == "quadrature":
+                if value not in TRIANGLE_RULES:
+                    raise ConfigError(
+                        f"controller.quadrature: expected one of {sorted(TRIANGLE_RULES)}, got {value!r}"
+                    )
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ConfigError(f"controller.{f.name}: expected a number, got {value!r}")
+            if not math.isfinite(float(value)):
+                raise ConfigError(f"controller.{f.name}: expected a finite number, got {value!r}")
+        checks = [
+            ("R", self.R > 0, "> 0"),
+            ("d", self.d > 0, "> 0"),
+            ("u_max", self.u_max > 0, "> 0"),
+            ("k", self.k >= 0, ">= 0"),
+            ("epsilon", self.epsilon >= 0, ">= 0"),
+            ("radius", self.radius >= 0, ">= 0"),
+            ("safety_margin", self.safety_margin >= 0, ">= 0"),
+            ("n_rays", int(self.n_rays) == self.n_rays and self.n_rays >= 8, "an integer >= 8"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                raise ConfigError(f"controller.{name}: expected {expected}, got {getattr(self, name)!r}")
+        if self.R <= 2 * self.radius:
+            raise ConfigError(
+                f"controller.R: expected > 2·radius = {2 * self.radius:g} m, got {self.R!r}"
+            )
+        if self.d <= 2 * self.radius:
+            raise ConfigError(
+                f"controller.d: expected > 2·radius = {2 * self.radius:g} m, got {self.d!r}"
+            )
+
+    @property
+    def disc_radius(self) -> float:
+        """Radius (m) of the disc bounding W_i: R/2 − r."""
+        return 0.5 * self.R - self.radius
+
+
+@dataclass(frozen=True)
+class SafeSets:
+    """The safe sets W_i of a flock in polar form, with what produced them.
+
+    Attributes
+    ----------
+    positions : (N, 2) float array
+        Vehicle positions p_i (m).
+    angles : (N, K) float array
+        Ray angles (rad), increasing along each row in [0, 2π]; padding repeats the last.
+    directions : (N, K, 2) float array
+        Unit vectors of ``angles``.
+    extent : (N, K) float array
+        Ray lengths ρ (m): ``p_i + t u`` is in W_i for every ``0 <= t < ρ``.
+    neighbours : (N, M) int array
+        Indices of the neighbours within R, ``-1`` padded.
+    neighbour_count : (N,) int array
+    mirrored : (N,) bool array
+        Whether mirror neighbours were created.
+    normals, offsets : (N, C, 2), (N, C) float arrays
+        The half-planes ``n·(q - p_i) <= b`` of V_i (real and mirror bisectors, moved by r);
+        padding has ``b = inf``.
+    visible_limited : (N,) bool array
+        Whether obstacles were within reach (visibility rays were cast).
+    """
+
+    positions: np.ndarray
+    angles: np.ndarray
+    directions: np.ndarray
+    extent: np.ndarray
+    neighbours: np.ndarray
+    neighbour_count: np.ndarray
+    mirrored: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+    visible_limited: np.ndarray
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """(N, K, 2) polygon vertices relative to p_i (the ray end points)."""
+        return self.directions * self.extent[:, :, None]
+
+    @property
+    def area(self) -> np.ndarray:
+        """(N,) area (m²) of the star polygon through the ray end points."""
+        return star_polygon_area(self.vertices)
+
+    def polygon(self, i: int):
+        """W_i's star polygon (absolute coordinates) as a shapely Polygon, for plots and tests."""
+        import shapely
+
+        pts = self.positions[i] + self.vertices[i]
+        _, keep = np.unique(self.angles[i], return_index=True)
+        return shapely.Polygon(pts[np.sort(keep)])
+
+
+@dataclass(frozen=True)
+class FlockStep:
+    """Result of one synchronous update of the whole flock.
+
+    Attributes
+    ----------
+    next_positions : (N, 2) float array
+        p_i(k+1) (m).
+    centroid : (N, 2) float array
+        Weighted centroid C_{W_i} (m).
+    feasible : (N,) bool array
+        Whether problem (3) had a feasible point (False: the vehicle stands still).
+    fast_path : (N,) bool array
+        Whether the disc projection of the centroid was the answer.
+    neighbour_count : (N,) int array
+    mirrored : (N,) bool array
+    area : (N,) float array
+        Area (m²) of W_i.
+    f_before, f_after : (N,) float arrays
+        Navigation function at p_i(k) and p_i(k+1) (m).
+    safe_sets : SafeSets
+        The W_i used, for overlays, filters and tests.
+    """
+
+    next_positions: np.ndarray
+    centroid: np.ndarray
+    feasible: np.ndarray
+    fast_path: np.ndarray
+    neighbour_count: np.ndarray
+    mirrored: np.ndarray
+    area: np.ndarray
+    f_before: np.ndarray
+    f_after: np.ndarray
+    safe_sets: SafeSets = field(repr=False)
+
+    @property
+    def steps(self) -> np.ndarray:
+        """(N, 2) displacement u_i (m)."""
+        return self.next_positions - self.safe_sets.positions
+
+
+# --------------------------------------------------------------------------------------------
+# steps 1–2: neighbours and mirrors
+
+
+def validate_positions(positions, nav=None, radius: float = 0.0) -> np.ndarray:
+    """Check a configuration and return it as an (N, 2) float64 array.
+
+    Raises
+    ------
+    ConfigurationError
+        Wrong shape, a non-finite coordinate, two vehicles closer than ``2 radius`` (or at one
+        point), or a vehicle outside the navigation function's admissible region (inside or
+        too close to an obstacle, or outside the map).  The message names the vehicle index and
+        its value.
+    """
+    p = np.asarray(positions, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ConfigurationError(f"positions: expected an (N, 2) array, got shape {p.shape}")
+    bad = ~np.isfinite(p).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ConfigurationError(f"positions[{i}] = {p[i].tolist()}: expected finite coordinates")
+    if len(p) > 1:
+        tree = cKDTree(p)
+        pairs = tree.query_pairs(max(2.0 * radius, 0.0), output_type="ndarray")
+        if len(pairs):
+            dist = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
+            tooclose = (dist <= 2.0 * radius) if radius > 0 else (dist == 0.0)
+            if tooclose.any():
+                i, j = pairs[np.flatnonzero(tooclose)[0]]
+                i, j = int(min(i, j)), int(max(i, j))
+                raise ConfigurationError(
+                    f"positions[{i}] and positions[{j}] are {np.linalg.norm(p[i] - p[j]):.6g} m apart "
+                    f"(at {p[i].tolist()}): expected more than 2·radius = {2 * radius:g} m"
+                )
+    if nav is not None:
+        ok = nav.is_admissible(p)
+        if not ok.all():
+            i = int(np.flatnonzero(~ok)[0])
+            raise ConfigurationError(
+                f"positions[{i}] = {p[i].tolist()} is inside an obstacle, outside the map or within "
+                f"the navigation grid's margin (about 1.5 cells) of an obstacle or wall"
+            )
+    return p
+
+
+def find_neighbours(positions: np.ndarray, R: float) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbours within the open disc of radius R, by cKDTree.
+
+    Parameters
+    ----------
+    positions : (N, 2) float array
+    R : float
+        Sensing radius (m).
+
+    Returns
+    -------
+    neighbours : (N, M) int array
+        Neighbour indices in increasing order, padded with -1 (M = largest count, >= 0).
+    count : (N,) int array
+    """
+    n = len(positions)
+    if n < 2:
+        return np.full((n, 0), -1, dtype=np.intp), np.zeros(n, dtype=np.intp)
+    pairs = cKDTree(positions).query_pairs(R, output_type="ndarray")
+    if len(pairs):
+        dist = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
+        pairs = pairs[dist < R]  # the paper's disc is open; cKDTree's is closed
+    if len(pairs) == 0:
+        return np.full((n, 0), -1, dtype=np.intp), np.zeros(n, dtype=np.intp)
+    src = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    order = np.lexsort((dst, src))
+    src, dst = src[order], dst[order]
+    count = np.bincount(src, minlength=n)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    col = np.arange(len(src)) - start[src]
+    out = np.full((n, int(count.max())), -1, dtype=np.intp)
+    out[src, col] = dst
+    return out, count
+
+
+def needs_mirrors(relative: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The mirror rule of step 2: True where p_i is *not* in the interior of conv(P_i).
+
+    Parameters
+    ----------
+    relative : (N, M, 2) float array
+        Neighbour positions relative to p_i (padding ignored).
+    mask : (N, M) bool array
+        True for real neighbours.
+
+    Returns
+    -------
+    (N,) bool array
+        True when the largest angular gap between neighbour directions is >= π − 1e-9, i.e.
+        when the neighbours fit in a closed half-plane through p_i (0, 1 or 2 neighbours,
+        collinear neighbours, p_i on the hull boundary).  With no neighbours there is nothing
+        to mirror and the result is False.
+    """
+    n, m = mask.shape
+    if m == 0:
+        return np.zeros(n, dtype=bool)
+    ang = np.where(mask, np.arctan2(relative[..., 1], relative[..., 0]), np.inf)
+    ang = np.sort(ang, axis=1)
+    count = mask.sum(axis=1)
+    with np.errstate(invalid="ignore"):
+        gaps = np.diff(ang, axis=1)
+    valid_gap = np.arange(m - 1)[None, :] < (count[:, None] - 1)
+    inner = np.where(valid_gap, gaps, -np.inf).max(axis=1, initial=-np.inf)
+    last = np.take_along_axis(ang, np.maximum(count - 1, 0)[:, None], axis=1)[:, 0]
+    with np.errstate(invalid="ignore"):
+        wrap = np.where(count > 0, ang[:, 0] + _TWO_PI - last, np.inf)
+    largest = np.maximum(inner, wrap)
+    return (count > 0) & (largest >= math.pi - _GAP_TOL)
+
+
+# --------------------------------------------------------------------------------------------
+# step 3: safe sets
+
+
+def cell_halfplanes(positions: np.ndarray, params: ControllerParams):
+    """The half-planes bounding every vehicle's Voronoi cell V_i (steps 1–3).
+
+    Parameters
+    ----------
+    positions : (N, 2) float array
+    params : ControllerParams
+
+    Returns
+    -------
+    normals : (N, C, 2) float array
+        Unit normals n of ``n·(q - p_i) <= b``: the real neighbours' bisectors, then the mirror
+        neighbours' (``C = 2M``).
+    offsets : (N, C) float array
+        ``b`` (m): half the distance to the (mirror) neighbour minus the vehicle radius;
+        ``inf`` for padding and for mirrors that are not created.
+    neighbours : (N, M) int array
+    count : (N,) int array
+    mirrored : (N,) bool array
+    """
+    nbr, count = find_neighbours(positions, params.R)
+    n, m = nbr.shape
+    mask = nbr >= 0
+    rel = positions[np.where(mask, nbr, 0)] - positions[:, None, :]
+    rel = np.where(mask[..., None], rel, 0.0)
+    mirrored = needs_mirrors(rel, mask) & bool(params.mirror_neighbours)
+    dist = np.linalg.norm(rel, axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        unit = np.where(mask[..., None], rel / dist[..., None], 0.0)
+    real_off = np.where(mask, 0.5 * dist - params.radius, np.inf)
+    mirror_mask = mask & mirrored[:, None]
+    mirror_off = np.where(mirror_mask, 0.5 * params.d - params.radius, np.inf)
+    normals = np.concatenate([unit, -unit], axis=1)
+    offsets = np.concatenate([real_off, mirror_off], axis=1)
+    return normals, offsets, nbr, count, mirrored
+
+
+def _crossings(which, normals, offsets, disc):
+    """Boundary points where the binding constraint changes between consecutive rays.
+
+    Between ray k and ray k+1 the two binding lines (or a line and the disc) cross; only the
+    few (row, k) where the constraint changes are computed.
+
+    Returns
+    -------
+    rows, cols : (m,) int arrays
+        Where the constraint changes (between ray ``cols`` and the next one).
+    theta, radius : (m,) float arrays
+        Angle (rad, in [0, 2π)) and distance (m) of the crossing; NaN for parallel lines.
+    """
+    nxt = np.roll(which, -1, axis=1)
+    rows, cols = np.nonzero(which != nxt)
+    a = which[rows, cols]
+    b = nxt[rows, cols]
+    na = normals[rows, np.maximum(a, 0)]
+    nb = normals[rows, np.maximum(b, 0)]
+    ba = offsets[rows, np.maximum(a, 0)]
+    bb = offsets[rows, np.maximum(b, 0)]
+    px = np.full(len(rows), np.nan)
+    py = np.full(len(rows), np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = na[:, 0] * nb[:, 1] - na[:, 1] * nb[:, 0]
+        ll = (a >= 0) & (b >= 0) & (np.abs(det) > 1e-12)
+        px = np.where(ll, (ba * nb[:, 1] - bb * na[:, 1]) / det, px)
+        py = np.where(ll, (na[:, 0] * bb - nb[:, 0] * ba) / det, py)
+        # line -> disc: the counter-clockwise end of line a; disc -> line: the start of line b
+        for line_n, line_b, sel, sign in (
+            (na, ba, (a >= 0) & (b < 0), 1.0),
+            (nb, bb, (a < 0) & (b >= 0), -1.0),
+        ):
+            half = np.sqrt(np.maximum(disc * disc - line_b * line_b, 0.0))
+            px = np.where(sel, line_n[:, 0] * line_b - sign * half * line_n[:, 1], px)
+            py = np.where(sel, line_n[:, 1] * line_b + sign * half * line_n[:, 0], py)
+    return rows, cols, np.mod(np.arctan2(py, px), _TWO_PI), np.hypot(px, py)
+
+
+def _in_sector(theta, rows, cols, angles):
+    """Whether ``theta`` lies between ray ``cols`` and the next ray of row ``rows``."""
+    k = angles.shape[1]
+    lo = angles[rows, cols]
+    hi = angles[rows, (cols + 1) % k] + np.where(cols == k - 1, _TWO_PI, 0.0)
+    with np.errstate(invalid="ignore"):
+        return np.mod(theta - lo, _TWO_PI) < (hi - lo)
+
+
+def _prune_constraints(directions, angles, normals, offsets, disc):
+    """Drop half-planes that cannot cut the cell, keeping the cell exact.
+
+    The cell of the 8 nearest half-planes contains the true cell.  Its farthest point from p_i
+    is a ray end point or a crossing of two boundary lines between rays; a half-plane whose line
+    is farther than that is redundant.  In a lattice this removes all but the nearest shell.
+    """
+    n, c = offsets.shape
+    first = 8
+    if c <= first:
+        return normals, offsets
+    order = np.argsort(offsets, axis=1, kind="stable")
+    normals = np.take_along_axis(normals, order[..., None], axis=1)
+    offsets = np.take_along_axis(offsets, order, axis=1)
+    ext, which = halfplane_extent(directions, normals[:, :first], offsets[:, :first], with_index=True)
+    which = np.where(ext < disc, which, -1)
+    rows, cols, theta, radius = _crossings(which, normals[:, :first], offsets[:, :first], disc)
+    trusted = np.isfinite(radius) & _in_sector(theta, rows, cols, angles)
+    bound = np.minimum(ext, disc).max(axis=1)
+    np.maximum.at(bound, rows, np.where(trusted, np.minimum(radius, disc), np.inf))
+    needed = int((offsets < bound[:, None]).sum(axis=1).max())
+    keep = max(first, needed)
+    return normals[:, :keep], offsets[:, :keep]
+
+
+def _obstacle_extent(positions, directions, limit, nav, rows=None):
+    """Visibility ray lengths among the motion obstacle, (n, K); inf where clear to ``limit``."""
+    n, k = directions.shape[:2]
+    if rows is None:
+        rows = np.arange(n)
+    origins = np.repeat(positions[rows], k, axis=0)
+    dirs = directions[rows].reshape(-1, 2)
+    t_max = np.full(len(origins), limit)
+    hit = grid_ray_cast(origins, dirs, t_max, nav.valid_cells, nav.origin, nav.resolution)
+    return hit.reshape(len(rows), k)
+
+
+def _near_obstacles(positions, nav, reach):
+    """(N,) bool: whether the motion obstacle may be within ``reach`` of each vehicle."""
+    i, j = nav.cell_index(positions)
+    clearance = nav.clearance_grid[i, j]
+    return clearance <= reach + 2.0 * nav.resolution
+
+
+def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
+    """W_i = V_i ∩ S_i ∩ B_{R/2 - r}(p_i) for every vehicle, in polar form.
+
+    Parameters
+    ----------
+    positions : (N, 2) float array
+        Vehicle positions (m), already validated.
+    nav : NavigationFunction
+        Supplies the motion obstacle (its grid of valid cells) for S_i.
+    params : ControllerParams
+
+    Returns
+    -------
+    SafeSets
+    """
+    n = len(positions)
+    disc = params.disc_radius
+    normals, offsets, nbr, count, mirrored = cell_halfplanes(positions, params)
+    k = int(params.n_rays)
+    base = (np.arange(k) + 0.5) * (_TWO_PI / k)  # half-step offset keeps rays off the axes
+    base_dirs = np.broadcast_to(np.stack([np.cos(base), np.sin(base)], axis=1), (n, k, 2))
+    base_angles = np.broadcast_to(base, (n, k))
+    normals, offsets = _prune_constraints(base_dirs, base_angles, normals, offsets, disc)
+    base_ext, which = halfplane_extent(base_dirs, normals, offsets, with_index=True)
+    which = np.where(base_ext < disc, which, -1)
+    # Rays through the cell's vertices make the polar polygon exact for polygonal cells; a
+    # crossing that is not a vertex (several edges between two rays) only adds a harmless ray.
+    rows, cols, theta, _ = _crossings(which, normals, offsets, disc)
+    keep_vertex = np.isfinite(theta) & _in_sector(theta, rows, cols, base_angles)
+    rows, cols, theta = rows[keep_vertex], cols[keep_vertex], theta[keep_vertex]
+    extra = np.full((n, k), np.inf)
+    extra[rows, cols] = theta
+    extra_ext = np.full((n, k), np.inf)
+    if rows.size:
+        vdir = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        extra_ext[rows, cols] = halfplane_extent(vdir[:, None, :], normals[rows], offsets[rows])[:, 0]
+    angles = np.concatenate([base_angles, extra], axis=1)
+    cell_ext = np.concatenate([base_ext, extra_ext], axis=1)
+    order = np.argsort(angles, axis=1, kind="stable")
+    angles = np.take_along_axis(angles, order, axis=1)
+    cell_ext = np.take_along_axis(cell_ext, order, axis=1)
+    n_valid = k + np.bincount(rows, minlength=n)
+    width = int(n_valid.max()) if n else k
+    angles, cell_ext = angles[:, :width], cell_ext[:, :width]
+    pad = np.arange(width)[None, :] >= n_valid[:, None]
+    last = np.take_along_axis(angles, (n_valid - 1)[:, None], axis=1)
+    last_ext = np.take_along_axis(cell_ext, (n_valid - 1)[:, None], axis=1)
+    angles = np.where(pad, last, angles)  # padding repeats the last ray: zero-area triangles
+    cell_ext = np.where(pad, last_ext, cell_ext)
+    directions = np.stack([np.cos(angles), np.sin(angles)], axis=2)
+    extent = np.minimum(cell_ext, disc)
+    near = _near_obstacles(positions, nav, disc)
+    rows = np.flatnonzero(near)
+    if rows.size:
+        vis = _obstacle_extent(positions, directions, disc, nav, rows)
+        extent[rows] = np.minimum(extent[rows], vis)
+    extent = np.maximum(extent, 0.0)
+    return SafeSets(
+        positions=positions,
+        angles=angles,
+        directions=directions,
+        extent=extent,
+        neighbours=nbr,
+        neighbour_count=count,
+        mirrored=mirrored,
+        normals=normals,
+        offsets=offsets,
+        visible_limited=near,
+    )
+
+
+def ray_extent(safe: SafeSets, rows: np.ndarray, directions: np.ndarray, nav, params) -> np.ndarray:
+    """Exact length of W_i along arbitrary rays.
+
+    Parameters
+    ----------
+    rows : (n,) int array
+        Vehicle index of each batch row.
+    directions : (n, J, 2) float array
+        Unit directions, J per row.
+
+    Returns
+    -------
+    (n, J) float array of ray lengths (m).
+    """
+    ext = halfplane_extent(directions, safe.normals[rows], safe.offsets[rows])
+    ext = np.minimum(ext, params.disc_radius)
+    near = safe.visible_limited[rows]
+    if near.any():
+        sub = np.flatnonzero(near)
+        vis = _obstacle_extent(safe.positions[rows], directions, params.disc_radius, nav, sub)
+        ext[sub] = np.minimum(ext[sub], vis)
+    return np.maximum(ext, 0.0)
+
+
+# --------------------------------------------------------------------------------------------
+# steps 4–5: centroid and problem (3)
+
+
+def _usable(extent, params):
+    """Largest usable step along rays of length ``extent``: inside W_i by the safety margin."""
+    return np.minimum(extent * (1.0 - 1e-9) - params.safety_margin, params.u_max)
+
+
+_UNIFORM = np.arange(1, 17) / 16.0
+_LONG_LADDER = np.concatenate([_UNIFORM, 2.0 ** -np.arange(5, 41)])  # down to ~1e-12 of the length
+_BISECTIONS = 24
+
+
+def _solve_slow(rows, safe, centroid, f_limit, nav, params):
+    """Problem (3) for the vehicles whose fast path failed.  Returns (points, feasible)."""
+    p = safe.positions[rows]
+    c_rel = centroid[rows] - p
+    n = len(rows)
+    _, grad = nav.value_and_gradient(p)
+    gnorm = np.linalg.norm(grad, axis=1, keepdims=True)
+    descent = np.where(gnorm > 0, -grad / np.where(gnorm > 0, gnorm, 1.0), [1.0, 0.0])
+    cnorm = np.linalg.norm(c_rel, axis=1, keepdims=True)
+    towards_c = np.where(cnorm > 0, c_rel / np.where(cnorm > 0, cnorm, 1.0), descent)
+    axes = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    extra_dirs = np.concatenate(
+        [descent[:, None], towards_c[:, None], np.broadcast_to(axes, (n, 4, 2))], axis=1
+    )
+    extra_ext = ray_extent(safe, rows, extra_dirs, nav, params)
+    c_abs = centroid[rows]
+
+    def feasible_at(dirs, ts):
+        pts = p[:, None, None, :] + ts[..., None] * dirs[:, :, None, :]
+        fv = nav.value(pts.reshape(-1, 2)).reshape(ts.shape)
+        return pts, (ts > 0) & (fv < f_limit[:, None, None])
+
+    def best_on_rays(dirs, ext, fractions):
+        """Per ray, the feasible point closest to C's projection (then bisected towards it)."""
+        t_cap = np.maximum(_usable(ext, params), 0.0)  # (n, J)
+        proj = np.clip(np.einsum("njc,nc->nj", dirs, c_rel), 0.0, t_cap)
+        ts = np.concatenate([proj[..., None], t_cap[..., None] * fractions], axis=2)
+        _, ok = feasible_at(dirs, ts)
+        gap = np.where(ok, np.abs(ts - proj[..., None]), np.inf)
+        pick = np.argmin(gap, axis=2)
+        t_best = np.take_along_axis(ts, pick[..., None], axis=2)[..., 0]
+        found = np.isfinite(np.take_along_axis(gap, pick[..., None], axis=2)[..., 0])
+        # bisection between the feasible t_best (lo) and the projection (hi): lo stays feasible
+        lo, hi = t_best, np.where(found, proj, t_best)
+        for _ in range(_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            _, ok_mid = feasible_at(dirs, mid[..., None])
+            ok_mid = ok_mid[..., 0]
+            lo = np.where(ok_mid, mid, lo)
+            hi = np.where(ok_mid, hi, mid)
+        pts = p[:, None, :] + lo[..., None] * dirs
+        d2 = np.sum((pts - c_abs[:, None, :]) ** 2, axis=2)
+        return pts, np.where(found, d2, np.inf)
+
+    # W_i's own rays sampled uniformly; the descent and axis rays also with a geometric ladder,
+    # so that a descent step is found however short it must be (f falls at rate >= 1 along an
+    # axis direction).
+    pts_a, d2_a = best_on_rays(safe.directions[rows], safe.extent[rows], _UNIFORM)
+    pts_b, d2_b = best_on_rays(extra_dirs, extra_ext, _LONG_LADDER)
+    pts = np.concatenate([pts_a, pts_b], axis=1)
+    dist2 = np.concatenate([d2_a, d2_b], axis=1)
+    best = np.argmin(dist2, axis=1)
+    feasible = np.isfinite(dist2[np.arange(n), best])
+    q = pts[np.arange(n), best]
+    q = np.where(feasible[:, None], q, p)
+    best_d2 = np.where(feasible, dist2[np.arange(n), best], np.inf)
+    # Feasible pattern search: accept only exactly checked improvements, halve on failure.
+    if feasible.any():
+        sub = np.flatnonzero(feasible)
+        q_s, d2_s = q[sub], best_d2[sub]
+        p_s, c_s, lim_s = p[sub], c_abs[sub], f_limit[sub]
+        step = np.full(len(sub), params.u_max / 8.0)
+        ang = np.arange(8) * (_TWO_PI / 8)
+        pattern = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        for _ in range(14):
+            to_c = c_s - q_s
+            nc = np.linalg.norm(to_c, axis=1, keepdims=True)
+            toward = np.where(nc > 0, to_c / np.where(nc > 0, nc, 1.0), 0.0)
+            moves = np.concatenate(
+                [pattern[None] * step[:, None, None], (toward * np.minimum(step[:, None], nc))[:, None]],
+                axis=1,
+            )
+            trial = q_s[:, None, :] + moves  # (s, 9, 2)
+            rel = trial - p_s[:, None, :]
+            dist = np.linalg.norm(rel, axis=2)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                tdir = np.where(dist[..., None] > 0, rel / dist[..., None], [1.0, 0.0])
+            t_ext = ray_extent(safe, rows[sub], tdir, nav, params)
+            inside = (dist > 0) & (dist <= _usable(t_ext, params))
+            fv_t = nav.value(trial.reshape(-1, 2)).reshape(dist.shape)
+            good = inside & (fv_t < lim_s[:, None])
+            d2_t = np.where(good, np.sum((trial - c_s[:, None, :]) ** 2, axis=2), np.inf)
+            j = np.argmin(d2_t, axis=1)
+            cand = d2_t[np.arange(len(sub)), j]
+            better = cand < d2_s
+            q_s = np.where(better[:, None], trial[np.arange(len(sub)), j], q_s)
+            d2_s = np.where(better, cand, d2_s)
+            step = np.where(better, step, step * 0.5)
+        q[sub] = q_s
+    return q, feasible
+
+
+def flock_step(positions, nav, params: ControllerParams, *, validate: bool = True) -> FlockStep:
+    """One synchronous update of the coordination algorithm for the whole flock.
+
+    Parameters
+    ----------
+    positions : (N, 2) array_like
+        Current positions p_i(k) (m).
+    nav : NavigationFunction
+        The navigation function f (its grid also gives the motion obstacle for S_i).
+    params : ControllerParams
+    validate : bool
+        Check the configuration first (see :func:`validate_positions`).
+
+    Returns
+    -------
+    FlockStep
+        Next positions and per-vehicle diagnostics.
+    """
+    if validate:
+        p = validate_positions(positions, nav, params.radius)
+    else:
+        p = np.asarray(positions, dtype=float)
+    n = len(p)
+    safe = compute_safe_sets(p, nav, params)
+    f0 = nav.value(p)
+    f_limit = f0 - params.epsilon
+    kk = float(params.k)
+
+    def exponent(q, owner):
+        # shift by f(p_i): exp(-k (f - f_i)) cannot underflow inside W_i (|f - f_i| <= √2 R/2)
+        return kk * (nav.value(q) - f0[owner])
+
+    centroid, _ = fan_centroid(p, safe.vertices, exponent, params.quadrature)
+    # fast path: the closest point of B_{u_max}(p_i) to C
+    c_rel = centroid - p
+    cdist = np.linalg.norm(c_rel, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cdir = np.where(cdist[:, None] > 0, c_rel / cdist[:, None], [1.0, 0.0])
+    t = np.minimum(cdist, params.u_max)
+    ext_c = ray_extent(safe, np.arange(n), cdir[:, None, :], nav, params)[:, 0]
+    q_fast = p + t[:, None] * cdir
+    f_fast = nav.value(q_fast)
+    fast = (t > 0) & (t <= _usable(ext_c, params)) & (f_fast < f_limit)
+    nxt = np.where(fast[:, None], q_fast, p)
+    feasible = fast.copy()
+    slow_rows = np.flatnonzero(~fast)
+    if slow_rows.size:
+        q, ok = _solve_slow(slow_rows, safe, centroid, f_limit[slow_rows], nav, params)
+        nxt[slow_rows] = q
+        feasible[slow_rows] = ok
+    f1 = nav.value(nxt)
+    return FlockStep(
+        next_positions=nxt,
+        centroid=centroid,
+        feasible=feasible,
+        fast_path=fast,
+        neighbour_count=safe.neighbour_count,
+        mirrored=safe.mirrored,
+        area=safe.area,
+        f_before=f0,
+        f_after=f1,
+        safe_sets=safe,
+    )
+
+
+def is_settled(step_norms_history, tolerance: float, steps: int) -> bool:
+    """Stopping rule: every vehicle moved less than ``tolerance`` (m) in each of the last
+    ``steps`` updates.  ``step_norms_history`` is a sequence of (N,) arrays, newest last."""
+    if len(step_norms_history) < steps:
+        return False
+    return all(float(np.max(s, initial=0.0)) < tolerance for s in step_norms_history[-steps:])
+
+
+class VoronoiController:
+    """The coordination algorithm bound to a navigation function and parameters.
+
+    A thin convenience around :func:`flock_step`; holds no state between steps, so the same
+    object can drive any number of flocks.
+    """
+
+    def __init__(self, nav, params: ControllerParams | None = None) -> None:
+        self.nav = nav
+        self.params = params if params is not None else ControllerParams()
+
+    def step(self, positions, *, validate: bool = True) -> FlockStep:
+        """See :func:`flock_step`."""
+        return flock_step(positions, self.nav, self.params, validate=validate)
+
+    def safe_sets(self, positions) -> SafeSets:
+        """W_i for every vehicle (see :func:`compute_safe_sets`)."""
+        p = validate_positions(positions, self.nav, self.params.radius)
+        return compute_safe_sets(p, self.nav, self.params)

@@ -1,0 +1,347 @@
+"""Pure geometry on numpy arrays: star-shaped safe sets in polar form, grid ray casting and
+triangle quadrature.
+
+Why polar form
+--------------
+The safe set W_i = V_i ∩ S_i ∩ B(p_i) of the paper (eq. 2) is *star-shaped with respect to p_i*:
+V_i ∩ B is convex and contains p_i, and the visible set S_i is star-shaped from p_i by
+definition.  A star-shaped set is described exactly by its radial function
+``rho(theta) = sup{t : p_i + s*u(theta) ∈ W_i for all s < t}``, and ``rho`` of an intersection is
+the minimum of the ``rho`` of the parts.  Each part has a cheap closed form on a batch of rays:
+
+* the disc: a constant;
+* a half-plane ``n·q <= b`` (``|n| = 1``, ``b > 0``): ``b / (n·u)`` where ``n·u > 0``;
+* the visible set: the distance to the first blocked grid cell along the ray (grid DDA).
+
+So the safe sets of a whole flock are (N, K) arrays of ray lengths, computed with array
+operations instead of one shapely call chain per vehicle (1 to 2 ms per vehicle).  Every point
+``p_i + t*u`` with ``t < rho`` lies in the exact W_i, which is what the safety guarantee needs;
+the polygon through the ray end points is only used for the centroid quadrature and plots.
+
+All lengths are in metres; "relative" coordinates are relative to the vehicle's position.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "TRIANGLE_RULES",
+    "halfplane_extent",
+    "grid_ray_cast",
+    "fan_centroid",
+    "star_polygon_area",
+    "sequential_sum",
+]
+
+# Symmetric triangle quadrature rules: (barycentric coordinates (Q, 3), weights (Q,) summing to 1).
+# Degree 5 is the 7-point Radon rule; checked exact on all monomials up to degree 5 in the tests.
+_A5, _B5 = 0.059715871789770, 0.470142064105115
+_C5, _D5 = 0.797426985353087, 0.101286507323456
+TRIANGLE_RULES: dict[str, tuple[np.ndarray, np.ndarray]] = {
+    "deg1": (np.array([[1 / 3, 1 / 3, 1 / 3]]), np.array([1.0])),
+    "deg2": (
+        np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]]),
+        np.full(3, 1 / 3),
+    ),
+    "deg5": (
+        np.array(
+            [
+                [1 / 3, 1 / 3, 1 / 3],
+                [_A5, _B5, _B5],
+                [_B5, _A5, _B5],
+                [_B5, _B5, _A5],
+                [_C5, _D5, _D5],
+                [_D5, _C5, _D5],
+                [_D5, _D5, _C5],
+            ]
+        ),
+        np.array([0.225] + [0.132394152788506] * 3 + [0.125939180544827] * 3),
+    ),
+}
+
+
+def sequential_sum(values: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Sum along ``axis`` strictly left to right.
+
+    ``np.sum`` uses pairwise summation whose grouping depends on the array length, so padding a
+    row with zeros (because another vehicle has more rays) could change its last bits.  A
+    sequential sum is unchanged by trailing zeros, which keeps each vehicle's result
+    bit-identical whatever the rest of the flock does (the decentralization test).
+    """
+    return np.cumsum(values, axis=axis).take(-1, axis=axis)
+
+
+def halfplane_extent(
+    directions: np.ndarray, normals: np.ndarray, offsets: np.ndarray, *, with_index: bool = False
+):
+    """Ray lengths to the boundary of an intersection of half-planes, for a batch of vehicles.
+
+    Parameters
+    ----------
+    directions : (N, K, 2) float array
+        Unit ray directions per vehicle.
+    normals : (N, M, 2) float array
+        Unit outward normals ``n`` of the half-planes ``n·q <= b`` (q relative to the vehicle).
+    offsets : (N, M) float array
+        Distances ``b > 0`` (m) from the vehicle to each boundary line; ``inf`` for padding.
+    with_index : bool
+        Also return which constraint binds.
+
+    Returns
+    -------
+    extent : (N, K) float array
+        Distance (m) along each ray to the first boundary line; ``inf`` if none is hit.
+    which : (N, K) int array, only if ``with_index``
+        Column of the binding constraint (``-1`` where none).
+    """
+    n, k = directions.shape[:2]
+    if normals.shape[1] == 0:
+        ext = np.full((n, k), np.inf)
+        return (ext, np.full((n, k), -1, dtype=np.intp)) if with_index else ext
+    # Ray k meets line m at t = b_m / (n_m·u_k) when n_m·u_k > 0: the nearest line has the
+    # largest (n_m·u_k) / b_m, which needs no division per element and no masking
+    # (padding has 1/b = 0, lines behind the ray give ratios <= 0).
+    scaled = normals / offsets[:, :, None]
+    ratio = directions[:, :, None, 0] * scaled[:, None, :, 0]
+    ratio += directions[:, :, None, 1] * scaled[:, None, :, 1]
+    if with_index:
+        which = np.argmax(ratio, axis=2)
+        best = np.take_along_axis(ratio, which[:, :, None], axis=2)[:, :, 0]
+    else:
+        best = ratio.max(axis=2)
+    hit = best > 1e-12
+    with np.errstate(divide="ignore"):
+        ext = np.where(hit, 1.0 / np.where(hit, best, 1.0), np.inf)
+    if with_index:
+        return ext, np.where(hit, which, -1)
+    return ext
+
+
+def grid_ray_cast(
+    origins: np.ndarray,
+    directions: np.ndarray,
+    t_max: np.ndarray,
+    free_cells: np.ndarray,
+    grid_origin: tuple[float, float],
+    h: float,
+) -> np.ndarray:
+    """Distance along rays to the first non-free cell of a uniform grid (vectorized DDA).
+
+    Cell ``(i, j)`` is the closed square ``[x0 + i h, x0 + (i+1) h] × [y0 + j h, y0 + (j+1) h]``.
+    The ray walks cell to cell (Amanatides–Woo); where it passes exactly through a cell corner
+    it visits both side cells, so it never slips diagonally between two blocked cells.
+
+    Parameters
+    ----------
+    origins : (n, 2) float array
+        Ray origins (m); each should lie in a free cell.
+    directions : (n, 2) float array
+        Unit directions.
+    t_max : (n,) float array
+        Length (m) beyond which the caller does not care; rays that reach it return ``inf``.
+    free_cells : (nx, ny) bool array
+        True for cells the ray may cross; outside the grid counts as blocked.
+    grid_origin : (x0, y0)
+        Position (m) of the lower-left corner of cell (0, 0).
+    h : float
+        Cell size (m).
+
+    Returns
+    -------
+    (n,) float array
+        Distance (m) to the entry point of the first blocked cell (0 if the origin's cell is
+        blocked), or ``inf`` if the ray stays free up to ``t_max``.
+    """
+    n = origins.shape[0]
+    hit = np.full(n, np.inf)
+    if n == 0:
+        return hit
+    nx, ny = free_cells.shape
+    dx = directions[:, 0]
+    dy = directions[:, 1]
+    gx = (origins[:, 0] - grid_origin[0]) / h
+    gy = (origins[:, 1] - grid_origin[1]) / h
+    # The start cell is the one the ray enters first: nudging along the ray decides ties on
+    # cell boundaries in the ray's favour only when the cell it moves into is free.
+    ci = np.floor(gx + 1e-9 * dx).astype(np.intp)
+    cj = np.floor(gy + 1e-9 * dy).astype(np.intp)
+    step_i = np.where(dx > 0, 1, -1)
+    step_j = np.where(dy > 0, 1, -1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_dx = np.where(dx != 0, 1.0 / np.abs(dx), np.inf)
+        inv_dy = np.where(dy != 0, 1.0 / np.abs(dy), np.inf)
+        next_x = np.where(dx > 0, ci + 1 - gx, gx - ci) * h * inv_dx
+        next_y = np.where(dy > 0, cj + 1 - gy, gy - cj) * h * inv_dy
+    next_x = np.where(np.isnan(next_x), np.inf, next_x)
+    next_y = np.where(np.isnan(next_y), np.inf, next_y)
+    delta_x = h * inv_dx
+    delta_y = h * inv_dy
+
+    def blocked(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+        out = ~inside
+        out[inside] = ~free_cells[i[inside], j[inside]]
+        return out
+
+    start_blocked = blocked(ci, cj)
+    hit[start_blocked] = 0.0
+    active = np.flatnonzero(~start_blocked)
+    ci, cj = ci[active], cj[active]
+    next_x, next_y = next_x[active], next_y[active]
+    tm = t_max[active]
+    while active.size:
+        step_along_x = next_x <= next_y
+        t_cross = np.where(step_along_x, next_x, next_y)
+        going = t_cross < tm
+        ci = np.where(step_along_x, ci + step_i[active], ci)
+        cj = np.where(step_along_x, cj, cj + step_j[active])
+        next_x = np.where(step_along_x, next_x + delta_x[active], next_x)
+        next_y = np.where(step_along_x, next_y, next_y + delta_y[active])
+        stop = going & blocked(ci, cj)
+        hit[active[stop]] = t_cross[stop]
+        keep = going & ~stop
+        active, ci, cj = active[keep], ci[keep], cj[keep]
+        next_x, next_y, tm = next_x[keep], next_y[keep], tm[keep]
+    return hit
+
+
+def star_polygon_area(vertices: np.ndarray) -> np.ndarray:
+    """Area (m²) of star polygons given by their vertices relative to the star centre.
+
+    Parameters
+    ----------
+    vertices : (N, K, 2) float array
+        Vertices in angular order (counter-clockwise); the polygon closes from the last to the
+        first vertex.  Repeated vertices (padding) contribute nothing.
+    """
+    nxt = np.roll(vertices, -1, axis=1)
+    cross = vertices[:, :, 0] * nxt[:, :, 1] - vertices[:, :, 1] * nxt[:, :, 0]
+    return 0.5 * sequential_sum(cross, axis=1)
+
+
+def _subdivision_barycentrics(levels: int) -> np.ndarray:
+    """Barycentric vertices (4**levels, 3, 3) of a triangle's midpoint subdivision."""
+    tris = np.eye(3)[None]
+    for _ in range(levels):
+        a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+        ab, bc, ca = (a + b) / 2, (b + c) / 2, (c + a) / 2
+        tris = np.concatenate(
+            [np.stack(t, axis=1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))]
+        )
+    return tris
+
+
+_REFINE_LEVELS = 2
+_STEEP = 2.5  # range of the exponent over a triangle above which it is refined
+_REFINE_BARY = None  # built lazily: (S*Q, 3) node barycentrics and (S*Q,) weights
+
+
+def _refined_rule(rule: str):
+    global _REFINE_BARY
+    if _REFINE_BARY is None or _REFINE_BARY[0] != rule:
+        bary, weights = TRIANGLE_RULES[rule]
+        subs = _subdivision_barycentrics(_REFINE_LEVELS)  # (S, 3, 3), each of area 1/S
+        nodes = np.einsum("qk,skc->sqc", bary, subs).reshape(-1, 3)
+        w = np.tile(weights, len(subs)) / len(subs)
+        _REFINE_BARY = (rule, nodes, w)
+    return _REFINE_BARY[1], _REFINE_BARY[2]
+
+
+def fan_centroid(
+    centres: np.ndarray,
+    vertices: np.ndarray,
+    density_exponent,
+    rule: str = "deg5",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted centroid of star polygons with density ``exp(-g(q))``, by fan triangulation.
+
+    Each polygon is split into the triangles (centre, v_k, v_k+1), which cover a star polygon
+    exactly, and each triangle is integrated with a symmetric rule of ``TRIANGLE_RULES``.
+    ``g`` is the navigation function up to an affine map, so it is piecewise linear: on a
+    triangle where it is linear the rule is very accurate (only ``exp`` of a linear function is
+    approximated), but a kink of f inside a triangle (a ridge behind an obstacle, the axes
+    through the goal) costs accuracy.  Triangles whose nodes deviate from the linear
+    interpolant of the corner values are therefore integrated again on a ``4**2`` midpoint
+    subdivision, and so are triangles over which the exponent varies by more than 2.5 (large
+    k).  The measured error against a fine reference is in the README.
+
+    Parameters
+    ----------
+    centres : (N, 2) float array
+        Star centres (m), absolute coordinates.
+    vertices : (N, K, 2) float array
+        Polygon vertices relative to the centres, counter-clockwise, closing implicitly.
+    density_exponent : callable
+        ``g(points (n, 2), owner (n,)) -> (n,)``: the exponent of the density at absolute
+        points; ``owner`` is the row (vehicle) each point belongs to.  The caller shifts it (``k (f - f_ref)``) so
+        that ``exp(-g)`` neither underflows nor overflows; the centroid does not depend on the
+        shift (the paper's Lemma 4.6).
+    rule : {"deg1", "deg2", "deg5"}
+        Quadrature rule per triangle.
+
+    Returns
+    -------
+    centroid : (N, 2) float array
+        Absolute centroid (m).  For an empty polygon, the centre itself.
+    mass : (N,) float array
+        Integral of ``exp(-g)`` over the polygon (m², in the shifted units).
+    """
+    bary, weights = TRIANGLE_RULES[rule]
+    n_vehicles, k_tri = vertices.shape[:2]
+    q_nodes = len(weights)
+    nxt = np.roll(vertices, -1, axis=1)
+    area = 0.5 * (vertices[:, :, 0] * nxt[:, :, 1] - vertices[:, :, 1] * nxt[:, :, 0])
+    # nodes relative to the centre: b1*v_k + b2*v_k+1 (the centre's coordinate b0 multiplies 0)
+    nodes = bary[None, None, :, 1, None] * vertices[:, :, None, :]
+    nodes = nodes + bary[None, None, :, 2, None] * nxt[:, :, None, :]
+    # one call for the nodes, the polygon vertices and the centre, grouped by vehicle
+    per_vehicle = np.concatenate(
+        [nodes.reshape(n_vehicles, -1, 2), vertices, np.zeros((n_vehicles, 1, 2))], axis=1
+    )
+    owner = np.repeat(np.arange(n_vehicles), per_vehicle.shape[1])
+    g_all = np.asarray(
+        density_exponent((per_vehicle + centres[:, None, :]).reshape(-1, 2), owner), dtype=float
+    ).reshape(n_vehicles, -1)
+    g = g_all[:, : k_tri * q_nodes].reshape(n_vehicles, k_tri, q_nodes)
+    g_vert = g_all[:, k_tri * q_nodes : -1]
+    g_centre = g_all[:, -1:]
+    # linear interpolant of g at the nodes, from the triangle's corner values
+    g_lin = bary[None, None, :, 0] * g_centre[:, :, None]
+    g_lin = g_lin + bary[None, None, :, 1] * g_vert[:, :, None]
+    g_lin = g_lin + bary[None, None, :, 2] * np.roll(g_vert, -1, axis=1)[:, :, None]
+    scale = 1.0 + np.abs(g_lin)
+    kinked = (np.abs(g - g_lin) > 1e-9 * scale).any(axis=2)
+    # a steep density (large k) is not polynomial enough for one triangle either
+    corners = np.stack([np.broadcast_to(g_centre, g_vert.shape), g_vert, np.roll(g_vert, -1, axis=1)])
+    steep = (corners.max(axis=0) - corners.min(axis=0)) > _STEEP
+    kinked = (kinked | steep) & (area != 0.0)
+
+    w = np.exp(-g) * weights[None, None, :] * area[:, :, None]
+    tri_mass = sequential_sum(w, axis=2)
+    tri_mx = sequential_sum(w * nodes[..., 0], axis=2)
+    tri_my = sequential_sum(w * nodes[..., 1], axis=2)
+    if kinked.any():
+        rows, cols = np.nonzero(kinked)
+        rb, rw = _refined_rule(rule)
+        a = vertices[rows, cols]
+        b = nxt[rows, cols]
+        sub_nodes = rb[None, :, 1, None] * a[:, None, :] + rb[None, :, 2, None] * b[:, None, :]
+        sub_owner = np.repeat(rows, sub_nodes.shape[1])
+        g_sub = np.asarray(
+            density_exponent((sub_nodes + centres[rows][:, None, :]).reshape(-1, 2), sub_owner),
+            dtype=float,
+        ).reshape(len(rows), -1)
+        ws = np.exp(-g_sub) * rw[None, :] * area[rows, cols][:, None]
+        tri_mass[rows, cols] = sequential_sum(ws, axis=1)
+        tri_mx[rows, cols] = sequential_sum(ws * sub_nodes[..., 0], axis=1)
+        tri_my[rows, cols] = sequential_sum(ws * sub_nodes[..., 1], axis=1)
+    zero = area == 0.0  # padding triangles contribute exactly nothing
+    tri_mass[zero] = tri_mx[zero] = tri_my[zero] = 0.0
+    mass = sequential_sum(tri_mass, axis=1)
+    mx = sequential_sum(tri_mx, axis=1)
+    my = sequential_sum(tri_my, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.stack([mx / mass, my / mass], axis=1)
+    rel = np.where((mass > 0)[:, None] & np.isfinite(rel), rel, 0.0)
+    return centres + rel, mass

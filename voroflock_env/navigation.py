@@ -1,0 +1,721 @@
+r"""Grid navigation function ``f`` of Lindhé, Ögren and Johansson (ICRA 2005), Section II.A.
+
+``f(p)`` approximates the length (in metres) of the shortest collision-free path from ``p`` to
+the goal ``p*``.  It is computed on a uniform grid of spacing ``h`` and interpolated.
+
+Construction
+------------
+1. **Free space.**  The vehicle radius ``r`` (``inflation``) is absorbed into the obstacles:
+   the inflated obstacle set is ``O = (obstacles ⊕ disc(r)) ∪ (R² \ B_r)``, where ``B_r`` is the
+   open bounds box shrunk by ``r``; i.e. the map boundary is an obstacle too.  The disc is
+   approximated by a polygon that *circumscribes* it (buffer distance ``r / cos(π / 64)`` with 16
+   segments per quarter circle), so the inflation is conservative.
+2. **Grid.**  Nodes are ``goal + (i - i_g, j - j_g) h``: the grid is aligned to the goal, so the
+   goal is exactly a node and ``f(goal) == 0`` exactly.  The nodes cover the bounds (the first
+   node is at or left of ``xmin``, the last at or right of ``xmax``), so the outermost ring of
+   nodes is always blocked.
+3. **Blocking (supercover rule).**  A node ``n`` is blocked iff the closed square
+   ``n + [-h/2, h/2]²`` meets ``O``.  Equivalently ``n ∈ O ⊕ square``; the Minkowski sum of each
+   inflated polygon ``P`` with the square is ``P ∪ ⋃_{edges e of ∂P} conv(e ⊕ square)``, built
+   with vectorised shapely calls; nodes are then tested with ``shapely.intersects_xy`` only inside
+   each sum's bounding box.  The boundary part is analytic.  Consequences: every 4-edge between
+   two free nodes and every cell whose four corners are free lie in free space.
+4. **Grid values ``F``.**  With ``connectivity=4`` (the paper's choice) ``F`` is the unit-cost
+   (cost ``h``) breadth-first distance on the 4-neighbour graph of free nodes, computed by a
+   vectorised wavefront; with ``connectivity=8``, Dijkstra with costs ``h`` and ``√2 h``
+   (diagonal moves only when both side nodes are free).  Unreachable and blocked nodes get
+   ``F = inf``.  A *valid cell* is a cell whose four corners all have finite ``F``.
+
+Interpolation (4-connectivity): "min-plus L1"
+---------------------------------------------
+For ``p`` in a cell with corners ``c``::
+
+    f(p) = min_c  F(c) + ||p - c||_1 ,      ∇f(p) = (±1, ±1)  (from the argmin corner)
+
+Blocked corners (``F = inf``) drop out of the min.  Ties are broken deterministically in the
+corner order ``(i, j), (i+1, j), (i, j+1), (i+1, j+1)``.  Why this has the properties the paper
+claims (proof sketch, design notes §1.4):
+
+* **Adjacent values differ by exactly h.**  The 4-neighbour grid graph is bipartite (colour
+  ``(i + j) mod 2``), so ``F(a)/h`` and ``F(b)/h`` have different parities for adjacent
+  reachable ``a, b``; with the triangle inequality ``|F(a) - F(b)| <= h`` this forces
+  ``|F(a) - F(b)| = h``.  A valid cell therefore only has two corner patterns (up to rotation):
+  *corner cells* ``(v, v+h, v+2h, v+h)`` and *saddle cells* ``(v, v+h, v, v+h)``.
+* **Continuity.**  On an edge with end values ``F_a`` and ``F_a + h``, at distance ``t h`` from
+  ``a``, the edge corners give ``F_a + t h``; a far corner next to ``a`` has ``F >= F_a - h`` at
+  L1 distance ``(1 + t) h`` and a far corner next to ``b`` has ``F >= F_a`` at ``(2 - t) h``; both
+  are ``>= F_a + t h``, so both cells agree on the edge.
+* **Constant gradient norm.**  Each candidate ``F(c) + ||p - c||_1`` is affine in ``p`` with
+  gradient ``(±1, ±1)``; ``f`` is their minimum, so wherever it is differentiable
+  ``||∇f|| = √2`` exactly (f is a length; divide by √2 for a unit norm).  Equivalently, f is the
+  piecewise-linear interpolant on triangles whose saddle-cell diagonal joins the two *high*
+  corners.  (Bilinear interpolation has a zero gradient at saddle-cell centres; a fixed
+  diagonal has flat valleys.)
+* **No local minimum except the goal.**  Let ``c*`` be the argmin corner for ``p``.  If
+  ``p != c*``, moving from ``p`` toward ``c*`` along an axis that reduces ``||p - c*||_1`` lowers
+  f at rate ``>= 1`` and stays in the cell (the box spanned by ``p`` and ``c*`` is inside it).  If
+  ``p = c* != goal``, the BFS predecessor of ``c*`` is a 4-neighbour with ``F = F(c*) - h`` and
+  moving toward it lowers f at rate 1.  Moreover ``-∇f`` never leaves the valid region within a
+  cell.
+* **Remark 4.3.**  ``f(p)`` is the length of an actual free staircase path, so ``f >= f̂`` (the
+  geodesic distance); following the geodesic by staircases gives ``f <= √2 f̂ + O(h)``.
+
+These guarantees hold on the *admissible region*: the union of closed valid cells
+(:meth:`NavigationFunction.is_admissible`).  The controller must keep vehicles inside it
+(:meth:`NavigationFunction.motion_obstacle` is its complement).
+
+Interpolation (8-connectivity)
+------------------------------
+For comparison only (the paper's Fig. 1): bilinear interpolation over the finite corners
+(weights renormalised when some corner is infinite).  **None of the guarantees above hold**: the
+8-neighbour values of adjacent nodes can be arbitrarily close, giving arbitrarily small
+gradients.
+
+Units: every length (bounds, goal, resolution, inflation, f, clearance) is in metres; gradients
+are dimensionless (m/m).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Iterable
+
+import numpy as np
+import shapely
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+from shapely.geometry import MultiPolygon, Polygon, box
+
+from .errors import ConfigError, GoalError
+
+__all__ = ["NavigationFunction"]
+
+#: Segments per quarter circle of the polygonal obstacle inflation.
+_QUAD_SEGS = 16
+#: Buffer distance factor making the polygonal inflation circumscribe the exact disc sum.
+_CIRCUMSCRIBE = 1.0 / math.cos(math.pi / (4 * _QUAD_SEGS))
+#: Largest grid accepted (nodes); protects against absurd resolutions.
+_MAX_NODES = 60_000_000
+#: Gradient of each min-plus candidate, in corner order (i,j), (i+1,j), (i,j+1), (i+1,j+1).
+_CORNER_GRAD = np.array([[1.0, 1.0], [-1.0, 1.0], [1.0, -1.0], [-1.0, -1.0]])
+
+
+def _check_positive_finite(name: str, value: Any, *, allow_zero: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a real number, got {value!r}") from None
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        what = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(f"{name} must be finite and {what} (metres), got {value!r}")
+    return v
+
+
+def _as_polygon_list(obstacles: Iterable[Any], what: str = "obstacles") -> list:
+    if isinstance(obstacles, (Polygon, MultiPolygon)):
+        obstacles = [obstacles]
+    out = []
+    try:
+        items = list(obstacles)
+    except TypeError:
+        raise ConfigError(
+            f"{what} must be an iterable of shapely Polygons, got {obstacles!r}") from None
+    for k, g in enumerate(items):
+        if not isinstance(g, (Polygon, MultiPolygon)):
+            raise ConfigError(
+                f"{what}[{k}] must be a shapely Polygon or MultiPolygon, got {type(g).__name__}")
+        if g.is_empty:
+            continue
+        if not g.is_valid:
+            raise ConfigError(f"{what}[{k}] is not a valid polygon: {shapely.is_valid_reason(g)}")
+        if not np.all(np.isfinite(shapely.get_coordinates(g))):
+            raise ConfigError(f"{what}[{k}] has non-finite coordinates")
+        out.append(g)
+    return out
+
+
+class NavigationFunction:
+    r"""Grid navigation function with min-plus L1 interpolation (see the module docstring).
+
+    Parameters
+    ----------
+    bounds : sequence of 4 floats
+        ``(xmin, ymin, xmax, ymax)`` of the map, in m.  The map boundary is an obstacle.
+    goal : array_like, shape (2,)
+        Goal point ``p*`` in m.  Must lie in the bounds and on a free node.
+    obstacles : iterable of shapely Polygon or MultiPolygon, optional
+        Known obstacles (may be non-convex and have holes), in m.
+    resolution : float, optional
+        Grid spacing ``h`` in m (default 0.1).
+    inflation : float, optional
+        Vehicle radius ``r >= 0`` in m; obstacles are grown by it and the bounds shrunk by it.
+    connectivity : {4, 8}, optional
+        Grid neighbourhood.  4 (default) is the paper's choice and the only one with the
+        constant-gradient / no-local-minimum guarantees; 8 uses bilinear interpolation.
+
+    Raises
+    ------
+    ConfigError
+        Malformed ``bounds``, ``resolution``, ``inflation``, ``connectivity`` or obstacles.
+    GoalError
+        Goal outside the bounds, inside an inflated obstacle or on a blocked node.
+
+    Attributes
+    ----------
+    origin : tuple of float
+        ``(x0, y0)``: position (m) of node ``(0, 0)``; node ``(i, j)`` is at
+        ``(x0 + i h, y0 + j h)`` (computed internally as ``goal + (i - i_g, j - j_g) h``).
+    resolution : float
+        ``h`` in m.
+    shape : tuple of int
+        ``(nx, ny)``: number of nodes along x and y.
+    goal_index : tuple of int
+        ``(i_g, j_g)``: node index of the goal.
+    """
+
+    # ------------------------------------------------------------------ construction
+    def __init__(self, bounds, goal, obstacles=(), *, resolution: float = 0.1,
+                 inflation: float = 0.0, connectivity: int = 4) -> None:
+        h = _check_positive_finite("resolution", resolution)
+        r = _check_positive_finite("inflation", inflation, allow_zero=True)
+        if isinstance(connectivity, bool) or connectivity not in (4, 8):
+            raise ConfigError(f"connectivity must be 4 or 8, got {connectivity!r}")
+        try:
+            b = np.asarray(bounds, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigError(f"bounds must be (xmin, ymin, xmax, ymax), got {bounds!r}") from None
+        if b.shape != (4,) or not np.all(np.isfinite(b)) or not (b[0] < b[2] and b[1] < b[3]):
+            raise ConfigError(
+                f"bounds must be 4 finite numbers (xmin, ymin, xmax, ymax) with xmin < xmax and "
+                f"ymin < ymax (m), got {bounds!r}")
+        try:
+            g = np.asarray(goal, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigError(f"goal must be a point (x, y), got {goal!r}") from None
+        if g.shape != (2,):
+            raise ConfigError(f"goal must have shape (2,), got shape {g.shape}")
+        xmin, ymin, xmax, ymax = (float(v) for v in b)
+        gx, gy = float(g[0]), float(g[1])
+        if not (np.all(np.isfinite(g)) and xmin <= gx <= xmax and ymin <= gy <= ymax):
+            raise GoalError(
+                f"goal ({gx:g}, {gy:g}) is outside the map bounds "
+                f"[{xmin:g}, {xmax:g}] x [{ymin:g}, {ymax:g}]")
+
+        self.bounds = (xmin, ymin, xmax, ymax)
+        self.goal = np.array([gx, gy])
+        self.goal.flags.writeable = False
+        self.resolution = h
+        self.inflation = r
+        self.connectivity = int(connectivity)
+
+        # Grid aligned to the goal and covering the bounds (tolerance avoids spurious nodes).
+        eps = 1e-9
+        i_lo = math.floor((xmin - gx) / h + eps)
+        i_hi = math.ceil((xmax - gx) / h - eps)
+        j_lo = math.floor((ymin - gy) / h + eps)
+        j_hi = math.ceil((ymax - gy) / h - eps)
+        nx, ny = i_hi - i_lo + 1, j_hi - j_lo + 1
+        if nx * ny > _MAX_NODES:
+            raise ConfigError(
+                f"resolution {resolution!r} gives a {nx} x {ny} grid (> {_MAX_NODES} nodes); "
+                f"use a coarser resolution")
+        self.shape = (nx, ny)
+        self.goal_index = (-i_lo, -j_lo)
+        self.node_x = gx + (np.arange(nx) - self.goal_index[0]) * h
+        self.node_y = gy + (np.arange(ny) - self.goal_index[1]) * h
+        self.node_x.flags.writeable = False
+        self.node_y.flags.writeable = False
+        self.origin = (float(self.node_x[0]), float(self.node_y[0]))
+
+        # Frame: the closed complement of the open shrunk box, within a slightly larger box.
+        self._margin = 2.0 * h + r
+        m = self._margin
+        outer = box(xmin - m, ymin - m, xmax + m, ymax + m)
+        if xmin + r < xmax - r and ymin + r < ymax - r:
+            self._frame = outer.difference(box(xmin + r, ymin + r, xmax - r, ymax - r))
+        else:
+            self._frame = outer
+
+        self._obstacle_list: list = []
+        self._inflated_parts: list = []
+        self._clear_caches()
+        self._commit(self._build(_as_polygon_list(obstacles)))
+
+    def _clear_caches(self) -> None:
+        self._clearance = None
+        self._motion_obstacle = None
+        self._obstacles_union = None
+        self._inflated_union = None
+
+    def _inflate(self, polys: list) -> list:
+        """Inflate polygons by the vehicle radius; returns the list of polygon parts."""
+        r = self.inflation
+        parts = []
+        for p in polys:
+            q = p.buffer(r * _CIRCUMSCRIBE, quad_segs=_QUAD_SEGS) if r > 0 else p
+            parts.extend(shapely.get_parts(q).tolist())
+        return [q for q in parts if not q.is_empty]
+
+    def _blocked_by_frame(self) -> np.ndarray:
+        h2 = 0.5 * self.resolution
+        xmin, ymin, xmax, ymax = self.bounds
+        r = self.inflation
+        bx = (self.node_x - h2 <= xmin + r) | (self.node_x + h2 >= xmax - r)
+        by = (self.node_y - h2 <= ymin + r) | (self.node_y + h2 >= ymax - r)
+        return bx[:, None] | by[None, :]
+
+    def _block_parts(self, blocked: np.ndarray, parts: list) -> None:
+        """Mark nodes whose closed square meets one of the polygon ``parts`` (in place)."""
+        if not parts:
+            return
+        h = self.resolution
+        h2 = 0.5 * h
+        arr = np.asarray(parts, dtype=object)
+        rings, ring_part = shapely.get_rings(arr, return_index=True)
+        coords, ring_of_pt = shapely.get_coordinates(rings, return_index=True)
+        same = ring_of_pt[:-1] == ring_of_pt[1:]
+        a, c = coords[:-1][same], coords[1:][same]
+        edge_part = ring_part[ring_of_pt[:-1][same]]
+        off = np.array([[-h2, -h2], [h2, -h2], [h2, h2], [-h2, h2]])
+        pts = np.concatenate([a[:, None, :] + off, c[:, None, :] + off], axis=1)  # (m, 8, 2)
+        hulls = shapely.convex_hull(shapely.multipoints(pts))
+        order = np.argsort(edge_part, kind="stable")
+        splits = np.searchsorted(edge_part[order], np.arange(len(parts) + 1))
+        x, y = self.node_x, self.node_y
+        nx, ny = self.shape
+        for k, part in enumerate(parts):
+            sums = hulls[order[splits[k]:splits[k + 1]]]
+            msum = shapely.union_all(np.concatenate([[part], sums]))
+            x0, y0, x1, y1 = msum.bounds
+            i0 = max(int(np.searchsorted(x, x0, side="left")), 0)
+            i1 = min(int(np.searchsorted(x, x1, side="right")), nx)
+            j0 = max(int(np.searchsorted(y, y0, side="left")), 0)
+            j1 = min(int(np.searchsorted(y, y1, side="right")), ny)
+            if i0 >= i1 or j0 >= j1:
+                continue
+            sub = blocked[i0:i1, j0:j1]
+            todo = ~sub
+            if not todo.any():
+                continue
+            ii, jj = np.nonzero(todo)
+            shapely.prepare(msum)
+            hit = shapely.intersects_xy(msum, x[i0 + ii], y[j0 + jj])
+            sub[ii[hit], jj[hit]] = True
+
+    def _build(self, obstacle_list: list) -> dict:
+        """Compute blocking, grid values and cell tables for ``obstacle_list``."""
+        parts = self._inflate(obstacle_list)
+        blocked = self._blocked_by_frame()
+        self._block_parts(blocked, parts)
+        ig, jg = self.goal_index
+        if blocked[ig, jg]:
+            gx, gy = self.goal
+            xmin, ymin, xmax, ymax = self.bounds
+            r = self.inflation
+            inside = any(shapely.intersects_xy(p, gx, gy) for p in parts)
+            if inside or not (xmin + r < gx < xmax - r and ymin + r < gy < ymax - r):
+                why = (f"inside an obstacle inflated by the vehicle radius {self.inflation:g} m "
+                       f"(or within that radius of the map boundary)")
+            else:
+                why = (f"too close to an inflated obstacle or the boundary: its grid node's square "
+                       f"of side h = {self.resolution:g} m meets the inflated obstacle set")
+            raise GoalError(f"goal ({gx:g}, {gy:g}) is {why}")
+        if self.connectivity == 4:
+            F = self._bfs4(blocked)
+        else:
+            F = self._dijkstra8(blocked)
+        finite = np.isfinite(F)
+        valid = finite[:-1, :-1] & finite[1:, :-1] & finite[:-1, 1:] & finite[1:, 1:]
+        corners = np.stack([F[:-1, :-1], F[1:, :-1], F[:-1, 1:], F[1:, 1:]], axis=-1)
+        corners = np.ascontiguousarray(corners.reshape(-1, 4))
+        # padded table: vp[i+1, j+1] = valid[i, j]; cells -1 and nx-1 are invalid.
+        vp = np.zeros((valid.shape[0] + 2, valid.shape[1] + 2), dtype=bool)
+        vp[1:-1, 1:-1] = valid
+        for arr in (blocked, F, valid, corners, vp):
+            arr.flags.writeable = False
+        return dict(obstacle_list=list(obstacle_list), parts=parts, blocked=blocked, F=F,
+                    valid=valid, corners=corners, valid_padded=vp)
+
+    def _commit(self, state: dict) -> None:
+        self._obstacle_list = state["obstacle_list"]
+        self._inflated_parts = state["parts"]
+        self._blocked = state["blocked"]
+        self._F = state["F"]
+        self._valid = state["valid"]
+        self._corners = state["corners"]
+        self._valid_padded = state["valid_padded"]
+        self._clear_caches()
+
+    def _bfs4(self, blocked: np.ndarray) -> np.ndarray:
+        """Vectorised BFS wavefront on the 4-neighbour graph (unit cost h)."""
+        nx, ny = self.shape
+        S = ny + 2
+        open_ = np.zeros((nx + 2, S), dtype=bool)
+        open_[1:-1, 1:-1] = ~blocked
+        open_ = open_.ravel()
+        level = np.full(open_.size, -1, dtype=np.int64)
+        start = (self.goal_index[0] + 1) * S + self.goal_index[1] + 1
+        open_[start] = False
+        level[start] = 0
+        offs = np.array([1, -1, S, -S], dtype=np.intp)
+        owner = np.empty(open_.size, dtype=np.intp)
+        ar = np.arange(4 * 1024, dtype=np.intp)
+        frontier = np.array([start], dtype=np.intp)
+        k = 0
+        while frontier.size:
+            nb = (frontier[:, None] + offs).ravel()
+            nb = nb[open_[nb]]
+            if nb.size == 0:
+                break
+            if nb.size > ar.size:
+                ar = np.arange(2 * nb.size, dtype=np.intp)
+            idx = ar[:nb.size]
+            owner[nb] = idx
+            nb = nb[owner[nb] == idx]          # de-duplicate in O(n)
+            open_[nb] = False
+            k += 1
+            level[nb] = k
+            frontier = nb
+        level = level.reshape(nx + 2, S)[1:-1, 1:-1]
+        F = np.where(level >= 0, level * self.resolution, np.inf)
+        return F
+
+    def _dijkstra8(self, blocked: np.ndarray) -> np.ndarray:
+        """Dijkstra on the 8-neighbour graph (costs h, √2 h, no corner cutting)."""
+        nx, ny = self.shape
+        h = self.resolution
+        free = ~blocked
+        idx = np.arange(nx * ny).reshape(nx, ny)
+        rows, cols, w = [], [], []
+
+        def add(mask, a, b, cost):
+            rows.append(a[mask])
+            cols.append(b[mask])
+            w.append(np.full(int(mask.sum()), cost))
+
+        add(free[:-1, :] & free[1:, :], idx[:-1, :], idx[1:, :], h)
+        add(free[:, :-1] & free[:, 1:], idx[:, :-1], idx[:, 1:], h)
+        side = free[1:, :-1] & free[:-1, 1:]
+        add(free[:-1, :-1] & free[1:, 1:] & side, idx[:-1, :-1], idx[1:, 1:], math.sqrt(2) * h)
+        side2 = free[:-1, :-1] & free[1:, 1:]
+        add(free[:-1, 1:] & free[1:, :-1] & side2, idx[:-1, 1:], idx[1:, :-1], math.sqrt(2) * h)
+        r = np.concatenate(rows)
+        c = np.concatenate(cols)
+        G = coo_matrix((np.concatenate(w), (r, c)), shape=(nx * ny, nx * ny)).tocsr()
+        start = self.goal_index[0] * ny + self.goal_index[1]
+        F = dijkstra(G, directed=False, indices=start).reshape(nx, ny)
+        F[blocked] = np.inf
+        return F
+
+    # ------------------------------------------------------------------ public arrays
+    @property
+    def node_values(self) -> np.ndarray:
+        """Grid values ``F``, shape (nx, ny), float64, m; ``inf`` at blocked/unreachable nodes."""
+        return self._F
+
+    @property
+    def blocked(self) -> np.ndarray:
+        """Blocked nodes (supercover rule), shape (nx, ny), bool."""
+        return self._blocked
+
+    @property
+    def valid_cells(self) -> np.ndarray:
+        """Cells whose 4 corners have finite ``F``, shape (nx-1, ny-1), bool.
+
+        Cell ``(i, j)`` is the closed square with corners nodes ``(i, j)`` and ``(i+1, j+1)``.
+        """
+        return self._valid
+
+    @property
+    def obstacles(self):
+        """Union of the known (un-inflated) obstacles, a shapely geometry (possibly empty)."""
+        if self._obstacles_union is None:
+            self._obstacles_union = (shapely.union_all(self._obstacle_list)
+                                     if self._obstacle_list else Polygon())
+        return self._obstacles_union
+
+    @property
+    def inflated_obstacles(self):
+        """Inflated obstacle set ``O`` (obstacles grown by ``r`` ∪ boundary frame), shapely.
+
+        The frame is the closed complement of the bounds box shrunk by ``r``, cut to the bounds
+        grown by ``2h + r``.
+        """
+        if self._inflated_union is None:
+            self._inflated_union = shapely.union_all(self._inflated_parts + [self._frame])
+        return self._inflated_union
+
+    @property
+    def clearance_grid(self) -> np.ndarray:
+        r"""Per-cell lower bound (m) of the distance to the non-admissible region, (nx-1, ny-1).
+
+        For a valid cell ``C`` with centre ``c``: ``max(0, d(c) - √2 h)``, where ``d(c)`` is the
+        Euclidean distance from ``c`` to the nearest *invalid* cell centre
+        (``scipy.ndimage.distance_transform_edt``).  For every point ``p`` of the closed cell
+        ``C`` and every point ``q`` of any invalid cell, ``|p - q| >= clearance``, i.e. the
+        disc of that radius around any point of ``C`` lies in the admissible region.
+        Proof: for two cells with centre offset ``(a h, b h)`` (integers) the distance between
+        the squares is ``h |((|a|-1)_+, (|b|-1)_+)| >= h (|(a, b)| - √2)``.  (Subtracting only
+        ``h`` would not be conservative: diagonally adjacent cells touch, yet their centres are
+        ``√2 h`` apart.)  Invalid cells get 0.  Computed lazily and cached.
+        """
+        if self._clearance is None:
+            h = self.resolution
+            d = ndimage.distance_transform_edt(self._valid, sampling=h)
+            c = np.where(self._valid, np.maximum(d - math.sqrt(2.0) * h, 0.0), 0.0)
+            c.flags.writeable = False
+            self._clearance = c
+        return self._clearance
+
+    # ------------------------------------------------------------------ evaluation
+    def _prepare(self, points):
+        P = np.asarray(points, dtype=np.float64)
+        single = P.ndim == 1
+        if single:
+            P = P[None, :]
+        if P.ndim != 2 or P.shape[1] != 2:
+            raise ConfigError(
+                f"points must have shape (2,) or (n, 2), got shape {np.shape(points)}")
+        return P, single
+
+    def _local(self, P: np.ndarray):
+        """Grid coordinates: clipped cell indices, fractional offsets and the inside mask."""
+        nx, ny = self.shape
+        inv_h = 1.0 / self.resolution
+        u = P[:, 0] - self.goal[0]
+        u *= inv_h
+        u += self.goal_index[0]
+        v = P[:, 1] - self.goal[1]
+        v *= inv_h
+        v += self.goal_index[1]
+        inside = (u >= 0.0) & (u <= nx - 1) & (v >= 0.0) & (v <= ny - 1)
+        i = np.fmin(np.fmax(u, 0.0), nx - 2).astype(np.intp)
+        j = np.fmin(np.fmax(v, 0.0), ny - 2).astype(np.intp)
+        u -= i
+        v -= j
+        return i, j, u, v, inside
+
+    def _eval(self, P: np.ndarray, want_grad: bool):
+        n = P.shape[0]
+        h = self.resolution
+        ny1 = self.shape[1] - 1
+        i, j, s, t, inside = self._local(P)
+        kc = i * ny1
+        kc += j
+        if self.connectivity == 4:
+            C = self._corners.take(kc, axis=0)          # (n, 4) fresh copy
+            s *= h                                        # a = s h, b = t h (in m)
+            t *= h
+            ab = s + t
+            amb = s - t
+            C[:, 0] += ab
+            C[:, 1] += h - amb
+            C[:, 2] += h + amb
+            ab -= 2.0 * h
+            C[:, 3] -= ab
+            k = C.argmin(axis=1)
+            f = C[np.arange(n), k]
+            f[~inside] = np.inf
+            if not want_grad:
+                return f, None
+            g = _CORNER_GRAD.take(k, axis=0)
+            g[~np.isfinite(f)] = np.nan
+            return f, g
+        # 8-connectivity: bilinear over finite corners
+        C = self._corners.take(kc, axis=0)
+        fin = np.isfinite(C)
+        Cz = np.where(fin, C, 0.0)
+        s1, t1 = 1.0 - s, 1.0 - t
+        w = np.stack([s1 * t1, s * t1, s1 * t, s * t], axis=1) * fin
+        ws = np.stack([-t1, t1, -t, t], axis=1) * fin
+        wt = np.stack([-s1, -s, s1, s], axis=1) * fin
+        D = w.sum(axis=1)
+        N = (w * Cz).sum(axis=1)
+        ok = inside & (D > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = np.where(ok, N / D, np.inf)
+            if not want_grad:
+                return f, None
+            Ds, Dt = ws.sum(axis=1), wt.sum(axis=1)
+            Ns, Nt = (ws * Cz).sum(axis=1), (wt * Cz).sum(axis=1)
+            g = np.stack([(Ns * D - N * Ds) / (D * D), (Nt * D - N * Dt) / (D * D)], axis=1) / h
+        g[~ok] = np.nan
+        return f, g
+
+    def value(self, points) -> np.ndarray:
+        """Navigation function ``f`` at ``points``.
+
+        Parameters
+        ----------
+        points : array_like, shape (n, 2) or (2,)
+            Positions in m.
+
+        Returns
+        -------
+        ndarray, shape (n,), or float for a single point
+            ``f`` in m; ``inf`` outside the grid (or for non-finite points) and where all
+            corners of the cell are unreachable.
+        """
+        P, single = self._prepare(points)
+        f, _ = self._eval(P, False)
+        return f[0] if single else f
+
+    def gradient(self, points) -> np.ndarray:
+        """Gradient of ``f`` at ``points``, shape (n, 2) (or (2,)); dimensionless.
+
+        With 4-connectivity each component is ±1 (norm √2); on kinks the gradient of the
+        deterministic argmin corner is returned (a valid one-sided gradient).  NaN where
+        ``f`` is infinite.
+        """
+        return self.value_and_gradient(points)[1]
+
+    def value_and_gradient(self, points):
+        """``f`` and its gradient in one pass (the controller's hot path).
+
+        Parameters
+        ----------
+        points : array_like, shape (n, 2) or (2,)
+            Positions in m.
+
+        Returns
+        -------
+        f : ndarray, shape (n,) (float for a single point)
+            Values in m (see :meth:`value`).
+        grad : ndarray, shape (n, 2) ((2,) for a single point)
+            Gradients (see :meth:`gradient`).
+        """
+        P, single = self._prepare(points)
+        f, g = self._eval(P, True)
+        return (f[0], g[0]) if single else (f, g)
+
+    def is_admissible(self, points) -> np.ndarray:
+        """Whether each point lies in a closed valid cell (where ``f`` has its guarantees).
+
+        Parameters
+        ----------
+        points : array_like, shape (n, 2) or (2,)
+            Positions in m.
+
+        Returns
+        -------
+        ndarray of bool, shape (n,) (a bool for a single point)
+        """
+        P, single = self._prepare(points)
+        nx, ny = self.shape
+        inv_h = 1.0 / self.resolution
+        u = (P[:, 0] - self.goal[0]) * inv_h + self.goal_index[0]
+        v = (P[:, 1] - self.goal[1]) * inv_h + self.goal_index[1]
+        inside = (u >= 0.0) & (u <= nx - 1) & (v >= 0.0) & (v <= ny - 1)
+        u = np.where(inside, u, 0.5)
+        v = np.where(inside, v, 0.5)
+        vp = self._valid_padded
+        ia = np.floor(u).astype(np.intp) + 1
+        ib = np.ceil(u).astype(np.intp)          # (ceil(u) - 1) + 1
+        ja = np.floor(v).astype(np.intp) + 1
+        jb = np.ceil(v).astype(np.intp)
+        ok = vp[ia, ja] | vp[ia, jb] | vp[ib, ja] | vp[ib, jb]
+        ok &= inside
+        return ok[0] if single else ok
+
+    def cell_index(self, points):
+        """Index ``(i, j)`` of the cell containing each point, clipped to the grid.
+
+        Parameters
+        ----------
+        points : array_like, shape (n, 2) or (2,)
+            Positions in m.
+
+        Returns
+        -------
+        i, j : ndarray of int, shape (n,) (ints for a single point)
+            Cell ``(i, j)`` spans ``[x_i, x_{i+1}] x [y_j, y_{j+1}]``; ``0 <= i <= nx-2``,
+            ``0 <= j <= ny-2``.  Points on a shared edge go to the higher cell (except at
+            the last row/column).  Non-finite coordinates map to 0 (or the last index for +inf).
+        """
+        P, single = self._prepare(points)
+        i, j, _, _, _ = self._local(P)
+        return (i[0], j[0]) if single else (i, j)
+
+    def check_reachable(self, points, what: str = "start positions") -> None:
+        """Raise :class:`GoalError` if ``f`` is infinite at any of ``points``.
+
+        Parameters
+        ----------
+        points : array_like, shape (n, 2) or (2,)
+            Positions in m.
+        what : str
+            What the points are, for the message.
+        """
+        P, _ = self._prepare(points)
+        f, _ = self._eval(P, False)
+        bad = np.flatnonzero(~np.isfinite(f))
+        if bad.size:
+            k = int(bad[0])
+            raise GoalError(
+                f"{what}: point {k} at ({P[k, 0]:g}, {P[k, 1]:g}) is unreachable from the goal "
+                f"({self.goal[0]:g}, {self.goal[1]:g}) (navigation function is infinite there; "
+                f"{bad.size} of {len(f)} points unreachable)")
+
+    def motion_obstacle(self):
+        """Closure of the complement of the admissible region (union of valid cells).
+
+        Returns
+        -------
+        shapely geometry
+            ``box(bounds grown by 2h + r) \\ ∪ valid cells``: the region the controller must
+            avoid, with staircase edges on the grid.  Cached.
+        """
+        if self._motion_obstacle is None:
+            V = self._valid.T                    # rows: j, columns: i
+            pad = np.zeros((V.shape[0], V.shape[1] + 2), dtype=np.int8)
+            pad[:, 1:-1] = V
+            d = np.diff(pad, axis=1)
+            js, i_start = np.nonzero(d == 1)
+            _, i_end = np.nonzero(d == -1)
+            x, y = self.node_x, self.node_y
+            boxes = shapely.box(x[i_start], y[js], x[i_end], y[js + 1])
+            region = shapely.union_all(boxes) if len(boxes) else Polygon()
+            xmin, ymin, xmax, ymax = self.bounds
+            m = self._margin
+            self._motion_obstacle = box(xmin - m, ymin - m, xmax + m, ymax + m).difference(region)
+        return self._motion_obstacle
+
+    # ------------------------------------------------------------------ updates
+    def add_obstacles(self, obstacles) -> None:
+        """Add newly discovered obstacles and recompute ``F`` and all derived data.
+
+        Parameters
+        ----------
+        obstacles : shapely Polygon/MultiPolygon or iterable of them
+            New obstacles in m (un-inflated).
+
+        Raises
+        ------
+        GoalError
+            If the goal becomes blocked; the object is left unchanged.
+        """
+        new = _as_polygon_list(obstacles)
+        if not new:
+            return
+        self._commit(self._build(self._obstacle_list + new))
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for k in ("_clearance", "_motion_obstacle", "_obstacles_union", "_inflated_union"):
+            state[k] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        for name in ("_blocked", "_F", "_valid", "_corners", "_valid_padded", "node_x", "node_y",
+                     "goal"):
+            arr = getattr(self, name)
+            arr.flags.writeable = False
+
+    def __repr__(self) -> str:
+        return (f"NavigationFunction(bounds={self.bounds}, goal=({self.goal[0]:g}, "
+                f"{self.goal[1]:g}), resolution={self.resolution:g}, inflation={self.inflation:g}, "
+                f"connectivity={self.connectivity}, shape={self.shape}, "
+                f"obstacles={len(self._obstacle_list)})")
