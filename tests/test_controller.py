@@ -26,7 +26,7 @@ from voroflock_env.controller import (
     needs_mirrors,
 )
 from voroflock_env.errors import ConfigError, ConfigurationError
-from voroflock_env.geometry import TRIANGLE_RULES, fan_centroid
+from voroflock_env.geometry import TRIANGLE_RULES, drop_collinear_vertices, fan_centroid
 from voroflock_env.navigation import NavigationFunction
 
 SQ3 = math.sqrt(3.0)
@@ -409,7 +409,7 @@ def test_centroid_quadrature_error_below_1e_3_d(k):
         _, uniq = np.unique(safe.angles[i], return_index=True)
         verts = safe.vertices[i][np.sort(uniq)]
         ref = _subdivided_reference(p[i], verts, g)
-        got, _ = fan_centroid(p[i : i + 1], safe.vertices[i : i + 1], g, params.quadrature)
+        got, _ = fan_centroid(p[i : i + 1], drop_collinear_vertices(safe.vertices[i : i + 1]), g, params.quadrature)
         worst = max(worst, float(np.linalg.norm(got[0] - ref)))
     assert worst <= 1e-3 * params.d
 

@@ -67,6 +67,7 @@ from scipy.spatial import cKDTree
 from .errors import ConfigError, ConfigurationError
 from .geometry import (
     TRIANGLE_RULES,
+    drop_collinear_vertices,
     fan_centroid,
     grid_ray_cast,
     halfplane_extent,
@@ -490,11 +491,14 @@ def _prune_constraints(directions, angles, normals, offsets, disc):
     """
     n, c = offsets.shape
     first = 8
-    if c <= first:
-        return normals, offsets
+    # Sorting every row (even when nothing is pruned) makes the column order, and so the
+    # argmax tie-breaks between coinciding lines, a function of the row alone: a stable sort
+    # keeps real neighbours before mirrors and both in neighbour order, whatever the padding.
     order = np.argsort(offsets, axis=1, kind="stable")
     normals = np.take_along_axis(normals, order[..., None], axis=1)
     offsets = np.take_along_axis(offsets, order, axis=1)
+    if c <= first:
+        return normals, offsets
     ext, which = halfplane_extent(directions, normals[:, :first], offsets[:, :first], with_index=True)
     which = np.where(ext < disc, which, -1)
     rows, cols, theta, radius = _crossings(which, normals[:, :first], offsets[:, :first], disc)
@@ -758,7 +762,7 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
         # shift by f(p_i): exp(-k (f - f_i)) cannot underflow inside W_i (|f - f_i| <= √2 R/2)
         return kk * (nav.value(q) - f0[owner])
 
-    centroid, _ = fan_centroid(p, safe.vertices, exponent, params.quadrature)
+    centroid, _ = fan_centroid(p, drop_collinear_vertices(safe.vertices), exponent, params.quadrature)
     # fast path: the closest point of B_{u_max}(p_i) to C
     c_rel = centroid - p
     cdist = np.linalg.norm(c_rel, axis=1)

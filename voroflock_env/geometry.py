@@ -31,6 +31,7 @@ __all__ = [
     "grid_ray_cast",
     "fan_centroid",
     "star_polygon_area",
+    "drop_collinear_vertices",
     "sequential_sum",
 ]
 
@@ -206,6 +207,58 @@ def grid_ray_cast(
     return hit
 
 
+def _compact(vertices: np.ndarray, drop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Move the kept vertices of each row to the front (in order) and pad by repeating the
+    last kept one.  Returns (vertices (N, K', 2), kept count (N,))."""
+    drop = drop & ~np.all(drop, axis=1, keepdims=True)  # never empty a row
+    count = (~drop).sum(axis=1)
+    order = np.argsort(drop, axis=1, kind="stable")
+    width = int(count.max()) if len(count) else 0
+    out = np.take_along_axis(vertices, order[:, :width, None], axis=1)
+    pad = np.arange(width)[None, :] >= count[:, None]
+    last = np.take_along_axis(out, (count - 1)[:, None, None], axis=1)
+    return np.where(pad[..., None], last, out), count
+
+
+def drop_collinear_vertices(vertices: np.ndarray) -> np.ndarray:
+    """Remove repeated vertices and vertices on the segment between their neighbours.
+
+    The polar form samples a straight cell edge with many rays; their end points add nothing to
+    the polygon but fan triangles.  Dropping them leaves the same polygon with far fewer
+    triangles (a hexagonal cell: 6 instead of ~70), which is where the centroid's cost goes.
+    Neighbours are taken cyclically among a row's own distinct vertices, so the result of a row
+    does not depend on how much padding the batch gave it.
+
+    Parameters
+    ----------
+    vertices : (N, K, 2) float array
+        Star polygons relative to their centres, counter-clockwise (padding repeats a vertex).
+
+    Returns
+    -------
+    (N, K', 2) float array
+        The same polygons, kept vertices first in their order, padded by repeating the last
+        kept vertex (zero-area fan triangles).
+    """
+    if vertices.shape[1] == 0:
+        return vertices
+    repeat = np.zeros(vertices.shape[:2], dtype=bool)
+    repeat[:, 1:] = np.all(vertices[:, 1:] == vertices[:, :-1], axis=2)
+    v, count = _compact(vertices, repeat)
+    k = np.arange(v.shape[1])[None, :]
+    cyc = np.maximum(count[:, None], 1)
+    prev = np.take_along_axis(v, ((k - 1) % cyc)[..., None], axis=1)
+    nxt = np.take_along_axis(v, ((k + 1) % cyc)[..., None], axis=1)
+    a = v - prev
+    b = nxt - v
+    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    dot = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+    la = np.hypot(a[..., 0], a[..., 1])
+    lb = np.hypot(b[..., 0], b[..., 1])
+    straight = (np.abs(cross) <= 1e-10 * la * lb) & (dot > 0) & (k < count[:, None]) & (count[:, None] > 3)
+    return _compact(v, straight | (k >= count[:, None]))[0]
+
+
 def star_polygon_area(vertices: np.ndarray) -> np.ndarray:
     """Area (m²) of star polygons given by their vertices relative to the star centre.
 
@@ -232,8 +285,8 @@ def _subdivision_barycentrics(levels: int) -> np.ndarray:
     return tris
 
 
-_REFINE_LEVELS = 2
-_STEEP = 2.5  # range of the exponent over a triangle above which it is refined
+_REFINE_LEVELS = 3
+_STEEP = 1.5  # range of the exponent over a triangle above which it is refined
 _REFINE_BARY = None  # built lazily: (S*Q, 3) node barycentrics and (S*Q,) weights
 
 
@@ -262,7 +315,7 @@ def fan_centroid(
     triangle where it is linear the rule is very accurate (only ``exp`` of a linear function is
     approximated), but a kink of f inside a triangle (a ridge behind an obstacle, the axes
     through the goal) costs accuracy.  Triangles whose nodes deviate from the linear
-    interpolant of the corner values are therefore integrated again on a ``4**2`` midpoint
+    interpolant of the corner values are therefore integrated again on a ``4**3`` midpoint
     subdivision, and so are triangles over which the exponent varies by more than 2.5 (large
     k).  The measured error against a fine reference is in the README.
 
