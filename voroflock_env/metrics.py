@@ -19,6 +19,8 @@ __all__ = [
     "connected_groups",
     "goal_fraction",
     "spacing_error",
+    "travelling_window",
+    "summarize_episode",
 ]
 
 
@@ -86,3 +88,93 @@ def goal_fraction(positions: np.ndarray, goal, radius: float) -> float:
 def spacing_error(positions: np.ndarray, d: float) -> np.ndarray:
     """(N,) relative nearest-neighbour spacing error |nn - d| / d."""
     return np.abs(nearest_neighbour_distances(positions) - d) / d
+
+
+def travelling_window(trajectory: np.ndarray, goal, d: float, transient: int = 30) -> list[int]:
+    """Steps "while travelling": after ``transient`` steps and while no vehicle is within 3d of
+    the goal (the figure scripts and the metrics use the same window)."""
+    dist = np.linalg.norm(np.asarray(trajectory) - np.asarray(goal, float), axis=2)
+    return [k for k in range(len(trajectory)) if k >= transient and dist[k].min() > 3 * d]
+
+
+def summarize_episode(
+    positions: np.ndarray,
+    *,
+    goal,
+    goal_radius: float,
+    d: float,
+    R: float,
+    radius: float,
+    u_max: float,
+    obstacles=None,
+    bounds=None,
+    f: np.ndarray | None = None,
+    collisions_vehicle: np.ndarray | None = None,
+    collisions_obstacle: np.ndarray | None = None,
+    compute_seconds: np.ndarray | None = None,
+) -> dict:
+    """The metrics of one episode, as a JSON-able dict.
+
+    Parameters
+    ----------
+    positions : (T+1, N, 2) float array
+        Trajectory (m), the start included.
+    f : (T+1, N) float array, optional
+        Navigation function along the trajectory (m).
+    collisions_vehicle, collisions_obstacle : (T, N) int arrays, optional
+        Collision events per step and vehicle (moves cancelled / cut by the env).
+    compute_seconds : (T,) float array, optional
+        Wall time of the policy per step (s).
+
+    Returns
+    -------
+    dict
+        ``steps``; ``collisions`` (total events) with ``collisions_vehicle`` and
+        ``collisions_obstacle``; ``min_separation`` (m, centre to centre); ``min_clearance``
+        (m, centre to the nearest obstacle or wall); ``goal_fraction`` (final fraction within
+        goal_radius); ``gathered`` (all within goal_radius at some step); ``steps_to_gather``
+        (first such step, or None); ``spacing_error`` (median over the travelling window of the
+        mean relative nearest-neighbour error |nn − d|/d; None without a window);
+        ``groups_max``, ``groups_final``, ``splits``, ``rejoins`` (changes of the number of
+        connected groups of the R-disc graph); ``nav_increases`` (vehicle-steps where f rose);
+        ``stalls`` (vehicle-steps with a move below 1e-3 u_max while outside the goal region);
+        ``compute_ms_per_step`` (mean policy time).
+    """
+    traj = np.asarray(positions, float)
+    steps = len(traj) - 1
+    goal = np.asarray(goal, float)
+    dist_goal = np.linalg.norm(traj - goal, axis=2)
+    inside_all = np.flatnonzero((dist_goal <= goal_radius).all(axis=1))
+    seps = [min_separation(x) for x in traj]
+    if obstacles is not None or bounds is not None:
+        clear = [float(min_clearance(x, obstacles, bounds).min()) for x in traj]
+    else:
+        clear = [float("inf")]
+    groups = np.array([connected_groups(x, R) for x in traj])
+    changes = np.diff(groups)
+    window = travelling_window(traj, goal, d)
+    spacing = [float(np.mean(spacing_error(traj[k], d))) for k in window]
+    moves = np.linalg.norm(np.diff(traj, axis=0), axis=2) if steps > 0 else np.zeros((0, traj.shape[1]))
+    stalls = int(np.sum((moves < 1e-3 * u_max) & (dist_goal[1:] > goal_radius)))
+    cv = int(np.sum(collisions_vehicle)) if collisions_vehicle is not None else 0
+    co = int(np.sum(collisions_obstacle)) if collisions_obstacle is not None else 0
+    out = {
+        "steps": int(steps),
+        "collisions": cv + co,
+        "collisions_vehicle": cv,
+        "collisions_obstacle": co,
+        "min_separation": float(np.min(seps)),
+        "min_clearance": float(np.min(clear)),
+        "goal_fraction": goal_fraction(traj[-1], goal, goal_radius),
+        "gathered": bool(inside_all.size > 0),
+        "steps_to_gather": int(inside_all[0]) if inside_all.size else None,
+        "spacing_error": float(np.median(spacing)) if spacing else None,
+        "groups_max": int(groups.max()),
+        "groups_final": int(groups[-1]),
+        "splits": int(np.sum(changes > 0)),
+        "rejoins": int(np.sum(changes < 0)),
+        "nav_increases": int(np.sum(np.diff(np.asarray(f), axis=0) > 0)) if f is not None else 0,
+        "stalls": stalls,
+        "compute_ms_per_step": float(np.mean(compute_seconds) * 1e3) if compute_seconds is not None and len(compute_seconds) else None,
+    }
+    return out

@@ -1,0 +1,1 @@
+"""Policies, training and benchmarks built on voroflock_env's public API."""

@@ -1,0 +1,186 @@
+"""One evaluation loop for every policy: episodes, their metrics and aggregates.
+
+:func:`run_episode` plays one seeded episode and records what the metrics need;
+:func:`aggregate` turns per-episode metrics into mean, std and a 95 % interval.  The CLI's
+``run`` and ``evaluate`` and the benchmark all go through here, so a number means the same
+everywhere.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from voroflock_env.metrics import summarize_episode
+
+__all__ = ["EpisodeResult", "run_episode", "aggregate", "headings_from_trajectory"]
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode produced.
+
+    Attributes
+    ----------
+    positions : (T+1, N, 2) float array, m
+    f : (T+1, N) float array, m
+    collisions_vehicle, collisions_obstacle : (T, N) int arrays
+    rewards : (T, N) float array
+    compute_seconds : (T,) float array
+        Wall time of ``policy.predict`` per step.
+    interrupted : bool
+        True if the episode was stopped (Ctrl-C) before it ended.
+    """
+
+    positions: list = field(default_factory=list)
+    f: list = field(default_factory=list)
+    collisions_vehicle: list = field(default_factory=list)
+    collisions_obstacle: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+    compute_seconds: list = field(default_factory=list)
+    interventions: list = field(default_factory=list)
+    interrupted: bool = False
+    seed: int | None = None
+
+    @property
+    def steps(self) -> int:
+        return max(len(self.positions) - 1, 0)
+
+    def arrays(self) -> dict:
+        n = len(self.positions[0]) if self.positions else 0
+        return {
+            "positions": np.asarray(self.positions, dtype=float).reshape(-1, n, 2),
+            "f": np.asarray(self.f, dtype=float).reshape(-1, n),
+            "collisions_vehicle": np.asarray(self.collisions_vehicle, dtype=np.int64).reshape(-1, n),
+            "collisions_obstacle": np.asarray(self.collisions_obstacle, dtype=np.int64).reshape(-1, n),
+            "rewards": np.asarray(self.rewards, dtype=float).reshape(-1, n),
+            "compute_seconds": np.asarray(self.compute_seconds, dtype=float),
+        }
+
+    def metrics(self, env) -> dict:
+        """Episode metrics (see :func:`voroflock_env.metrics.summarize_episode`)."""
+        a = self.arrays()
+        sc = env.unwrapped.scenario
+        params = env.unwrapped.controller_params
+        m = summarize_episode(
+            a["positions"],
+            goal=sc.map.goal,
+            goal_radius=sc.episode.goal_radius,
+            d=params.d,
+            R=params.R,
+            radius=params.radius,
+            u_max=params.u_max,
+            obstacles=env.unwrapped.obstacles,
+            bounds=sc.map.bounds,
+            f=a["f"],
+            collisions_vehicle=a["collisions_vehicle"],
+            collisions_obstacle=a["collisions_obstacle"],
+            compute_seconds=a["compute_seconds"],
+        )
+        m["return_mean"] = float(a["rewards"].sum(axis=0).mean()) if a["rewards"].size else 0.0
+        m["interventions"] = int(np.sum(self.interventions)) if self.interventions else 0
+        m["interrupted"] = bool(self.interrupted)
+        m["seed"] = self.seed
+        return m
+
+
+def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_step=None) -> EpisodeResult:
+    """Play one episode of ``policy`` on ``env`` from ``env.reset(seed=seed)``.
+
+    Parameters
+    ----------
+    max_steps : int, optional
+        Stop after this many steps even if the env has not ended the episode.
+    on_step : callable, optional
+        ``on_step(step_index, infos)`` after every step (progress bars).
+
+    A ``KeyboardInterrupt`` ends the episode early: the result keeps the steps done and is
+    marked ``interrupted``; the interrupt is then re-raised by the caller's choice
+    (see ``EpisodeResult.interrupted``).
+    """
+    base = env.unwrapped
+    obs, _ = env.reset(seed=seed)
+    policy.reset(env, seed=seed)
+    res = EpisodeResult(seed=seed)
+    n = len(base.possible_agents)
+    res.positions.append(base.positions)
+    res.f.append(base.navigation_function.value(base.positions))
+    step = 0
+    try:
+        while env.agents and (max_steps is None or step < max_steps):
+            t0 = time.perf_counter()
+            actions = policy.predict(obs)
+            res.compute_seconds.append(time.perf_counter() - t0)
+            obs, rewards, _, _, infos = env.step(actions)
+            cv = np.zeros(n, dtype=np.int64)
+            co = np.zeros(n, dtype=np.int64)
+            rw = np.zeros(n)
+            changed = 0
+            for i, agent in enumerate(base.possible_agents):
+                info = infos.get(agent, {})
+                cv[i] = info.get("collisions_vehicle", 0)
+                co[i] = info.get("collisions_obstacle", 0)
+                rw[i] = rewards.get(agent, 0.0)
+                changed += int(info.get("filter_changed", False))
+            res.positions.append(base.positions)
+            fv = base.navigation_function.value(base.positions)
+            res.f.append(fv)
+            res.collisions_vehicle.append(cv)
+            res.collisions_obstacle.append(co)
+            res.rewards.append(rw)
+            res.interventions.append(changed)
+            step += 1
+            if on_step is not None:
+                on_step(step, infos)
+    except KeyboardInterrupt:
+        res.interrupted = True
+    return res
+
+
+def headings_from_trajectory(positions: np.ndarray) -> np.ndarray:
+    """(T+1, N) heading (rad) of integrator vehicles: the direction of the last displacement,
+    kept while a vehicle stands still; 0 before its first move."""
+    p = np.asarray(positions, float)
+    out = np.zeros(p.shape[:2])
+    if len(p) < 2:
+        return out
+    moves = np.diff(p, axis=0)
+    current = np.zeros(p.shape[1])
+    for k in range(len(moves)):
+        moving = np.linalg.norm(moves[k], axis=1) > 0
+        current = np.where(moving, np.arctan2(moves[k, :, 1], moves[k, :, 0]), current)
+        out[k + 1] = current
+    return out
+
+
+def _t_quantile(df: int) -> float:
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, df))
+
+
+def aggregate(episodes: list[dict]) -> dict:
+    """Mean, std and 95 % t-interval of every numeric metric over episodes.
+
+    Booleans count as 0/1 (``gathered`` becomes the success rate); a metric that is None in some
+    episodes (``steps_to_gather`` of an episode that did not gather) is aggregated over the
+    episodes where it is defined, and ``n`` says how many.
+    """
+    keys = [k for k in episodes[0] if k not in ("seed", "interrupted")] if episodes else []
+    out = {}
+    for k in keys:
+        vals = [e.get(k) for e in episodes]
+        vals = [float(v) for v in vals if isinstance(v, (int, float, bool, np.integer, np.floating)) and v is not None]
+        vals = [v for v in vals if math.isfinite(v)]
+        if not vals:
+            out[k] = {"mean": None, "std": None, "ci95": None, "n": 0}
+            continue
+        arr = np.asarray(vals)
+        mean = float(arr.mean())
+        std = float(arr.std(ddof=1)) if len(arr) > 1 else 0.0
+        half = _t_quantile(len(arr) - 1) * std / math.sqrt(len(arr)) if len(arr) > 1 else 0.0
+        out[k] = {"mean": mean, "std": std, "ci95": [mean - half, mean + half], "n": len(arr)}
+    return out

@@ -1,0 +1,103 @@
+"""Policies with one interface: ``predict(observations) -> actions``.
+
+In the manner of stable-baselines3's ``predict``, every policy maps the dict of per-agent
+observations that the ParallelEnv returns to a dict of per-agent actions in the env's action
+space, so one evaluation loop over one list of seeds compares them all::
+
+    obs, _ = env.reset(seed=s)
+    policy.reset(env, seed=s)
+    while env.agents:
+        obs, rew, term, trunc, info = env.step(policy.predict(obs))
+
+``reset(env, seed)`` is called at the start of every episode; scripted policies that read the
+world bind to the env there, through its documented read-only accessors only.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from voroflock_env.controller import flock_step
+
+__all__ = ["Policy", "VoronoiPolicy", "GreedyPolicy", "RandomPolicy"]
+
+
+class Policy:
+    """Base class: a policy for every vehicle of a voroflock env."""
+
+    name = "policy"
+
+    def reset(self, env, seed: int | None = None) -> None:
+        """Start of an episode (bind to ``env``; reseed internal randomness)."""
+        self.env = env.unwrapped if hasattr(env, "unwrapped") else env
+
+    def predict(self, observations: dict) -> dict:
+        raise NotImplementedError
+
+    def __call__(self, observations: dict) -> dict:
+        return self.predict(observations)
+
+
+class VoronoiPolicy(Policy):
+    """The paper's coordination algorithm as a scripted baseline.
+
+    Reads the positions, the navigation function and the controller parameters through the
+    env's read-only accessors; the controller is decentralized (each vehicle's target depends
+    only on its neighbours within R, the obstacles and f).  The action is the controller's step
+    in units of u_max (its norm is <= 1 by construction).
+    """
+
+    name = "voronoi"
+
+    def __init__(self, params=None) -> None:
+        self.params = params
+        self.last_step = None
+        self.compute_seconds = 0.0
+
+    def predict(self, observations: dict) -> dict:
+        env = self.env
+        params = self.params or env.controller_params
+        t0 = time.perf_counter()
+        out = flock_step(env.positions, env.navigation_function, params)
+        self.compute_seconds += time.perf_counter() - t0
+        self.last_step = out
+        actions = out.steps / params.u_max
+        index = {a: i for i, a in enumerate(env.possible_agents)}
+        return {a: actions[index[a]].astype(np.float32) for a in observations}
+
+
+class GreedyPolicy(Policy):
+    """Full speed along −∇f from the observation: no formation, no safe set.
+
+    Shows what the safe set buys: the env stops the resulting collisions, and counts them.
+    """
+
+    name = "greedy"
+
+    def predict(self, observations: dict) -> dict:
+        layout = self.env.layout
+        return {a: layout.get(o, "nav_descent").astype(np.float32) for a, o in observations.items()}
+
+
+class RandomPolicy(Policy):
+    """Uniform actions in the unit disc, from its own seeded Generator."""
+
+    name = "random"
+
+    def __init__(self, seed: int | None = None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, env, seed: int | None = None) -> None:
+        super().reset(env, seed)
+        if seed is not None:
+            self.rng = np.random.default_rng([seed, 7919])
+
+    def predict(self, observations: dict) -> dict:
+        out = {}
+        for a in observations:
+            r = np.sqrt(self.rng.uniform())
+            t = self.rng.uniform(0, 2 * np.pi)
+            out[a] = np.array([r * np.cos(t), r * np.sin(t)], dtype=np.float32)
+        return out

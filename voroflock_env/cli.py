@@ -1,0 +1,308 @@
+"""The ``voroflock`` command line: run, evaluate, scenarios, check.
+
+User errors (a bad scenario file, a bad flag) exit with status 2 and one readable line, never
+a traceback.  Outputs are written atomically; a run interrupted with Ctrl-C keeps a valid
+``trajectory.npz`` and ``metrics.json`` of the steps done (and exits with status 130).
+
+The commands drive policies and evaluation loops from ``baselines``, imported lazily inside the
+commands so that the library never depends on them at import time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import VoroflockError
+
+__all__ = ["main", "write_json_atomic", "write_npz_atomic"]
+
+
+class UsageError(VoroflockError):
+    """A bad command-line argument."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own errors: one line, status 2
+        raise UsageError(message)
+
+
+# ------------------------------------------------------------------------------ atomic writes
+
+
+def _atomic_write(path: Path, write) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json_atomic(path, data) -> None:
+    """Write ``data`` as JSON to ``path`` atomically (temp file + rename)."""
+
+    def write(tmp):
+        with open(tmp, "w") as fh:
+            json.dump(data, fh, indent=2, default=_json_default)
+            fh.write("\n")
+
+    _atomic_write(Path(path), write)
+
+
+def write_npz_atomic(path, **arrays) -> None:
+    """Write arrays as an ``.npz`` to ``path`` atomically."""
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    _atomic_write(Path(path), write)
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.bool_,)):
+        return bool(o)
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+# ------------------------------------------------------------------------------ helpers
+
+
+def _parse_sets(items) -> dict:
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise UsageError(f"--set {item!r}: expected KEY=VALUE, e.g. --set episode.max_steps=100")
+        key, value = item.split("=", 1)
+        if not key.strip():
+            raise UsageError(f"--set {item!r}: empty key")
+        out[key.strip()] = value
+    return out
+
+
+def _make_env(scenario, sets, render_mode=None):
+    from .environment import parallel_env
+    from .scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    if sets:
+        sc = sc.with_overrides(sets)
+    return parallel_env(sc, render_mode=render_mode)
+
+
+def _progress(total, desc, enabled=True):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", disable=not enabled, leave=False, file=sys.stderr)
+
+
+# ------------------------------------------------------------------------------ commands
+
+
+def cmd_run(args) -> int:
+    from baselines.evaluation import headings_from_trajectory, run_episode
+    from baselines.registry import make_policy
+
+    from .render import save_animation, save_snapshots
+
+    env = _make_env(args.scenario, _parse_sets(args.set))
+    policy = make_policy(args.policy, seed=args.seed)
+    base = env.unwrapped
+    max_steps = args.steps if args.steps is not None else base.scenario.episode.max_steps
+    if max_steps <= 0:
+        raise UsageError(f"--steps: expected a positive integer, got {max_steps}")
+    out = Path(args.out) if args.out else Path("runs") / f"{base.scenario.name}-{args.policy}-seed{args.seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    bar = _progress(max_steps, f"{base.scenario.name} / {args.policy}", not args.quiet)
+    try:
+        res = run_episode(env, policy, args.seed, max_steps=max_steps, on_step=lambda k, info: bar.update(1))
+    finally:
+        bar.close()
+    # everything the run made is written, also after Ctrl-C
+    base.scenario.save(out / "scenario.yaml")
+    arrays = res.arrays()
+    metrics = res.metrics(env)
+    metrics.update({"scenario": base.scenario.name, "policy": args.policy})
+    write_npz_atomic(
+        out / "trajectory.npz",
+        positions=arrays["positions"],
+        headings=headings_from_trajectory(arrays["positions"]),
+        goal=np.asarray(base.scenario.map.goal, float),
+        vehicle_radius=np.float64(base.scenario.vehicles.radius),
+        dt=np.float64(1.0),
+        f=arrays["f"],
+    )
+    write_json_atomic(out / "metrics.json", metrics)
+    if not res.interrupted:
+        view = base.world_view()
+        save_snapshots(out / "snapshots.png", arrays["positions"], view, title=f"{base.scenario.name}: {args.policy}")
+        if args.render == "gif":
+            save_animation(out / "animation.gif", arrays["positions"], view, fps=base.metadata["render_fps"])
+    print(_summary_line(metrics))
+    print(f"outputs: {out}")
+    if res.interrupted:
+        print("interrupted: wrote the steps done", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _summary_line(m) -> str:
+    gather = m["steps_to_gather"] if m["steps_to_gather"] is not None else "-"
+    return (
+        f"steps {m['steps']}  gathered {m['gathered']} (at {gather})  goal fraction {m['goal_fraction']:.2f}  "
+        f"collisions {m['collisions']}  min separation {m['min_separation']:.3f} m  "
+        f"min clearance {m['min_clearance']:.3f} m  f increases {m['nav_increases']}"
+    )
+
+
+def cmd_evaluate(args) -> int:
+    from baselines.evaluation import aggregate, run_episode
+    from baselines.registry import make_policy
+
+    if args.episodes <= 0:
+        raise UsageError(f"--episodes: expected a positive integer, got {args.episodes}")
+    sets = _parse_sets(args.set)
+    envs = [(_make_env(s, sets), s) for s in args.scenarios]  # validate every scenario first
+    out = Path(args.out) if args.out else None
+    report = {"policy": args.policy, "seed": args.seed, "episodes": args.episodes, "scenarios": {}}
+    rows = []
+    interrupted = False
+    for env, spec in envs:
+        name = env.unwrapped.scenario.name
+        episodes = []
+        bar = _progress(args.episodes, f"{name} / {args.policy}", not args.quiet)
+        for e in range(args.episodes):
+            policy = make_policy(args.policy, seed=args.seed + e)
+            res = run_episode(env, policy, args.seed + e)
+            m = res.metrics(env)
+            episodes.append(m)
+            bar.update(1)
+            if res.interrupted:
+                interrupted = True
+                break
+        bar.close()
+        agg = aggregate(episodes)
+        report["scenarios"][name] = {"source": str(spec), "episodes": episodes, "aggregate": agg}
+        rows.append((name, agg, len(episodes)))
+        if out is not None:
+            write_json_atomic(out / "metrics.json", report)
+        if interrupted:
+            break
+    if out is not None:
+        write_json_atomic(out / "metrics.json", report)
+    print(_markdown_table(args.policy, rows))
+    return 130 if interrupted else 0
+
+
+def _fmt(stat, digits=2):
+    if stat is None or stat.get("mean") is None:
+        return "-"
+    lo, hi = stat["ci95"]
+    return f"{stat['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _markdown_table(policy, rows) -> str:
+    head = "| scenario | policy | episodes | success rate | steps to gather | collisions | min separation (m) | spacing error | stalls |"
+    lines = [head, "|---" * (head.count("|") - 1) + "|"]
+    for name, agg, n in rows:
+        lines.append(
+            f"| {name} | {policy} | {n} | {_fmt(agg.get('gathered'))} | {_fmt(agg.get('steps_to_gather'), 1)} | "
+            f"{_fmt(agg.get('collisions'), 1)} | {_fmt(agg.get('min_separation'), 3)} | {_fmt(agg.get('spacing_error'), 3)} | "
+            f"{_fmt(agg.get('stalls'), 1)} |"
+        )
+    return "\n".join(lines)
+
+
+def cmd_scenarios(args) -> int:
+    from .scenario import builtin_names, load_scenario
+
+    for name in builtin_names():
+        sc = load_scenario(name)
+        kind = "procedural" if sc.procedural is not None else f"{len(sc.map.obstacles)} obstacles"
+        print(f"{name:<12} {sc.vehicles.count:>4} vehicles  {kind:<14} {sc.description}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from .scenario import load_scenario
+
+    sc = load_scenario(args.file)
+    if sc.procedural is None:
+        sc.navigation_function()  # validation builds it too; here it just reports the grid
+    print(f"ok: {args.file}: scenario {sc.name!r}, {sc.vehicles.count} vehicles, dynamics {sc.dynamics.model}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="voroflock", description="Safe multi-vehicle flocking: run, evaluate and check scenarios.")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+
+    r = sub.add_parser("run", help="run one episode and write its outputs")
+    r.add_argument("scenario", nargs="?", default="paper-fig3", help="built-in name or YAML path (default paper-fig3)")
+    r.add_argument("--policy", default="voronoi", help="voronoi, greedy, random (default voronoi)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--steps", type=int, default=None, help="step limit (default: the scenario's max_steps)")
+    r.add_argument("--out", default=None, help="output folder (default runs/SCENARIO-POLICY-seedS)")
+    r.add_argument("--render", choices=["gif", "none"], default="gif")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field, e.g. controller.d=2")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+    e = sub.add_parser("evaluate", help="seeded episodes per scenario, aggregate metrics")
+    e.add_argument("scenarios", nargs="+", help="built-in names or YAML paths")
+    e.add_argument("--policy", default="voronoi")
+    e.add_argument("--episodes", type=int, default=5)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--out", default=None, help="folder for metrics.json")
+    e.add_argument("--set", action="append", metavar="KEY=VALUE")
+    e.add_argument("--quiet", action="store_true")
+    e.set_defaults(func=cmd_evaluate)
+
+    s = sub.add_parser("scenarios", help="list the built-in scenarios")
+    s.set_defaults(func=cmd_scenarios)
+
+    c = sub.add_parser("check", help="validate a scenario file")
+    c.add_argument("file")
+    c.set_defaults(func=cmd_check)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "command", None):
+            parser.print_help()
+            return 2
+        return int(args.func(args) or 0)
+    except VoroflockError as exc:
+        print(f"voroflock: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("voroflock: interrupted", file=sys.stderr)
+        return 130
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f"voroflock: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,117 @@
+"""Integrator vehicles p(k+1) = p(k) + u(k) with contact handling.
+
+The environment never lets a vehicle overlap another vehicle or an obstacle, whatever the
+policy asks.  :func:`resolve_moves` takes the proposed displacements of all vehicles and
+returns the executed ones:
+
+* against obstacles and walls, a move is cut at first contact with the *motion obstacle*: the
+  complement of the navigation function's admissible region (the obstacles inflated by the
+  vehicle radius, plus the grid margin of h/2 to 1.5·√2·h).  Using that boundary rather than
+  the bare inflated obstacles keeps every reachable position inside the region where f is
+  finite and keeps its guarantees, so rewards, observations and the controller are defined
+  wherever a vehicle can be.  Contact is found by the same exact grid ray cast that the
+  controller uses for visibility;
+* between vehicles, moves are checked as continuous motions (two discs moving linearly over
+  the step must stay ≥ 2r apart at every instant); both vehicles of a conflicting pair are
+  stopped, and the check repeats until no conflict is left (stopping everybody is always
+  conflict-free, so this ends).
+
+Every cut or cancelled move is a collision event for that vehicle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..geometry import grid_ray_cast
+
+__all__ = ["resolve_moves", "GridWalls"]
+
+
+class GridWalls:
+    """Contact with the motion obstacle of a navigation function, by grid ray casting."""
+
+    def __init__(self, nav) -> None:
+        self.valid_cells = nav.valid_cells
+        self.origin = nav.origin
+        self.h = nav.resolution
+
+    def cut(self, p: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Largest fraction t in [0, 1] of each move (n, 2) that stays admissible."""
+        length = np.linalg.norm(u, axis=1)
+        t = np.ones(len(p))
+        moving = length > 0
+        if not moving.any():
+            return t
+        idx = np.flatnonzero(moving)
+        dirs = u[idx] / length[idx, None]
+        hit = grid_ray_cast(p[idx], dirs, length[idx], self.valid_cells, self.origin, self.h)
+        blocked = np.isfinite(hit) & (hit <= length[idx])
+        stop_at = np.maximum(hit * (1.0 - 1e-12) - 1e-9, 0.0)
+        t[idx] = np.where(blocked, np.minimum(stop_at / length[idx], 1.0), 1.0)
+        return t
+
+
+def _conflicts(p, u, radius):
+    """Pairs (i, j) whose discs come closer than 2r during the simultaneous linear moves."""
+    n = len(p)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    reach = 2 * radius + 2 * float(np.max(np.linalg.norm(u, axis=1), initial=0.0)) + 1e-12
+    pairs = cKDTree(p).query_pairs(reach, output_type="ndarray")
+    if len(pairs) == 0:
+        return pairs
+    dp = p[pairs[:, 0]] - p[pairs[:, 1]]
+    du = u[pairs[:, 0]] - u[pairs[:, 1]]
+    a = np.sum(du * du, axis=1)
+    b = np.sum(dp * du, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(a > 0, np.clip(-b / a, 0.0, 1.0), 0.0)
+    closest = dp + s[:, None] * du
+    dmin = np.linalg.norm(closest, axis=1)
+    return pairs[dmin < 2 * radius]
+
+
+def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls: GridWalls):
+    """Execute proposed moves without any overlap.
+
+    Parameters
+    ----------
+    positions : (N, 2) float array
+        Current positions (m); assumed overlap-free.
+    moves : (N, 2) float array
+        Proposed displacements (m).
+    radius : float
+        Vehicle radius (m).
+    walls : GridWalls
+        The map's motion obstacle.
+
+    Returns
+    -------
+    executed : (N, 2) float array
+        Displacements actually made (m).
+    hit_obstacle : (N,) int array
+        1 where the move was cut at an obstacle or wall.
+    hit_vehicle : (N,) int array
+        1 where the move was cancelled because of another vehicle.
+    """
+    p = np.asarray(positions, float)
+    u = np.asarray(moves, float).copy()
+    hit_obstacle = np.zeros(len(p), dtype=np.intp)
+    collided = np.zeros(len(p), dtype=np.intp)
+    t = walls.cut(p, u)
+    cut = t < 1.0
+    u[cut] *= t[cut, None]
+    hit_obstacle[cut] = 1
+    while True:
+        pairs = _conflicts(p, u, radius)
+        if len(pairs) == 0:
+            break
+        stop = np.unique(pairs.ravel())
+        moving = np.any(u[stop] != 0.0, axis=1)
+        if not moving.any():  # only standing vehicles conflict: cannot happen from a valid state
+            break
+        collided[stop[moving]] = 1  # the vehicles whose move was cancelled
+        u[stop] = 0.0
+    return u, hit_obstacle, collided

@@ -1,0 +1,453 @@
+"""The voroflock ParallelEnv.
+
+voroflock_v0
+============
+
+N vehicles flock to a goal among general (non-convex) polygon obstacles.  The scenario (map,
+vehicles, goal, parameters) is data: a built-in name, a YAML file or a
+:class:`~voroflock_env.scenario.Scenario`.  Agents ``vehicle_0 … vehicle_{N-1}``, a fixed set
+for the whole episode.
+
+Action
+------
+``Box(-1, 1, (2,), float32)``: the displacement as a fraction of ``controller.u_max`` (its norm
+is clipped to 1).  Integrator dynamics: ``p <- p + u_max * a``.  The env never lets a vehicle
+overlap another vehicle or an obstacle: a move into an obstacle or wall is cut at first
+contact, a move into another vehicle is cancelled; either is a *collision event* (counted and
+penalised).  The walls a vehicle's centre meets are those of the navigation grid's admissible
+region: the obstacles inflated by the vehicle radius plus the grid margin (h/2 to 1.5·√2·h),
+so f is finite and the controller valid wherever a vehicle can be.
+
+Observation
+-----------
+A float32 vector with finite bounds, centred on the vehicle and aligned with the world axes;
+the named layout :class:`~voroflock_env.observation.ObservationLayout` (``env.layout``) gives
+every field's slice:
+
+=================  =====  ============================================================
+field              size   meaning
+=================  =====  ============================================================
+velocity           2      last displacement / u_max
+nav_value          1      f(p) / f_max (navigation function, normalised)
+nav_descent        2      unit vector along -∇f
+goal_direction     2      unit vector towards the goal
+goal_distance      1      distance to the goal / map diagonal
+neighbours         2K     relative positions / R of the K nearest vehicles within R
+neighbour_mask     K      1 where a neighbour slot is filled
+ranges             M      distance / R to the motion obstacle on M evenly spaced rays
+=================  =====  ============================================================
+
+K and M come from the scenario's ``observation`` section (defaults 6 and 16).
+
+Reward
+------
+Per vehicle, the weighted sum of named terms (weights from the scenario's ``reward``
+section); the raw terms are in ``info["reward_terms"]``:
+
+* ``progress``  : f(p_before) − f(p_after) (m): motion towards the goal along the free path;
+* ``formation`` : −mean over neighbours within R of |distance − d| / d (0 without neighbours);
+* ``collision`` : −(collision events of the vehicle this step);
+* ``goal``      : +1 on the step the vehicle first enters the goal region;
+* ``effort``    : −|u|² / u_max².
+
+Episode end
+-----------
+All vehicles terminate when the flock has gathered (every vehicle within
+``episode.goal_radius`` of the goal); all are truncated at ``episode.max_steps``.
+
+Info
+----
+Per vehicle: ``collisions`` (events this step; split into ``collisions_obstacle`` and
+``collisions_vehicle``), ``collisions_total``, ``f`` (m),
+``neighbours`` (count within R), ``reward_terms`` (dict), ``gathered`` (flock flag).
+
+Read-only accessors
+-------------------
+``positions`` (N, 2) float64 copy in metres, ``velocities``, ``navigation_function``,
+``controller_params``, ``scenario`` (the realised scenario of this episode), ``goal``,
+``obstacles`` (shapely union), ``step_count``, ``layout``.
+
+Seeding
+-------
+One ``numpy.random.Generator`` per env, created by ``reset(seed=...)``; the same seed gives the
+same rollout bit for bit.  Procedural scenarios (``random``) draw a new map at every reset.
+
+Version history
+---------------
+* v0: first release (integrator dynamics).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from scipy.spatial import cKDTree
+
+from .controller import ControllerParams
+from .dynamics.integrator import GridWalls, resolve_moves
+from .errors import ConfigError
+from .geometry import grid_ray_cast
+from .observation import ObservationLayout
+from .scenario import Scenario, load_scenario
+
+__all__ = ["VoroflockEnv", "parallel_env", "env", "raw_env"]
+
+
+class VoroflockEnv(ParallelEnv):
+    """PettingZoo ParallelEnv of the voroflock task; see the module docstring (the env card)."""
+
+    metadata = {
+        "name": "voroflock_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, scenario="paper-fig3", render_mode: str | None = None, max_cycles: int | None = None, **overrides):
+        template = load_scenario(scenario)
+        flat = _flatten_overrides(overrides)
+        if max_cycles is not None:
+            flat["episode.max_steps"] = max_cycles
+        if flat:
+            template = template.with_overrides(flat)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(
+                f"render_mode: expected one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        self._template: Scenario = template
+        self.render_mode = render_mode
+        n = int(template.vehicles.count)
+        self.possible_agents = [f"vehicle_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self.layout = ObservationLayout(
+            neighbours=int(template.observation.neighbours), rays=int(template.observation.rays)
+        )
+        obs_space = spaces.Box(self.layout.low, self.layout.high, dtype=np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: act_space for a in self.possible_agents}
+        self._rng: np.random.Generator | None = None
+        self._world = None  # built on the first reset
+        if template.procedural is None:
+            self._world = _World(template)
+        self._renderer = None
+        self._positions = None
+        self._step = 0
+
+    # ---------------------------------------------------------------- spaces
+    def observation_space(self, agent):
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent):
+        return self.action_spaces[agent]
+
+    # ---------------------------------------------------------------- read-only accessors
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 2) float64 copy of the vehicles' positions (m)."""
+        self._require_reset()
+        return self._positions.copy()
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(N, 2) float64 copy of the last displacements (m per step)."""
+        self._require_reset()
+        return self._velocity.copy()
+
+    @property
+    def navigation_function(self):
+        """The NavigationFunction of the current map (shared: do not modify)."""
+        self._require_reset()
+        return self._world.nav
+
+    @property
+    def controller_params(self) -> ControllerParams:
+        return self._template.controller.params(self._template.vehicles.radius)
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario of the current episode (procedural ones realised)."""
+        return self._world.scenario if self._world is not None else self._template
+
+    @property
+    def goal(self) -> np.ndarray:
+        return np.asarray(self.scenario.map.goal, dtype=float)
+
+    @property
+    def obstacles(self):
+        """Shapely union of the map's (un-inflated) obstacles."""
+        self._require_reset()
+        return self._world.obstacle_union
+
+    @property
+    def step_count(self) -> int:
+        return self._step
+
+    def _require_reset(self):
+        if self._positions is None:
+            raise RuntimeError("call reset() before reading the env's state")
+
+    # ---------------------------------------------------------------- API
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        if self._template.procedural is not None:
+            self._world = _World(self._template.realize(self._rng))
+        w = self._world
+        self._positions = np.asarray(w.scenario.sample_start(self._rng), dtype=float).copy()
+        n = len(self._positions)
+        self._velocity = np.zeros((n, 2))
+        self._collisions_total = np.zeros(n, dtype=np.intp)
+        self._reached = np.zeros(n, dtype=bool)
+        self._step = 0
+        self.agents = list(self.possible_agents)
+        f = w.nav.value(self._positions)
+        self._f = f
+        obs = self._observe()
+        infos = {a: {"f": float(f[i]), "collisions": 0, "collisions_total": 0} for i, a in enumerate(self.agents)}
+        if self._renderer is not None:
+            self._renderer.reset()
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode: call reset()")
+        w = self._world
+        n = len(self._positions)
+        a = np.zeros((n, 2))
+        for i, agent in enumerate(self.possible_agents):
+            if agent in actions and actions[agent] is not None:
+                a[i] = np.asarray(actions[agent], dtype=float).reshape(2)
+        a = np.where(np.isfinite(a), a, 0.0)
+        norm = np.linalg.norm(a, axis=1, keepdims=True)
+        a = np.where(norm > 1.0, a / np.maximum(norm, 1e-300), a)
+        u_max = w.params.u_max
+        moves, hit_obstacle, hit_vehicle = resolve_moves(self._positions, u_max * a, w.radius, w.walls)
+        collided = hit_obstacle + hit_vehicle
+        old_f = self._f
+        self._positions = self._positions + moves
+        self._velocity = moves
+        self._collisions_total += collided
+        self._step += 1
+        f = w.nav.value(self._positions)
+        self._f = f
+
+        dist_goal = np.linalg.norm(self._positions - w.goal, axis=1)
+        inside = dist_goal <= w.goal_radius
+        entered = inside & ~self._reached
+        self._reached |= inside
+        gathered = bool(inside.all())
+        nbr_count, formation = self._formation_terms()
+        terms = {
+            "progress": old_f - f,
+            "formation": -formation,
+            "collision": -collided.astype(float),
+            "goal": entered.astype(float),
+            "effort": -np.sum((moves / u_max) ** 2, axis=1),
+        }
+        rw = w.scenario.reward
+        reward = sum(getattr(rw, name) * value for name, value in terms.items())
+        truncated = self._step >= w.max_steps and not gathered
+        obs = self._observe()
+        rewards, terms_out, truncs, infos = {}, {}, {}, {}
+        for i, agent in enumerate(self.agents):
+            rewards[agent] = float(reward[i])
+            terms_out[agent] = gathered
+            truncs[agent] = truncated
+            infos[agent] = {
+                "collisions": int(collided[i]),
+                "collisions_obstacle": int(hit_obstacle[i]),
+                "collisions_vehicle": int(hit_vehicle[i]),
+                "collisions_total": int(self._collisions_total[i]),
+                "f": float(f[i]),
+                "neighbours": int(nbr_count[i]),
+                "reward_terms": {name: float(v[i]) for name, v in terms.items()},
+                "gathered": gathered,
+            }
+        if gathered or truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terms_out, truncs, infos
+
+    # ---------------------------------------------------------------- observation & reward
+    def _formation_terms(self):
+        w = self._world
+        p = self._positions
+        n = len(p)
+        count = np.zeros(n, dtype=np.intp)
+        err = np.zeros(n)
+        if n > 1:
+            pairs = cKDTree(p).query_pairs(w.params.R, output_type="ndarray")
+            if len(pairs):
+                dist = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
+                keep = dist < w.params.R
+                pairs, dist = pairs[keep], dist[keep]
+                e = np.abs(dist - w.params.d) / w.params.d
+                for col in (0, 1):
+                    np.add.at(err, pairs[:, col], e)
+                    np.add.at(count, pairs[:, col], 1)
+        return count, np.where(count > 0, err / np.maximum(count, 1), 0.0)
+
+    def _observe(self) -> dict:
+        w = self._world
+        p = self._positions
+        n = len(p)
+        lay = self.layout
+        f, grad = w.nav.value_and_gradient(p)
+        gnorm = np.linalg.norm(np.nan_to_num(grad), axis=1, keepdims=True)
+        descent = np.where(gnorm > 0, -np.nan_to_num(grad) / np.maximum(gnorm, 1e-300), 0.0)
+        descent = np.where(np.linalg.norm(p - w.goal, axis=1, keepdims=True) > 0, descent, 0.0)
+        to_goal = w.goal - p
+        gdist = np.linalg.norm(to_goal, axis=1, keepdims=True)
+        gdir = np.where(gdist > 0, to_goal / np.maximum(gdist, 1e-300), 0.0)
+        k = lay.neighbours
+        rel = np.zeros((n, k, 2))
+        mask = np.zeros((n, k))
+        if n > 1 and k > 0:
+            kk = min(k + 1, n)
+            d, idx = cKDTree(p).query(p, k=kk)
+            d, idx = d[:, 1:], idx[:, 1:]  # drop self
+            valid = d < w.params.R
+            cols = d.shape[1]
+            r = (p[np.where(valid, idx, 0)] - p[:, None, :]) / w.params.R
+            rel[:, :cols] = np.where(valid[..., None], r, 0.0)
+            mask[:, :cols] = valid
+        m = lay.rays
+        ranges = np.ones((n, m))
+        if m > 0:
+            ang = np.arange(m) * (2 * math.pi / m)
+            dirs = np.tile(np.stack([np.cos(ang), np.sin(ang)], 1), (n, 1))
+            origins = np.repeat(p, m, axis=0)
+            hit = grid_ray_cast(
+                origins, dirs, np.full(n * m, w.params.R), w.nav.valid_cells, w.nav.origin, w.nav.resolution
+            )
+            ranges = np.minimum(hit / w.params.R, 1.0).reshape(n, m)
+        obs = lay.pack(
+            n,
+            velocity=np.clip(self._velocity / w.params.u_max, -1, 1),
+            nav_value=np.clip(np.where(np.isfinite(f), f, w.f_max) / w.f_max, 0, 1),
+            nav_descent=descent,
+            goal_direction=gdir,
+            goal_distance=np.clip(gdist / w.diagonal, 0, 1),
+            neighbours=np.clip(rel, -1, 1),
+            neighbour_mask=mask,
+            ranges=ranges,
+        )
+        return {agent: obs[i] for i, agent in enumerate(self.agents)}
+
+    # ---------------------------------------------------------------- rendering
+    def render(self):
+        if self.render_mode is None:
+            import warnings
+
+            warnings.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self._positions is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from .render import Renderer  # lazily: matplotlib only when rendering
+
+            self._renderer = Renderer(mode=self.render_mode, fps=self.metadata["render_fps"])
+        return self._renderer.draw(self.world_view())
+
+    def world_view(self) -> dict:
+        """A snapshot of the world for views (rendering, plots): plain data, no env internals."""
+        self._require_reset()
+        w = self._world
+        return {
+            "bounds": w.scenario.map.bounds,
+            "goal": w.goal.copy(),
+            "goal_radius": w.goal_radius,
+            "obstacles": w.polygons,
+            "positions": self._positions.copy(),
+            "radius": w.radius,
+            "params": w.params,
+            "nav": w.nav,
+            "step": self._step,
+        }
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+
+class _World:
+    """What an episode's map needs, built once per map (once per env for fixed scenarios)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        import shapely
+
+        self.scenario = scenario
+        self.radius = float(scenario.vehicles.radius)
+        self.params = scenario.controller.params(self.radius)
+        self.nav = scenario.navigation_function()
+        self.polygons = scenario.map.polygons()
+        self.obstacle_union = shapely.union_all(self.polygons) if self.polygons else shapely.Polygon()
+        self.walls = GridWalls(self.nav)
+        self.goal = np.asarray(scenario.map.goal, dtype=float)
+        self.goal_radius = float(scenario.episode.goal_radius)
+        self.max_steps = int(scenario.episode.max_steps)
+        finite = self.nav.node_values[np.isfinite(self.nav.node_values)]
+        self.f_max = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
+        xmin, ymin, xmax, ymax = scenario.map.bounds
+        self.diagonal = math.hypot(xmax - xmin, ymax - ymin)
+
+
+def _flatten_overrides(overrides: dict, prefix: str = "") -> dict:
+    """``controller={"d": 2}`` and ``**{"controller.d": 2}`` both become ``{"controller.d": 2}``."""
+    flat = {}
+    for key, value in overrides.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten_overrides(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def parallel_env(scenario="paper-fig3", render_mode=None, **overrides) -> VoroflockEnv:
+    """The ParallelEnv (see :class:`VoroflockEnv`)."""
+    return VoroflockEnv(scenario=scenario, render_mode=render_mode, **overrides)
+
+
+def raw_env(scenario="paper-fig3", render_mode=None, **overrides):
+    """The AEC form, without PettingZoo's default wrappers."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(scenario, render_mode, **overrides))
+
+
+def env(scenario="paper-fig3", render_mode=None, **overrides):
+    """The AEC form of the env, with PettingZoo's order-enforcing wrapper."""
+    from pettingzoo.utils import wrappers
+
+    return wrappers.OrderEnforcingWrapper(raw_env(scenario, render_mode, **overrides))
+
+
+@functools.lru_cache(maxsize=None)
+def register_with_pettingzoo() -> bool:
+    """Register ``voroflock_v0`` in PettingZoo's registry where it has one (>= 1.26)."""
+    try:
+        from pettingzoo import register
+    except ImportError:  # older PettingZoo without a registry
+        return False
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        register("parallel", "voroflock_v0", entry_point="voroflock_env.environment:parallel_env")
+        register("aec", "voroflock_v0", entry_point="voroflock_env.environment:env")
+    return True
