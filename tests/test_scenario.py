@@ -49,7 +49,7 @@ def _set(data, dotted, value):
     node = data
     parts = dotted.split(".")
     for p in parts[:-1]:
-        node = node[p]
+        node = node.setdefault(p, {})
     if value is _DELETE:
         del node[parts[-1]]
     else:
@@ -295,7 +295,7 @@ BAD_CASES = [
     ("vehicles.start", {}, "vehicles.start", r"got neither"),
     ("vehicles.start", {"region": [1, 1, 12, 3], "spacing": 0.5}, "vehicles.start.region",
      r"expected a rectangle inside map\.bounds"),
-    ("vehicles.start", {"region": [1, 1, 2, 2], "spacing": 0.5}, "vehicles.start.region",
+    ("vehicles.start", {"region": [1, 1, 1.4, 1.4], "spacing": 0.5}, "vehicles.start.region",
      r"only \d+ of vehicles\.count = 3 vehicles fit"),
     ("vehicles.start", {"region": [1, 1, 4, 4], "spacing": 0.2}, "vehicles.start.spacing",
      r"expected > 2·radius"),

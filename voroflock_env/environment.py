@@ -107,7 +107,14 @@ class VoroflockEnv(ParallelEnv):
         "is_parallelizable": True,
     }
 
-    def __init__(self, scenario="paper-fig3", render_mode: str | None = None, max_cycles: int | None = None, **overrides):
+    def __init__(
+        self,
+        scenario="paper-fig3",
+        render_mode: str | None = None,
+        max_cycles: int | None = None,
+        render_overlays: tuple = (),
+        **overrides,
+    ):
         template = load_scenario(scenario)
         flat = _flatten_overrides(overrides)
         if max_cycles is not None:
@@ -120,6 +127,7 @@ class VoroflockEnv(ParallelEnv):
             )
         self._template: Scenario = template
         self.render_mode = render_mode
+        self.render_overlays = tuple(render_overlays)
         n = int(template.vehicles.count)
         self.possible_agents = [f"vehicle_{i}" for i in range(n)]
         self.agents: list[str] = []
@@ -354,7 +362,9 @@ class VoroflockEnv(ParallelEnv):
         if self._renderer is None:
             from .render import Renderer  # lazily: matplotlib only when rendering
 
-            self._renderer = Renderer(mode=self.render_mode, fps=self.metadata["render_fps"])
+            self._renderer = Renderer(
+                mode=self.render_mode, fps=self.metadata["render_fps"], overlays=self.render_overlays
+            )
         return self._renderer.draw(self.world_view())
 
     def world_view(self) -> dict:
@@ -419,7 +429,18 @@ def _flatten_overrides(overrides: dict, prefix: str = "") -> dict:
 
 
 def parallel_env(scenario="paper-fig3", render_mode=None, **overrides) -> VoroflockEnv:
-    """The ParallelEnv (see :class:`VoroflockEnv`)."""
+    """The ParallelEnv (see :class:`VoroflockEnv`).
+
+    Parameters
+    ----------
+    scenario : str, path or Scenario
+        A built-in name (``voroflock scenarios`` lists them), a YAML file, or a loaded scenario.
+    render_mode : {None, "rgb_array", "human"}
+    **overrides
+        ``max_cycles`` (= ``episode.max_steps``), ``render_overlays`` (any of ``"safe_sets"``,
+        ``"links"``, ``"levels"``), and scenario fields either nested
+        (``episode={"max_steps": 100}``) or dotted (``**{"controller.d": 2.0}``).
+    """
     return VoroflockEnv(scenario=scenario, render_mode=render_mode, **overrides)
 
 

@@ -1085,6 +1085,11 @@ def _check_positions(cx: _Ctx, sc: Scenario, nav: NavigationFunction, P: np.ndar
     ok = nav.is_admissible(P)
     if not ok.all():
         i = int(np.flatnonzero(~ok)[0])
+        ci, cj = nav.cell_index(P[i])
+        blk = nav.blocked
+        if not (blk[ci, cj] or blk[ci + 1, cj] or blk[ci, cj + 1] or blk[ci + 1, cj + 1]):
+            cx.fail(f"{path}[{i}]", f"{_fmt(P[i])} is unreachable from map.goal {_fmt(m.goal)} (its "
+                                    f"free region is cut off from the goal)")
         clear = float(_clearance(m, P[i:i + 1])[0])
         h = sc.controller.grid_resolution
         cx.fail(f"{path}[{i}]",

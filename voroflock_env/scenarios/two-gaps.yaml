@@ -1,5 +1,6 @@
 # A wall with two gaps far apart and the goal just behind the middle of the wall: the
-# shortest-path field splits the flock between the gaps; it rejoins at the goal.
+# shortest-path field splits the flock between the gaps (8 + 8 with this symmetric start);
+# it rejoins at the goal.
 name: two-gaps
 description: "A wall with two 2 m gaps 20 m apart; the goal is behind the middle of the wall"
 map:
@@ -13,8 +14,24 @@ vehicles:
   count: 16
   radius: 0.1
   start:
-    region: [12.0, 2.0, 18.0, 7.0]
-    spacing: 0.7
+    # two rows of 8, symmetric about the ridge x = 15 of the navigation function
+    positions:
+      - [11.5, 3.0]
+      - [12.5, 3.0]
+      - [13.5, 3.0]
+      - [14.5, 3.0]
+      - [15.5, 3.0]
+      - [16.5, 3.0]
+      - [17.5, 3.0]
+      - [18.5, 3.0]
+      - [11.5, 3.9]
+      - [12.5, 3.9]
+      - [13.5, 3.9]
+      - [14.5, 3.9]
+      - [15.5, 3.9]
+      - [16.5, 3.9]
+      - [17.5, 3.9]
+      - [18.5, 3.9]
 controller: {d: 1.0, R: 3.0, k: 1.0, u_max: 0.3}
 dynamics: {model: integrator}
-episode: {max_steps: 1200, goal_radius: 3.0}
+episode: {max_steps: 900, goal_radius: 3.0}
