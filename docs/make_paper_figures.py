@@ -26,7 +26,6 @@ import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from voroflock_env.controller import ControllerParams  # noqa: E402
 from voroflock_env.mapgen import u_shape  # noqa: E402
 from voroflock_env.metrics import (  # noqa: E402
     connected_groups,
@@ -34,30 +33,13 @@ from voroflock_env.metrics import (  # noqa: E402
     min_separation,
     nearest_neighbour_distances,
 )
+from voroflock_env.metrics import travelling_window  # noqa: E402
 from voroflock_env.navigation import NavigationFunction  # noqa: E402
+from voroflock_env.scenario import load_scenario  # noqa: E402
 from voroflock_env.simulate import simulate  # noqa: E402
 
-SQ3 = math.sqrt(3.0)
-
-# The Fig. 3 map: irregular, non-convex obstacles; the largest lies across the straight route.
-FIG3_BOUNDS = (0.0, 0.0, 30.0, 30.0)
-FIG3_GOAL = (27.0, 27.0)
-FIG3_OBSTACLES = [
-    [[9, 12], [11, 9], [14, 8.5], [16, 10], [15, 12], [17, 14], [14, 16.5], [11, 16]],
-    [[3, 18], [8, 17], [8.5, 19], [5, 19.5], [5.5, 22], [9, 22.5], [8, 24], [2.5, 23]],
-    [[19, 4], [24, 3], [25, 7], [22, 6], [21, 9], [18, 8]],
-    [[21, 13], [25, 12], [26, 15], [24, 14.5], [23, 17], [21, 16]],
-]
-
-
-def hex_patch(d: float, rings: int, centre) -> np.ndarray:
-    pts = [
-        (d * (a + 0.5 * b), d * (SQ3 / 2) * b)
-        for a in range(-rings, rings + 1)
-        for b in range(-rings, rings + 1)
-        if abs(a + b) <= rings
-    ]
-    return np.asarray(pts) + np.asarray(centre, float)
+# The paper's runs use epsilon at machine precision (1e-16); the scenario files' default is 1e-9.
+PAPER_EPSILON = {"controller.epsilon": 1e-16}
 
 
 def draw_obstacles(ax, polys, bounds):
@@ -117,12 +99,7 @@ def figure1(out: Path) -> dict:
 # ------------------------------------------------------------------------------------ Fig. 4
 
 
-def travelling_window(traj, goal, d, transient=30):
-    dist = np.linalg.norm(traj - np.asarray(goal), axis=2)
-    return [k for k in range(len(traj)) if k >= transient and dist[k].min() > 3 * d]
-
-
-def spacing_stats(traj, goal, d):
+def spacing_stats(traj, goal, d, R):
     window = travelling_window(traj, goal, d)
     if not window:
         return {"travelling_steps": 0}
@@ -134,25 +111,24 @@ def spacing_stats(traj, goal, d):
         "median_nn_rel_error_max": float(np.max(np.abs(med - d)) / d),
         "every_vehicle_nn_rel_error_max": float(worst.max()),
         "every_vehicle_nn_rel_error_median_over_steps": float(np.median(worst)),
-        "groups_max": int(max(connected_groups(traj[k], 3.0) for k in window)),
+        "groups_max": int(max(connected_groups(traj[k], R) for k in window)),
     }
 
 
 def figure4(out: Path, quick: bool) -> dict:
-    bounds = (0.0, 0.0, 50.0, 50.0)
-    goal = (4.0, 46.0)  # upper left
-    nav = NavigationFunction(bounds, goal, [], resolution=0.1, inflation=0.1)
-    d = 2.0
-    params = ControllerParams(d=d, R=3.0, k=1.0, u_max=0.5, radius=0.1, epsilon=1e-16)
+    sc = load_scenario("paper-fig4").with_overrides(PAPER_EPSILON)
+    bounds, goal = sc.map.bounds, sc.map.goal  # open field, goal in the upper left
+    nav = sc.navigation_function()
+    params = sc.controller_params()
+    d = params.d
     rng = np.random.default_rng(4)
-    patch = hex_patch(d, 2, (40.0, 8.0))
-    patch = np.vstack([patch, patch[np.argmax(patch[:, 0])] + [d / 2, -d * SQ3 / 2]])  # 20 vehicles
+    patch = np.asarray(sc.vehicles.start.positions)  # a hexagonal patch of 20 at spacing d
     start = patch + rng.normal(0, 0.05 * d, patch.shape)
     steps = 60 if quick else 600
     t0 = time.perf_counter()
     ro = simulate(start, nav, params, steps)
     wall = time.perf_counter() - t0
-    stats = spacing_stats(ro.positions, goal, d)
+    stats = spacing_stats(ro.positions, goal, d, params.R)
     # report, do not gate: a random dense start and a square grid start
     extra = {}
     for name, p0 in (
@@ -163,7 +139,7 @@ def figure4(out: Path, quick: bool) -> dict:
             while min_separation(p0) < 0.3:
                 p0 = rng.uniform([36, 4], [43, 11], (20, 2))
         r2 = simulate(p0, nav, params, 60 if quick else 400)
-        extra[name] = spacing_stats(r2.positions, goal, d)
+        extra[name] = spacing_stats(r2.positions, goal, d, params.R)
 
     fig, ax = plt.subplots(figsize=(6.4, 6.4))
     draw_obstacles(ax, [], bounds)
@@ -178,7 +154,7 @@ def figure4(out: Path, quick: bool) -> dict:
     ax.legend(loc="lower left")
     ax.set_title("Fig. 4: 20 vehicles in the open field (d = 2, R = 3, k = 1)")
     save_atomic(fig, out / "fig4_open_field.png")
-    return {"params": {"d": d, "R": 3.0, "k": 1.0, "u_max": params.u_max}, "steps": ro.steps,
+    return {"params": {"d": d, "R": params.R, "k": params.k, "u_max": params.u_max}, "steps": ro.steps,
             "settled_at": ro.settled_at, "seconds": round(wall, 2), **stats, "report_only": extra}
 
 
@@ -186,12 +162,13 @@ def figure4(out: Path, quick: bool) -> dict:
 
 
 def figure3(out: Path, quick: bool) -> dict:
-    polys = [shapely.Polygon(o) for o in FIG3_OBSTACLES]
-    nav = NavigationFunction(FIG3_BOUNDS, FIG3_GOAL, polys, resolution=0.1, inflation=0.1)
-    d = 1.0
-    params = ControllerParams(d=d, R=3.0, k=1.0, u_max=0.3, radius=0.1, epsilon=1e-16)
-    a, b = np.meshgrid(np.arange(5), np.arange(4))
-    start = np.stack([a + 0.5 * (b % 2), b * SQ3 / 2], -1).reshape(-1, 2) * 0.8 + (1.5, 1.5)
+    sc = load_scenario("paper-fig3").with_overrides(PAPER_EPSILON)
+    bounds, goal = sc.map.bounds, sc.map.goal
+    polys = sc.map.polygons()
+    nav = sc.navigation_function()
+    params = sc.controller_params()
+    d = params.d
+    start = np.asarray(sc.vehicles.start.positions)
     steps = 80 if quick else 900
     t0 = time.perf_counter()
     ro = simulate(start, nav, params, steps)
@@ -199,9 +176,9 @@ def figure3(out: Path, quick: bool) -> dict:
     traj = ro.positions
     union = shapely.union_all(polys)
     seps = np.array([min_separation(x) for x in traj])
-    clear = np.array([min_clearance(x, union, FIG3_BOUNDS).min() for x in traj])
+    clear = np.array([min_clearance(x, union, bounds).min() for x in traj])
     groups = np.array([connected_groups(x, params.R) for x in traj])
-    dist_goal = np.linalg.norm(traj - np.asarray(FIG3_GOAL), axis=2)
+    dist_goal = np.linalg.norm(traj - np.asarray(goal), axis=2)
     within = np.flatnonzero(dist_goal.max(axis=1) <= 3 * d)
     f_increase = int(np.sum(np.diff(ro.f, axis=0) > 0))
     collisions = int(np.sum(seps < 2 * params.radius) + np.sum(clear < params.radius))
@@ -211,7 +188,7 @@ def figure3(out: Path, quick: bool) -> dict:
     above = int(np.sum(traj[crossing, :, 1] > traj[crossing, :, 0]))
 
     fig, ax = plt.subplots(figsize=(6.8, 6.8))
-    draw_obstacles(ax, polys, FIG3_BOUNDS)
+    draw_obstacles(ax, polys, bounds)
     for i in range(traj.shape[1]):
         ax.plot(traj[:, i, 0], traj[:, i, 1], color="0.8", lw=0.6, zorder=2)
     mid_split = int(split_steps[len(split_steps) // 2]) if split_steps.size else len(traj) // 3
@@ -221,7 +198,7 @@ def figure3(out: Path, quick: bool) -> dict:
     colours = ("tab:blue", "tab:orange", "tab:purple", "tab:green")
     for k, m, c in zip(snaps, markers, colours):
         ax.scatter(traj[k, :, 0], traj[k, :, 1], marker=m, s=40 if m == "*" else 30, color=c, zorder=3, label=f"step {k}")
-    ax.plot(*FIG3_GOAL, "kx", ms=10, mew=2)
+    ax.plot(*goal, "kx", ms=10, mew=2)
     ax.legend(loc="lower right")
     ax.set_title("Fig. 3: 20 vehicles among irregular obstacles (d = 1, R = 3, k = 1)")
     save_atomic(fig, out / "fig3_obstacles.png")

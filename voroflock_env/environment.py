@@ -88,9 +88,8 @@ from pettingzoo import ParallelEnv
 from scipy.spatial import cKDTree
 
 from .controller import ControllerParams
-from .dynamics.integrator import GridWalls, resolve_moves
+from .dynamics.integrator import Walls, resolve_moves
 from .errors import ConfigError
-from .geometry import grid_ray_cast
 from .observation import ObservationLayout
 from .scenario import Scenario, load_scenario
 
@@ -251,7 +250,8 @@ class VoroflockEnv(ParallelEnv):
         entered = inside & ~self._reached
         self._reached |= inside
         gathered = bool(inside.all())
-        nbr_count, formation = self._formation_terms()
+        tree = cKDTree(self._positions)  # shared by the formation term and the observation
+        nbr_count, formation = self._formation_terms(tree)
         terms = {
             "progress": old_f - f,
             "formation": -formation,
@@ -262,7 +262,7 @@ class VoroflockEnv(ParallelEnv):
         rw = w.scenario.reward
         reward = sum(getattr(rw, name) * value for name, value in terms.items())
         truncated = self._step >= w.max_steps and not gathered
-        obs = self._observe()
+        obs = self._observe(tree)
         rewards, terms_out, truncs, infos = {}, {}, {}, {}
         for i, agent in enumerate(self.agents):
             rewards[agent] = float(reward[i])
@@ -285,14 +285,14 @@ class VoroflockEnv(ParallelEnv):
         return obs, rewards, terms_out, truncs, infos
 
     # ---------------------------------------------------------------- observation & reward
-    def _formation_terms(self):
+    def _formation_terms(self, tree):
         w = self._world
         p = self._positions
         n = len(p)
         count = np.zeros(n, dtype=np.intp)
         err = np.zeros(n)
         if n > 1:
-            pairs = cKDTree(p).query_pairs(w.params.R, output_type="ndarray")
+            pairs = tree.query_pairs(w.params.R, output_type="ndarray")
             if len(pairs):
                 dist = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
                 keep = dist < w.params.R
@@ -303,24 +303,25 @@ class VoroflockEnv(ParallelEnv):
                     np.add.at(count, pairs[:, col], 1)
         return count, np.where(count > 0, err / np.maximum(count, 1), 0.0)
 
-    def _observe(self) -> dict:
+    def _observe(self, tree=None) -> dict:
         w = self._world
         p = self._positions
         n = len(p)
         lay = self.layout
         f, grad = w.nav.value_and_gradient(p)
-        gnorm = np.linalg.norm(np.nan_to_num(grad), axis=1, keepdims=True)
-        descent = np.where(gnorm > 0, -np.nan_to_num(grad) / np.maximum(gnorm, 1e-300), 0.0)
-        descent = np.where(np.linalg.norm(p - w.goal, axis=1, keepdims=True) > 0, descent, 0.0)
         to_goal = w.goal - p
-        gdist = np.linalg.norm(to_goal, axis=1, keepdims=True)
-        gdir = np.where(gdist > 0, to_goal / np.maximum(gdist, 1e-300), 0.0)
+        gdist = np.sqrt(np.einsum("ij,ij->i", to_goal, to_goal))[:, None]
+        grad = np.where(np.isfinite(grad), grad, 0.0)
+        gnorm = np.sqrt(np.einsum("ij,ij->i", grad, grad))[:, None]
+        away = (gnorm > 0) & (gdist > 0)  # -∇f is zero at the goal itself
+        descent = np.where(away, grad * (-1.0 / np.where(away, gnorm, 1.0)), 0.0)
+        gdir = np.where(gdist > 0, to_goal / np.where(gdist > 0, gdist, 1.0), 0.0)
         k = lay.neighbours
         rel = np.zeros((n, k, 2))
         mask = np.zeros((n, k))
         if n > 1 and k > 0:
             kk = min(k + 1, n)
-            d, idx = cKDTree(p).query(p, k=kk)
+            d, idx = (tree if tree is not None else cKDTree(p)).query(p, k=kk)
             d, idx = d[:, 1:], idx[:, 1:]  # drop self
             valid = d < w.params.R
             cols = d.shape[1]
@@ -330,13 +331,7 @@ class VoroflockEnv(ParallelEnv):
         m = lay.rays
         ranges = np.ones((n, m))
         if m > 0:
-            ang = np.arange(m) * (2 * math.pi / m)
-            dirs = np.tile(np.stack([np.cos(ang), np.sin(ang)], 1), (n, 1))
-            origins = np.repeat(p, m, axis=0)
-            hit = grid_ray_cast(
-                origins, dirs, np.full(n * m, w.params.R), w.nav.valid_cells, w.nav.origin, w.nav.resolution
-            )
-            ranges = np.minimum(hit / w.params.R, 1.0).reshape(n, m)
+            ranges = w.range_sensor.cast(p, w.ray_directions(m), w.params.R) / w.params.R
         obs = lay.pack(
             n,
             velocity=np.clip(self._velocity / w.params.u_max, -1, 1),
@@ -406,7 +401,9 @@ class _World:
         self.nav = scenario.navigation_function()
         self.polygons = scenario.map.polygons()
         self.obstacle_union = shapely.union_all(self.polygons) if self.polygons else shapely.Polygon()
-        self.walls = GridWalls(self.nav)
+        self.walls = Walls(self.nav)
+        self.range_sensor = self.walls.caster
+        self._ray_dirs = {}
         self.goal = np.asarray(scenario.map.goal, dtype=float)
         self.goal_radius = float(scenario.episode.goal_radius)
         self.max_steps = int(scenario.episode.max_steps)
@@ -414,6 +411,13 @@ class _World:
         self.f_max = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
         xmin, ymin, xmax, ymax = scenario.map.bounds
         self.diagonal = math.hypot(xmax - xmin, ymax - ymin)
+
+    def ray_directions(self, m: int) -> np.ndarray:
+        """(m, 2) unit vectors of the range rays, from angle 0 counter-clockwise."""
+        if m not in self._ray_dirs:
+            ang = np.arange(m) * (2 * math.pi / m)
+            self._ray_dirs[m] = np.stack([np.cos(ang), np.sin(ang)], 1)
+        return self._ray_dirs[m]
 
 
 def _flatten_overrides(overrides: dict, prefix: str = "") -> dict:

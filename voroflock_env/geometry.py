@@ -398,3 +398,118 @@ def fan_centroid(
         rel = np.stack([mx / mass, my / mass], axis=1)
     rel = np.where((mass > 0)[:, None] & np.isfinite(rel), rel, 0.0)
     return centres + rel, mass
+
+
+class SegmentRayCaster:
+    """Exact ray casting against a fixed set of segments, for range sensors.
+
+    The segments (for the env: the boundary of the navigation function's motion obstacle) sit
+    in a shapely STRtree; one bulk query finds the segments within reach of every origin, and
+    the ray–segment intersections are then a single array computation.  This replaced a grid
+    walk for the observation rays (several passes per grid cell crossed: 2.5× slower for 16 rays
+    of 3 m at h = 0.1 in the env benchmark).
+
+    Only *entering* crossings count: each segment is oriented with the blocked side on its left
+    (shapely's counter-clockwise exteriors and clockwise holes), and a ray hits it only when it
+    moves into that side.  So a vehicle resting on the boundary can move away from it, and can
+    never move through it.
+
+    Parameters
+    ----------
+    segments : (S, 2, 2) float array
+        Segment end points (m), blocked side on the left of a -> b.
+    """
+
+    def __init__(self, segments: np.ndarray) -> None:
+        import shapely
+
+        self.segments = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
+        self._tree = shapely.STRtree(shapely.linestrings(self.segments)) if len(self.segments) else None
+
+    @classmethod
+    def from_geometry(cls, geometry) -> "SegmentRayCaster":
+        """All boundary segments of a shapely (Multi)Polygon."""
+        import shapely
+
+        polys = [shapely.orient_polygons(g) for g in shapely.get_parts(geometry) if g.geom_type == "Polygon"]
+        rings = shapely.get_parts(shapely.get_rings(polys)) if polys else []
+        segs = []
+        for ring in rings:
+            c = shapely.get_coordinates(ring)
+            if len(c) >= 2:
+                segs.append(np.stack([c[:-1], c[1:]], axis=1))
+        return cls(np.concatenate(segs) if segs else np.zeros((0, 2, 2)))
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
+        """Distance to the first segment along each ray, capped at ``max_range``.
+
+        Parameters
+        ----------
+        origins : (n, 2) float array
+        directions : (M, 2) float array
+            Unit directions, the same for every origin.
+        max_range : float
+            m.
+
+        Returns
+        -------
+        (n, M) float array of distances (m), ``max_range`` where nothing is hit.
+        """
+        import shapely
+
+        n = len(origins)
+        out = np.full((n, len(directions)), float(max_range))
+        if self._tree is None or n == 0:
+            return out
+        pts, segs = self._tree.query(shapely.points(origins), predicate="dwithin", distance=max_range)
+        if len(pts) == 0:
+            return out
+        t = self._hits(origins[pts], directions[None, :, :], segs)
+        order = np.argsort(pts, kind="stable")
+        pts, t = pts[order], t[order]
+        starts = np.flatnonzero(np.r_[True, pts[1:] != pts[:-1]])
+        best = np.minimum.reduceat(t, starts, axis=0)
+        out[pts[starts]] = np.minimum(best, max_range)
+        return out
+
+    def _hits(self, origins, directions, segs):
+        """Entering-crossing distances, (P, M): origins (P, 2), directions (P or 1, M, 2)."""
+        a = self.segments[segs, 0]
+        e = self.segments[segs, 1] - a
+        w = a - origins
+        ux, uy = directions[..., 0], directions[..., 1]
+        denom = ux * e[:, 1:2] - uy * e[:, 0:1]  # cross(u, e) < 0: moving into the left side
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (w[:, 0:1] * e[:, 1:2] - w[:, 1:2] * e[:, 0:1]) / denom
+            s = (w[:, 0:1] * uy - w[:, 1:2] * ux) / denom
+        ok = (denom < 0) & (s >= 0) & (s <= 1) & (t >= 0)
+        return np.where(ok, t, np.inf)
+
+    def cast_each(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+        """Distance to the first entering crossing along one ray per origin.
+
+        Parameters
+        ----------
+        origins, directions : (n, 2) float arrays
+        lengths : (n,) float array
+            How far (m) each ray matters.
+
+        Returns
+        -------
+        (n,) float array: the distance, or ``inf`` if no crossing within ``lengths``.
+        """
+        import shapely
+
+        n = len(origins)
+        out = np.full(n, np.inf)
+        if self._tree is None or n == 0:
+            return out
+        pts, segs = self._tree.query(
+            shapely.points(origins), predicate="dwithin", distance=float(np.max(lengths, initial=0.0))
+        )
+        if len(pts) == 0:
+            return out
+        t = self._hits(origins[pts], directions[pts][:, None, :], segs)[:, 0]
+        t = np.where(t <= lengths[pts], t, np.inf)
+        np.minimum.at(out, pts, t)
+        return out

@@ -9,8 +9,7 @@ returns the executed ones:
   vehicle radius, plus the grid margin of h/2 to 1.5·√2·h).  Using that boundary rather than
   the bare inflated obstacles keeps every reachable position inside the region where f is
   finite and keeps its guarantees, so rewards, observations and the controller are defined
-  wherever a vehicle can be.  Contact is found by the same exact grid ray cast that the
-  controller uses for visibility;
+  wherever a vehicle can be;
 * between vehicles, moves are checked as continuous motions (two discs moving linearly over
   the step must stay ≥ 2r apart at every instant); both vehicles of a conflicting pair are
   stopped, and the check repeats until no conflict is left (stopping everybody is always
@@ -24,30 +23,32 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geometry import grid_ray_cast
+from ..geometry import SegmentRayCaster
 
-__all__ = ["resolve_moves", "GridWalls"]
+__all__ = ["resolve_moves", "Walls"]
 
 
-class GridWalls:
-    """Contact with the motion obstacle of a navigation function, by grid ray casting."""
+class Walls:
+    """Contact with the motion obstacle of a navigation function (its exact staircase outline).
+
+    Moves are cast against the outline's segments (:class:`~voroflock_env.geometry.SegmentRayCaster`,
+    entering crossings only); this agrees with the controller's grid ray cast to 1e-14 m and is
+    faster for a handful of short moves.
+    """
 
     def __init__(self, nav) -> None:
-        self.valid_cells = nav.valid_cells
-        self.origin = nav.origin
-        self.h = nav.resolution
+        self.caster = SegmentRayCaster.from_geometry(nav.motion_obstacle())
 
     def cut(self, p: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Largest fraction t in [0, 1] of each move (n, 2) that stays admissible."""
         length = np.linalg.norm(u, axis=1)
         t = np.ones(len(p))
-        moving = length > 0
-        if not moving.any():
+        idx = np.flatnonzero(length > 0)
+        if idx.size == 0:
             return t
-        idx = np.flatnonzero(moving)
         dirs = u[idx] / length[idx, None]
-        hit = grid_ray_cast(p[idx], dirs, length[idx], self.valid_cells, self.origin, self.h)
-        blocked = np.isfinite(hit) & (hit <= length[idx])
+        hit = self.caster.cast_each(p[idx], dirs, length[idx])
+        blocked = np.isfinite(hit)
         stop_at = np.maximum(hit * (1.0 - 1e-12) - 1e-9, 0.0)
         t[idx] = np.where(blocked, np.minimum(stop_at / length[idx], 1.0), 1.0)
         return t
@@ -73,7 +74,7 @@ def _conflicts(p, u, radius):
     return pairs[dmin < 2 * radius]
 
 
-def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls: GridWalls):
+def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls: Walls):
     """Execute proposed moves without any overlap.
 
     Parameters
@@ -84,7 +85,7 @@ def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls
         Proposed displacements (m).
     radius : float
         Vehicle radius (m).
-    walls : GridWalls
+    walls : Walls
         The map's motion obstacle.
 
     Returns
