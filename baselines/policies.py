@@ -63,9 +63,11 @@ class VoronoiPolicy(Policy):
         out = flock_step(env.positions, env.navigation_function, params)
         self.compute_seconds += time.perf_counter() - t0
         self.last_step = out
+        # float64 on purpose: the env executes u_max * a, and a float32 action would round the
+        # step by ~1e-8 m, more than epsilon, so f could rise by a hair (breaking Prop. 4.2)
         actions = out.steps / params.u_max
         index = {a: i for i, a in enumerate(env.possible_agents)}
-        return {a: actions[index[a]].astype(np.float32) for a in observations}
+        return {a: actions[index[a]] for a in observations}
 
 
 class GreedyPolicy(Policy):

@@ -12,9 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -26,6 +24,7 @@ import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from voroflock_env.io import atomic_write, write_json_atomic  # noqa: E402
 from voroflock_env.mapgen import u_shape  # noqa: E402
 from voroflock_env.metrics import (  # noqa: E402
     connected_groups,
@@ -57,10 +56,7 @@ def draw_obstacles(ax, polys, bounds):
 
 
 def save_atomic(fig, path: Path):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix)
-    os.close(fd)
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format=path.suffix[1:], dpi=110, bbox_inches="tight"))
     plt.close(fig)
 
 
@@ -236,12 +232,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results = {"fig1": figure1(out), "fig4": figure4(out, args.quick), "fig3": figure3(out, args.quick)}
-    text = json.dumps(results, indent=2)
-    fd, tmp = tempfile.mkstemp(dir=out, suffix=".json")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text + "\n")
-    os.replace(tmp, out / "paper_figures.json")
-    print(text)
+    write_json_atomic(out / "paper_figures.json", results)
+    print(json.dumps(results, indent=2))
     return 0
 
 

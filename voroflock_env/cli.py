@@ -11,17 +11,15 @@ commands so that the library never depends on them at import time.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .errors import VoroflockError
+from .io import write_json_atomic, write_npz_atomic
 
-__all__ = ["main", "write_json_atomic", "write_npz_atomic"]
+__all__ = ["main"]
 
 
 class UsageError(VoroflockError):
@@ -31,59 +29,6 @@ class UsageError(VoroflockError):
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # argparse's own errors: one line, status 2
         raise UsageError(message)
-
-
-# ------------------------------------------------------------------------------ atomic writes
-
-
-def _atomic_write(path: Path, write) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; outputs are ordinary files
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def write_json_atomic(path, data) -> None:
-    """Write ``data`` as JSON to ``path`` atomically (temp file + rename)."""
-
-    def write(tmp):
-        with open(tmp, "w") as fh:
-            json.dump(data, fh, indent=2, default=_json_default)
-            fh.write("\n")
-
-    _atomic_write(Path(path), write)
-
-
-def write_npz_atomic(path, **arrays) -> None:
-    """Write arrays as an ``.npz`` to ``path`` atomically."""
-
-    def write(tmp):
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-
-    _atomic_write(Path(path), write)
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.bool_,)):
-        return bool(o)
-    raise TypeError(f"not JSON serializable: {type(o).__name__}")
 
 
 # ------------------------------------------------------------------------------ helpers

@@ -32,9 +32,10 @@ from __future__ import annotations
 import math
 import os
 import sys
-import tempfile
 
 import numpy as np
+
+from .io import atomic_write
 
 __all__ = ["Renderer", "OVERLAYS", "MODES", "save_snapshots", "save_animation"]
 
@@ -117,26 +118,6 @@ def _has_display() -> bool:
     if sys.platform.startswith("linux") or sys.platform.startswith("freebsd"):
         return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     return True
-
-
-def _atomic_target(path):
-    """(final path, temp path in the same folder) for an atomic write."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    suffix = os.path.splitext(path)[1]
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=suffix)
-    os.close(fd)
-    return path, tmp
-
-
-def _replace_or_cleanup(tmp, path, ok):
-    if ok:
-        os.replace(tmp, path)
-    else:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
 
 
 # ---------------------------------------------------------------------------------- Renderer
@@ -486,13 +467,9 @@ def save_snapshots(path, trajectory, static_view: dict, steps=None, title=None) 
         ax.legend(loc="lower right")
     if title:
         ax.set_title(title)
-    path, tmp = _atomic_target(path)
-    ok = False
     try:
-        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
-        ok = True
+        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
     finally:
-        _replace_or_cleanup(tmp, path, ok)
         fig.clear()
     return steps
 
@@ -556,12 +533,6 @@ def save_animation(path, trajectory, static_view: dict, fps: float = 10, max_fra
                                                dither=Image.Dither.NONE)
     images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
     duration = max(20, int(round(1000.0 / fps)))
-    path, tmp = _atomic_target(path)
-    ok = False
-    try:
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], optimize=True, loop=0,
-                       duration=duration, disposal=1)
-        ok = True
-    finally:
-        _replace_or_cleanup(tmp, path, ok)
+    atomic_write(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                                                  optimize=True, loop=0, duration=duration, disposal=1))
     return len(images)

@@ -57,7 +57,6 @@ import dataclasses
 import math
 import os
 import re
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -72,6 +71,7 @@ from shapely.geometry.polygon import orient
 
 from .controller import ControllerParams
 from .errors import ConfigError, GoalError
+from .io import write_text_atomic
 from .navigation import NavigationFunction
 
 __all__ = [
@@ -566,26 +566,7 @@ class Scenario:
         Path
             The path written.
         """
-        path = Path(path)
-        text = self.to_yaml()
-        fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".",
-                                   prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-                fh.flush()
-                os.fsync(fh.fileno())
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
-        return path
+        return write_text_atomic(path, self.to_yaml())
 
     def validate(self) -> "Scenario":
         """Run the full validation (as when loading); returns the validated scenario."""
