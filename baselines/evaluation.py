@@ -42,6 +42,8 @@ class EpisodeResult:
     rewards: list = field(default_factory=list)
     compute_seconds: list = field(default_factory=list)
     interventions: list = field(default_factory=list)
+    excursions: list = field(default_factory=list)
+    headings: list = field(default_factory=list)
     interrupted: bool = False
     seed: int | None = None
 
@@ -81,6 +83,14 @@ class EpisodeResult:
             compute_seconds=a["compute_seconds"],
         )
         m["return_mean"] = float(a["rewards"].sum(axis=0).mean()) if a["rewards"].size else 0.0
+        if sc.dynamics.model == "car":
+            # cars: an obstacle contact is a crash (ditch); vehicle contacts are physical contacts
+            m["crashes"] = m["collisions_obstacle"]
+            m["car_contacts"] = m["collisions_vehicle"]
+            exc = np.asarray(self.excursions, dtype=float)
+            valid = np.isfinite(exc)
+            m["left_safe_set_fraction"] = float(np.mean(exc[valid] > 0)) if valid.any() else 0.0
+            m["max_excursion"] = float(np.max(exc[valid], initial=0.0)) if valid.any() else 0.0
         m["interventions"] = int(np.sum(self.interventions)) if self.interventions else 0
         m["interrupted"] = bool(self.interrupted)
         m["seed"] = self.seed
@@ -108,6 +118,8 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
     n = len(base.possible_agents)
     res.positions.append(base.positions)
     res.f.append(base.navigation_function.value(base.positions))
+    if base.headings is not None:
+        res.headings.append(base.headings)
     step = 0
     try:
         while env.agents and (max_steps is None or step < max_steps):
@@ -119,19 +131,25 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
             co = np.zeros(n, dtype=np.int64)
             rw = np.zeros(n)
             changed = 0
+            exc = np.full(n, np.nan)
             for i, agent in enumerate(base.possible_agents):
                 info = infos.get(agent, {})
                 cv[i] = info.get("collisions_vehicle", 0)
                 co[i] = info.get("collisions_obstacle", 0)
                 rw[i] = rewards.get(agent, 0.0)
                 changed += int(info.get("filter_changed", False))
+                if "excursion" in info:
+                    exc[i] = info["excursion"]
             res.positions.append(base.positions)
+            if base.headings is not None:
+                res.headings.append(base.headings)
             fv = base.navigation_function.value(base.positions)
             res.f.append(fv)
             res.collisions_vehicle.append(cv)
             res.collisions_obstacle.append(co)
             res.rewards.append(rw)
             res.interventions.append(changed)
+            res.excursions.append(exc)
             step += 1
             if on_step is not None:
                 on_step(step, infos)

@@ -60,7 +60,10 @@ class VoronoiPolicy(Policy):
         env = self.env
         params = self.params or env.controller_params
         t0 = time.perf_counter()
-        out = flock_step(env.positions, env.navigation_function, params)
+        # no validation: with car dynamics two touching cars can be closer than 2r, or a car's
+        # centre can stray out of the admissible region; such a car gets an empty safe set and
+        # stands still (compute_safe_sets), instead of the whole run stopping with an error
+        out = flock_step(env.positions, env.navigation_function, params, validate=False)
         self.compute_seconds += time.perf_counter() - t0
         self.last_step = out
         # float64 on purpose: the env executes u_max * a, and a float32 action would round the

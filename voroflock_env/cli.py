@@ -92,10 +92,10 @@ def cmd_run(args) -> int:
     write_npz_atomic(
         out / "trajectory.npz",
         positions=arrays["positions"],
-        headings=headings_from_trajectory(arrays["positions"]),
+        headings=np.asarray(res.headings) if res.headings else headings_from_trajectory(arrays["positions"]),
         goal=np.asarray(base.scenario.map.goal, float),
         vehicle_radius=np.float64(base.scenario.vehicles.radius),
-        dt=np.float64(1.0),
+        dt=np.float64(base.dt),
         f=arrays["f"],
     )
     write_json_atomic(out / "metrics.json", metrics)
@@ -114,11 +114,14 @@ def cmd_run(args) -> int:
 
 def _summary_line(m) -> str:
     gather = m["steps_to_gather"] if m["steps_to_gather"] is not None else "-"
-    return (
+    line = (
         f"steps {m['steps']}  gathered {m['gathered']} (at {gather})  goal fraction {m['goal_fraction']:.2f}  "
         f"collisions {m['collisions']}  min separation {m['min_separation']:.3f} m  "
         f"min clearance {m['min_clearance']:.3f} m  f increases {m['nav_increases']}"
     )
+    if "crashes" in m:
+        line += f"  crashes {m['crashes']}  car contacts {m['car_contacts']}"
+    return line
 
 
 def cmd_evaluate(args) -> int:
@@ -179,6 +182,31 @@ def _markdown_table(policy, rows) -> str:
     return "\n".join(lines)
 
 
+def cmd_gap(args) -> int:
+    from baselines.gap_report import gap_report, markdown_table
+
+    from .io import write_json_atomic, write_text_atomic
+
+    if args.episodes <= 0:
+        raise UsageError(f"--episodes: expected a positive integer, got {args.episodes}")
+    total = 2 * args.episodes * len(args.scenarios)
+    bar = _progress(total, "guarantee gap", not args.quiet)
+    try:
+        records = gap_report(args.scenarios, args.episodes, args.seed, args.steps, progress=lambda: bar.update(1))
+    finally:
+        bar.close()
+    table = markdown_table(records)
+    out = Path(args.out)
+    write_json_atomic(out / "gap_report.json", records)
+    write_text_atomic(
+        out / "gap_report.md",
+        "# Guarantee gap: integrator vs car dynamics\n\n"
+        f"Voronoi policy, seeds {args.seed}..{args.seed + args.episodes - 1}, means over episodes.\n\n{table}\n",
+    )
+    print(table)
+    return 0
+
+
 def cmd_scenarios(args) -> int:
     from .scenario import builtin_names, load_scenario
 
@@ -223,6 +251,15 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--set", action="append", metavar="KEY=VALUE")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_evaluate)
+
+    g = sub.add_parser("gap", help="the same scenarios and seeds on integrators and on cars: the guarantee gap")
+    g.add_argument("scenarios", nargs="*", default=["paper-fig6", "random"], help="default: paper-fig6 random")
+    g.add_argument("--episodes", type=int, default=3)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--steps", type=int, default=None, help="step limit per episode (default: the scenario's)")
+    g.add_argument("--out", default="runs/gap", help="folder for gap_report.md and gap_report.json")
+    g.add_argument("--quiet", action="store_true")
+    g.set_defaults(func=cmd_gap)
 
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=cmd_scenarios)

@@ -585,7 +585,10 @@ def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
     if rows.size:
         vis = _obstacle_extent(positions, directions, disc, nav, rows)
         extent[rows] = np.minimum(extent[rows], vis)
-    extent = np.maximum(extent, 0.0)
+    # A vehicle closer than 2r to a neighbour (cars in contact) or outside the admissible region
+    # has no safe set: it stands still until the others make room.
+    overlapping = (offsets <= 0.0).any(axis=1)
+    extent = np.where(overlapping[:, None], 0.0, np.maximum(extent, 0.0))
     return SafeSets(
         positions=positions,
         angles=angles,

@@ -63,7 +63,8 @@ Per vehicle: ``collisions`` (events this step; split into ``collisions_obstacle`
 
 Read-only accessors
 -------------------
-``positions`` (N, 2) float64 copy in metres, ``velocities``, ``navigation_function``,
+``positions`` (N, 2) float64 copy in metres, ``velocities``, ``headings`` (cars), ``dt``,
+``navigation_function``,
 ``controller_params``, ``scenario`` (the realised scenario of this episode), ``goal``,
 ``obstacles`` (shapely union), ``step_count``, ``layout``.
 
@@ -129,9 +130,13 @@ class VoroflockEnv(ParallelEnv):
         self.render_overlays = tuple(render_overlays)
         n = int(template.vehicles.count)
         self.possible_agents = [f"vehicle_{i}" for i in range(n)]
+        self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
         self.agents: list[str] = []
+        car_fields = (("heading", 2, -1.0, 1.0), ("speed", 1, -1.0, 1.0), ("steering", 1, -1.0, 1.0))
         self.layout = ObservationLayout(
-            neighbours=int(template.observation.neighbours), rays=int(template.observation.rays)
+            neighbours=int(template.observation.neighbours),
+            rays=int(template.observation.rays),
+            extra_fields=car_fields if template.dynamics.model == "car" else (),
         )
         obs_space = spaces.Box(self.layout.low, self.layout.high, dtype=np.float32)
         act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
@@ -143,6 +148,7 @@ class VoroflockEnv(ParallelEnv):
             self._world = _World(template)
         self._renderer = None
         self._positions = None
+        self._cars = None
         self._step = 0
 
     # ---------------------------------------------------------------- spaces
@@ -164,6 +170,21 @@ class VoroflockEnv(ParallelEnv):
         """(N, 2) float64 copy of the last displacements (m per step)."""
         self._require_reset()
         return self._velocity.copy()
+
+    @property
+    def headings(self):
+        """(N,) car headings (rad), or None for integrator vehicles (they have none)."""
+        self._require_reset()
+        return None if self._cars is None else self._cars.headings
+
+    @property
+    def dt(self) -> float:
+        """Duration of one env step: the car control period or action hold (s); 1.0 for
+        integrators (one update of the paper's discrete-time model)."""
+        car = self._template.dynamics.car
+        if car is None:
+            return 1.0
+        return car.control_period if self._template.dynamics.action == "waypoint" else car.action_repeat * car.physics_dt
 
     @property
     def navigation_function(self):
@@ -207,6 +228,14 @@ class VoroflockEnv(ParallelEnv):
         w = self._world
         self._positions = np.asarray(w.scenario.sample_start(self._rng), dtype=float).copy()
         n = len(self._positions)
+        self._cars = None
+        if w.car is not None:
+            from .dynamics.fleet import CarFleet  # pymunk only for car scenarios
+
+            # cars start facing the goal (a fresh pymunk Space per reset: same seed, same rollout)
+            to_goal = w.goal - self._positions
+            headings = np.arctan2(to_goal[:, 1], to_goal[:, 0])
+            self._cars = CarFleet(w, self._positions, headings)
         self._velocity = np.zeros((n, 2))
         self._collisions_total = np.zeros(n, dtype=np.intp)
         self._reached = np.zeros(n, dtype=bool)
@@ -215,7 +244,7 @@ class VoroflockEnv(ParallelEnv):
         f = w.nav.value(self._positions)
         self._f = f
         obs = self._observe()
-        infos = {a: {"f": float(f[i]), "collisions": 0, "collisions_total": 0} for i, a in enumerate(self.agents)}
+        infos = {a: {"f": float(f[self._index[a]]), "collisions": 0, "collisions_total": 0} for a in self.agents}
         if self._renderer is not None:
             self._renderer.reset()
         if self.render_mode == "human":
@@ -227,18 +256,30 @@ class VoroflockEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode: call reset()")
         w = self._world
         n = len(self._positions)
+        live = np.zeros(n, dtype=bool)
         a = np.zeros((n, 2))
         for i, agent in enumerate(self.possible_agents):
-            if agent in actions and actions[agent] is not None:
-                a[i] = np.asarray(actions[agent], dtype=float).reshape(2)
+            if agent in self.agents:
+                live[i] = True
+                if agent in actions and actions[agent] is not None:
+                    a[i] = np.asarray(actions[agent], dtype=float).reshape(2)
         a = np.where(np.isfinite(a), a, 0.0)
-        norm = np.linalg.norm(a, axis=1, keepdims=True)
-        a = np.where(norm > 1.0, a / np.maximum(norm, 1e-300), a)
         u_max = w.params.u_max
-        moves, hit_obstacle, hit_vehicle = resolve_moves(self._positions, u_max * a, w.radius, w.walls)
+        old_positions = self._positions
+        if w.car is None:
+            norm = np.linalg.norm(a, axis=1, keepdims=True)
+            a = np.where(norm > 1.0, a / np.maximum(norm, 1e-300), a)
+            moves, hit_obstacle, hit_vehicle = resolve_moves(old_positions, u_max * a, w.radius, w.walls)
+            self._positions = old_positions + moves
+            car_info = None
+        else:
+            car_info = self._cars.step(a, live)
+            self._positions = self._cars.positions
+            moves = self._positions - old_positions
+            hit_obstacle = car_info["crashed_now"].astype(np.intp)
+            hit_vehicle = car_info["contacts"]
         collided = hit_obstacle + hit_vehicle
         old_f = self._f
-        self._positions = self._positions + moves
         self._velocity = moves
         self._collisions_total += collided
         self._step += 1
@@ -249,11 +290,15 @@ class VoroflockEnv(ParallelEnv):
         inside = dist_goal <= w.goal_radius
         entered = inside & ~self._reached
         self._reached |= inside
-        gathered = bool(inside.all())
+        crashed = self._cars.crashed if car_info is not None else np.zeros(n, dtype=bool)
+        survivors = ~crashed
+        gathered = bool(survivors.any() and inside[survivors].all())  # crashed cars cannot gather
         tree = cKDTree(self._positions)  # shared by the formation term and the observation
         nbr_count, formation = self._formation_terms(tree)
+        with np.errstate(invalid="ignore"):
+            progress = np.where(np.isfinite(old_f) & np.isfinite(f), old_f - f, 0.0)
         terms = {
-            "progress": old_f - f,
+            "progress": progress,
             "formation": -formation,
             "collision": -collided.astype(float),
             "goal": entered.astype(float),
@@ -264,11 +309,12 @@ class VoroflockEnv(ParallelEnv):
         truncated = self._step >= w.max_steps and not gathered
         obs = self._observe(tree)
         rewards, terms_out, truncs, infos = {}, {}, {}, {}
-        for i, agent in enumerate(self.agents):
+        for agent in self.agents:
+            i = self._index[agent]
             rewards[agent] = float(reward[i])
-            terms_out[agent] = gathered
+            terms_out[agent] = gathered or bool(crashed[i])
             truncs[agent] = truncated
-            infos[agent] = {
+            info = {
                 "collisions": int(collided[i]),
                 "collisions_obstacle": int(hit_obstacle[i]),
                 "collisions_vehicle": int(hit_vehicle[i]),
@@ -278,8 +324,18 @@ class VoroflockEnv(ParallelEnv):
                 "reward_terms": {name: float(v[i]) for name, v in terms.items()},
                 "gathered": gathered,
             }
+            if car_info is not None:
+                info["crashed"] = bool(crashed[i])
+                info["car_contacts"] = int(hit_vehicle[i])
+                for key in ("manoeuvre", "braked", "left_safe_set", "excursion", "target_error"):
+                    if key in car_info:
+                        value = car_info[key][i]
+                        info[key] = value.item() if hasattr(value, "item") else value
+            infos[agent] = info
         if gathered or truncated:
             self.agents = []
+        else:
+            self.agents = [a for a in self.agents if not crashed[self._index[a]]]
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms_out, truncs, infos
@@ -332,8 +388,17 @@ class VoroflockEnv(ParallelEnv):
         ranges = np.ones((n, m))
         if m > 0:
             ranges = w.range_sensor.cast(p, w.ray_directions(m), w.params.R) / w.params.R
+        extra = {}
+        if self._cars is not None:
+            c = self._cars
+            extra = {
+                "heading": np.stack([np.sin(c.headings), np.cos(c.headings)], axis=1),
+                "speed": np.clip(c.speeds / w.car.max_speed, -1, 1),
+                "steering": np.clip(c.steering / w.car.max_steer, -1, 1),
+            }
         obs = lay.pack(
             n,
+            **extra,
             velocity=np.clip(self._velocity / w.params.u_max, -1, 1),
             nav_value=np.clip(np.where(np.isfinite(f), f, w.f_max) / w.f_max, 0, 1),
             nav_descent=descent,
@@ -343,7 +408,7 @@ class VoroflockEnv(ParallelEnv):
             neighbour_mask=mask,
             ranges=ranges,
         )
-        return {agent: obs[i] for i, agent in enumerate(self.agents)}
+        return {agent: obs[self._index[agent]] for agent in self.agents}
 
     # ---------------------------------------------------------------- rendering
     def render(self):
@@ -376,6 +441,9 @@ class VoroflockEnv(ParallelEnv):
             "params": w.params,
             "nav": w.nav,
             "step": self._step,
+            "headings": None if self._cars is None else self._cars.headings,
+            "footprint": None if w.car is None else (w.car.length, w.car.width),
+            "crashed": None if self._cars is None else self._cars.crashed,
         }
 
     def close(self):
@@ -386,6 +454,8 @@ class VoroflockEnv(ParallelEnv):
     def __getstate__(self):
         state = self.__dict__.copy()
         state["_renderer"] = None
+        if state.get("_cars") is not None:
+            raise TypeError("a car env cannot be pickled mid-episode (pymunk spaces are rebuilt at reset)")
         return state
 
 
@@ -406,6 +476,7 @@ class _World:
         self._ray_dirs = {}
         self.goal = np.asarray(scenario.map.goal, dtype=float)
         self.goal_radius = float(scenario.episode.goal_radius)
+        self.car = scenario.dynamics.car  # CarParams, or None for integrators
         self.max_steps = int(scenario.episode.max_steps)
         finite = self.nav.node_values[np.isfinite(self.nav.node_values)]
         self.f_max = float(finite.max()) if finite.size and finite.max() > 0 else 1.0

@@ -70,6 +70,7 @@ from shapely.geometry import Polygon, box
 from shapely.geometry.polygon import orient
 
 from .controller import ControllerParams
+from .dynamics.car_params import CAR_ACTIONS, CarParams
 from .errors import ConfigError, GoalError
 from .io import write_text_atomic
 from .navigation import NavigationFunction
@@ -95,9 +96,12 @@ __all__ = [
 ]
 
 #: Vehicle dynamics models a scenario may name in ``dynamics.model``.
-DYNAMICS_MODELS: tuple[str, ...] = ("integrator",)
+DYNAMICS_MODELS: tuple[str, ...] = ("integrator", "car")
 #: Extra ``dynamics`` keys each model accepts (besides ``model``); extend with new models.
-DYNAMICS_KEYS: dict[str, tuple[str, ...]] = {"integrator": ()}
+DYNAMICS_KEYS: dict[str, tuple[str, ...]] = {
+    "integrator": (),
+    "car": ("action",) + tuple(f.name for f in dataclasses.fields(CarParams)),
+}
 
 #: Largest start jitter, as a fraction of the lattice spacing (uniform in a disc).
 _JITTER = 0.05
@@ -387,12 +391,27 @@ class DynamicsSpec:
     Attributes
     ----------
     model : str
-        One of :data:`DYNAMICS_MODELS`; ``"integrator"`` is the paper's ``p(k+1) = p(k) + u(k)``.
-        Models with parameters add fields here (with defaults) and list them in
-        :data:`DYNAMICS_KEYS`.
+        One of :data:`DYNAMICS_MODELS`; ``"integrator"`` is the paper's ``p(k+1) = p(k) + u(k)``,
+        ``"car"`` the pymunk car-like vehicles of its Section V.B.
+    action : str
+        Car action mode, one of ``CAR_ACTIONS``: ``"waypoint"`` (a target relative to the car in
+        units of u_max, reached over one control period by the low-level controller) or
+        ``"actuator"`` (throttle and steering in [-1, 1]).  Ignored for integrators.
+    car : CarParams or None
+        Car parameters (every field of :class:`~voroflock_env.dynamics.car_params.CarParams`
+        may appear in the ``dynamics`` section); None for integrators.
     """
 
     model: str = "integrator"
+    action: str = "waypoint"
+    car: CarParams | None = None
+
+    def __getattr__(self, name):
+        # car fields read as dynamics.<field> (to_dict and overrides use the flat file layout)
+        car = self.__dict__.get("car")
+        if car is not None and name in CarParams.__dataclass_fields__:
+            return getattr(car, name)
+        raise AttributeError(name)
 
 
 @dataclass(frozen=True)
@@ -965,8 +984,23 @@ def _parse_dynamics(cx: _Ctx, value) -> DynamicsSpec:
     if not isinstance(model, str) or model not in DYNAMICS_MODELS:
         cx.fail("dynamics.model", f"expected one of {', '.join(DYNAMICS_MODELS)}, got {_show(model)}")
     cx.keys(v, "dynamics", ("model",), DYNAMICS_KEYS.get(model, ()))
-    # Models with parameters parse and check them here.
-    return DynamicsSpec(model=model)
+    if model != "car":
+        return DynamicsSpec(model=model)
+    action = v.get("action", "waypoint")
+    if action not in CAR_ACTIONS:
+        cx.fail("dynamics.action", f"expected one of {', '.join(CAR_ACTIONS)}, got {_show(action)}")
+    kwargs = {}
+    for f in dataclasses.fields(CarParams):
+        if f.name in v:
+            if f.type in ("int", int):
+                kwargs[f.name] = cx.integer(v[f.name], f"dynamics.{f.name}", minimum=1)
+            else:
+                kwargs[f.name] = cx.number(v[f.name], f"dynamics.{f.name}", minimum=0.0, strict=True)
+    try:
+        car = CarParams(**kwargs)
+    except ConfigError as exc:
+        cx.fail("", str(exc))
+    return DynamicsSpec(model="car", action=action, car=car)
 
 
 def _parse_episode(cx: _Ctx, value) -> EpisodeSpec:
@@ -997,6 +1031,9 @@ def _check_geometry(cx: _Ctx, sc: Scenario) -> None:
     m = sc.map
     assert m is not None
     r = sc.vehicles.radius
+    if sc.dynamics.car is not None and r < sc.dynamics.car.footprint_radius - 1e-12:
+        cx.fail("vehicles.radius", f"expected at least the car's footprint circumradius "
+                f"hypot(length, width)/2 = {sc.dynamics.car.footprint_radius:.4g} m, got {r:g}")
     polys = m.polygons()
     for i, poly in enumerate(polys):
         if poly.covers(shapely.Point(m.goal)):

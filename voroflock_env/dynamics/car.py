@@ -1,0 +1,470 @@
+"""Car-like vehicles simulated with pymunk (the paper's Section V.B).
+
+Every car is a rigid box (``length`` × ``width``, ``mass``, moment of a uniform box) on a
+frictionless plane; all the "ground friction" comes from the tyre forces below.  Obstacles
+are *ditches* (the paper's Fig. 6): touching one crashes the car for good.
+
+World
+-----
+* One fresh :class:`pymunk.Space` per :class:`CarWorld` (Chipmunk caches contact impulses
+  between steps, so a run can only be reproduced from a new space).  Gravity 0, damping 1
+  (none), ``collision_slop`` from :func:`collision_slop`.
+* Cars: dynamic bodies with a ``Poly.create_box`` shape, collision type :data:`CAR`, friction
+  :data:`CAR_FRICTION`, elasticity 0.
+* Obstacles: static :class:`pymunk.Segment` s (radius :data:`SEGMENT_RADIUS`) along *every ring*
+  (exterior and holes) of every obstacle polygon, collision type :data:`OBSTACLE`, so a
+  non-convex outline stays non-convex (``pymunk.Poly`` would take the convex hull).  The map
+  bounds ``(xmin, ymin, xmax, ymax)`` are 4 segments of collision type :data:`WALL`.  All are
+  attached to ``space.static_body``.
+* ``begin`` handlers (``space.on_collision``): car–obstacle and car–wall mark the car
+  *crashed*; car–car counts one contact per begin event (per pair, per time it starts touching).
+* A crashed car is converted, right after the substep in which it touched, to a
+  ``KINEMATIC`` body with zero velocity: infinitely massive and never moving again (other cars
+  collide with it as with a parked car; that counts as a car–car contact).  Kinematic bodies
+  stay in Chipmunk's dynamic-body array at the same place, so the native body iteration order
+  used by :mod:`pymunk.batch` never changes (converting to ``STATIC`` would swap-remove it and
+  reorder the records).  Crashed cars get zero commands.
+
+Car model (SI units: m, s, kg, N, rad)
+--------------------------------------
+Heading θ, forward unit vector e = (cos θ, sin θ), left unit vector n = (−sin θ, cos θ),
+velocity v of the body centre (= centre of mass), yaw rate ω, steering angle δ of the front
+wheels, a = wheelbase / 2, g = :data:`GRAVITY`.  Commands per car: throttle u ∈ [−1, 1] and
+steer s ∈ [−1, 1].  In each substep (dt = physics_dt / substeps), all cars at once in numpy:
+
+1. Steering servo: δ ← δ + clip(s·max_steer − δ, ±:data:`STEER_RATE`·dt).
+2. Longitudinal force along e, at the centre, with v_x = v·e (signed speed):
+   F_x = u·engine_force − :data:`ROLLING_RESISTANCE`·m·g·clip(v_x / :data:`ROLLING_V_EPS`, ±1).
+   Speed governor: if the predicted speed v_x + F_x·dt/m leaves [−max_speed, max_speed], F_x is
+   replaced by m·(clip(v_pred, ±max_speed) − v_x)/dt, limited to ±tyre_grip·m·g (the engine is
+   cut, and a brake holds the speed at the limit; a car already faster is braked back).
+3. Lateral tyre forces per axle.  Axle points r_f = +a·e, r_r = −a·e; their velocities
+   v_p = v + ω × r_p.  Front wheel lateral axis n_f = n rotated by δ; rear n_r = n.
+   Lateral slip speed σ = v_p·n_axle; force F = clip(−cornering_stiffness·σ, ±F_max)·n_axle with
+   F_max = tyre_grip·m·g/2 per axle: when it saturates, the axle skids.
+4. Net force F_x·e + F_f + F_r and torque r_f × F_f + r_r × F_r are written to all bodies with one
+   ``pymunk.batch.set_space_bodies`` (FORCE | TORQUE) call, then ``space.step(dt)``.
+   Chipmunk integrates semi-implicitly (v then x).
+
+Longitudinal and lateral tyre limits are independent (no friction circle); no load transfer,
+no aerodynamic drag.  The tyre forces are explicit: stability needs roughly
+dt·2·cornering_stiffness/m < 1 and dt·2·cornering_stiffness·a²/I < 1 (0.27 and 0.54 with the
+defaults).  At low speed and full steering the centre moves on a circle of radius
+``CarParams.min_turn_radius`` (kinematic bicycle), ω = v·tan δ / wheelbase (rear-axle speed).
+
+Contacts are discrete: at first contact a car has moved into the other shape by at most its
+closing speed × dt; :func:`collision_slop` is chosen as 2·max_speed·dt so that head-on contacts
+of two cars at full speed stay within the slop.  Chipmunk does not push overlaps shallower than
+the slop apart, so overlaps stay ≤ slop afterwards.
+
+Performance: the per-substep Python work is a fixed number of numpy operations on (N,)
+arrays, one batched get and one batched set; no per-body Python callbacks (collision
+callbacks run only at begin events).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from ..errors import ConfigError
+from .car_params import CarParams
+
+__all__ = [
+    "CarWorld",
+    "collision_slop",
+    "CAR",
+    "OBSTACLE",
+    "WALL",
+    "GRAVITY",
+    "STEER_RATE",
+    "ROLLING_RESISTANCE",
+    "ROLLING_V_EPS",
+    "CAR_FRICTION",
+    "SEGMENT_RADIUS",
+]
+
+#: Collision types.
+CAR, OBSTACLE, WALL = 1, 2, 3
+#: m/s².
+GRAVITY = 9.81
+#: Steering servo rate limit (rad/s): full lock 0.5 rad in 0.125 s.
+STEER_RATE = 4.0
+#: Rolling-resistance coefficient (force / (m·g)).
+ROLLING_RESISTANCE = 0.02
+#: Speed (m/s) below which rolling resistance is scaled down linearly (no chatter at rest).
+ROLLING_V_EPS = 0.05
+#: Coulomb friction of car shapes (car–car sliding contacts).
+CAR_FRICTION = 0.5
+#: Radius of obstacle and wall segments (m).
+SEGMENT_RADIUS = 0.0
+
+_F = pb.BodyFields
+_GET_FIELDS = _F.ANGLE | _F.POSITION | _F.VELOCITY | _F.ANGULAR_VELOCITY
+_SET_FIELDS = _F.FORCE | _F.TORQUE
+
+
+def _clip(x, lo, hi):
+    """np.clip for scalar bounds, at half its call overhead."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def collision_slop(params: CarParams) -> float:
+    """Allowed overlap (m) of the space: the closing distance of two cars at full speed in one substep."""
+    return 2.0 * params.max_speed * params.physics_dt / params.substeps
+
+
+def _rings(geom):
+    """Coordinate arrays of every ring of a (Multi)Polygon."""
+    if geom.is_empty:
+        return
+    if geom.geom_type == "Polygon":
+        yield np.asarray(geom.exterior.coords, float)
+        for ring in geom.interiors:
+            yield np.asarray(ring.coords, float)
+    elif hasattr(geom, "geoms"):
+        for g in geom.geoms:
+            yield from _rings(g)
+    else:
+        raise ConfigError(f"obstacles: expected polygons, got {geom.geom_type}")
+
+
+class CarWorld:
+    """N cars among polygon obstacles in a bounded map.
+
+    Parameters
+    ----------
+    params : CarParams
+    bounds : (xmin, ymin, xmax, ymax)
+        Map bounds (m); walls along them.
+    obstacles : list of shapely Polygon (or MultiPolygon)
+        Ditches; their true outlines (all rings) become static segments.
+    positions : (N, 2) array
+        Initial centres (m).
+    headings : (N,) array
+        Initial headings (rad).
+
+    Notes
+    -----
+    Records of :mod:`pymunk.batch` come in Chipmunk's native body order (the cars' dynamic
+    array in insertion order, then static bodies); the map from records to car indices is
+    computed once from BODY_ID (``self._rec``) and checked on construction.
+    """
+
+    def __init__(self, params: CarParams, bounds, obstacles, positions, headings) -> None:
+        self.params = params
+        p = np.asarray(positions, float)
+        h = np.asarray(headings, float)
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise ConfigError(f"positions: expected shape (N, 2), got {p.shape}")
+        if h.shape != (len(p),):
+            raise ConfigError(f"headings: expected shape ({len(p)},), got {h.shape}")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(h))):
+            raise ConfigError("positions/headings: expected finite values")
+        xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+        if not (xmin < xmax and ymin < ymax):
+            raise ConfigError(f"bounds: expected xmin < xmax and ymin < ymax, got {bounds!r}")
+        self.bounds = (xmin, ymin, xmax, ymax)
+        self.n = n = len(p)
+        self.dt = params.physics_dt / params.substeps
+
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.damping = 1.0
+        space.collision_slop = collision_slop(params)
+        self.space = space
+
+        moment = pymunk.moment_for_box(params.mass, (params.length, params.width))
+        self.bodies: list[pymunk.Body] = []
+        self.shapes: list[pymunk.Poly] = []
+        self._car_of_shape: dict = {}
+        for i in range(n):
+            body = pymunk.Body(params.mass, moment)
+            body.position = (float(p[i, 0]), float(p[i, 1]))
+            body.angle = float(h[i])
+            shape = pymunk.Poly.create_box(body, (params.length, params.width))
+            shape.friction = CAR_FRICTION
+            shape.elasticity = 0.0
+            shape.collision_type = CAR
+            space.add(body, shape)
+            self.bodies.append(body)
+            self.shapes.append(shape)
+            self._car_of_shape[shape] = i
+
+        sb = space.static_body
+        self.static_shapes: list[pymunk.Segment] = []
+        for poly in obstacles:
+            for ring in _rings(poly):
+                for a, b in zip(ring[:-1], ring[1:]):
+                    if np.array_equal(a, b):
+                        continue
+                    self._add_segment(sb, a, b, OBSTACLE)
+        corners = [(xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)]
+        for k in range(4):
+            self._add_segment(sb, corners[k], corners[(k + 1) % 4], WALL)
+
+        space.on_collision(CAR, OBSTACLE, begin=self._on_crash)
+        space.on_collision(CAR, WALL, begin=self._on_crash)
+        space.on_collision(CAR, CAR, begin=self._on_contact)
+
+        # Batch buffers and the record <-> car map.
+        self._get_buf = pb.Buffer()
+        pb.get_space_bodies(space, _F.BODY_ID, self._get_buf)
+        ids = np.frombuffer(self._get_buf.int_buf(), dtype=np.uintp).copy()
+        self._n_records = len(ids)
+        where = {int(bid): k for k, bid in enumerate(ids)}
+        self._rec = np.array([where[b.id] for b in self.bodies], dtype=np.intp)
+        # Cars are usually the first N records in order: then views replace fancy indexing.
+        self._rec_is_prefix = bool(np.array_equal(self._rec, np.arange(n)))
+        self._set_arr = np.zeros((self._n_records, 3))  # fx, fy, torque per record
+        self._set_buf = pb.Buffer()
+        self._set_buf.set_float_buf(self._set_arr)
+        lay = pb.get_body_layout(_GET_FIELDS)
+        self._col = {f: lay[f][0] for f in (_F.ANGLE, _F.POSITION, _F.VELOCITY, _F.ANGULAR_VELOCITY)}
+        self._stride = lay.float_stride
+        slay = pb.get_body_layout(_SET_FIELDS)
+        assert slay[_F.FORCE][0] == 0 and slay[_F.TORQUE][0] == 2 and slay.float_stride == 3
+
+        self._steer = np.zeros(n)
+        self._crashed = np.zeros(n, dtype=bool)
+        self._crashed_step = np.zeros(n, dtype=bool)
+        self._pending: list[int] = []
+        self._contacts_car = np.zeros(n, dtype=np.int64)
+        self._contacts_car_step = np.zeros(n, dtype=np.int64)
+        self.contacts_total = 0
+        self.contacts_step = 0
+        self.time = 0.0
+        self.physics_steps = 0
+        self._cache: Optional[np.ndarray] = None
+
+        # Constants of the force model.
+        m = params.mass
+        self._a = 0.5 * params.wheelbase
+        self._f_axle = params.tyre_grip * GRAVITY * m / 2.0
+        self._f_long_max = params.tyre_grip * GRAVITY * m
+        self._f_roll = ROLLING_RESISTANCE * m * GRAVITY
+        self._dv_step = self.dt / m
+
+    def _add_segment(self, body, a, b, ctype) -> None:
+        seg = pymunk.Segment(body, (float(a[0]), float(a[1])), (float(b[0]), float(b[1])), SEGMENT_RADIUS)
+        seg.collision_type = ctype
+        seg.friction = CAR_FRICTION
+        seg.elasticity = 0.0
+        self.space.add(seg)
+        self.static_shapes.append(seg)
+
+    # ----------------------------------------------------------------- callbacks
+    def _car_index(self, arbiter) -> int:
+        a, b = arbiter.shapes
+        return self._car_of_shape[a] if a.collision_type == CAR else self._car_of_shape[b]
+
+    def _on_crash(self, arbiter, space, data) -> None:
+        i = self._car_index(arbiter)
+        if not self._crashed[i]:
+            self._crashed[i] = True
+            self._crashed_step[i] = True
+            self._pending.append(i)
+
+    def _on_contact(self, arbiter, space, data) -> None:
+        a, b = arbiter.shapes
+        self.contacts_total += 1
+        self.contacts_step += 1
+        for s in (a, b):
+            i = self._car_of_shape[s]
+            self._contacts_car[i] += 1
+            self._contacts_car_step[i] += 1
+
+    def _freeze_pending(self) -> None:
+        for i in self._pending:
+            body = self.bodies[i]
+            body.body_type = pymunk.Body.KINEMATIC  # also zeroes velocity and angular velocity
+            body.velocity = (0.0, 0.0)
+            body.angular_velocity = 0.0
+        self._pending.clear()
+
+    # --------------------------------------------------------------------- state
+    def _records(self) -> np.ndarray:
+        """(N, stride) native-order records of the cars: angle, x, y, vx, vy, ω (a fresh read)."""
+        buf = self._get_buf
+        buf.clear()
+        pb.get_space_bodies(self.space, _GET_FIELDS, buf)
+        rec = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, self._stride)
+        return rec[: self.n] if self._rec_is_prefix else rec[self._rec]
+
+    def _state(self) -> np.ndarray:
+        if self._cache is None:
+            self._cache = np.array(self._records())  # copy: the buffer is reused
+        return self._cache
+
+    @property
+    def positions(self) -> np.ndarray:
+        c = self._col[_F.POSITION]
+        return self._state()[:, c : c + 2].copy()
+
+    @property
+    def headings(self) -> np.ndarray:
+        return self._state()[:, self._col[_F.ANGLE]].copy()
+
+    @property
+    def velocities(self) -> np.ndarray:
+        c = self._col[_F.VELOCITY]
+        return self._state()[:, c : c + 2].copy()
+
+    @property
+    def speeds(self) -> np.ndarray:
+        """Signed speed along the heading (m/s)."""
+        s = self._state()
+        th = s[:, self._col[_F.ANGLE]]
+        c = self._col[_F.VELOCITY]
+        return s[:, c] * np.cos(th) + s[:, c + 1] * np.sin(th)
+
+    @property
+    def yaw_rates(self) -> np.ndarray:
+        return self._state()[:, self._col[_F.ANGULAR_VELOCITY]].copy()
+
+    @property
+    def steering(self) -> np.ndarray:
+        """Current front-wheel angle δ (rad)."""
+        return self._steer.copy()
+
+    @property
+    def crashed(self) -> np.ndarray:
+        return self._crashed.copy()
+
+    @property
+    def crashed_step(self) -> np.ndarray:
+        """Cars that crashed during the last :meth:`step` call."""
+        return self._crashed_step.copy()
+
+    @property
+    def contacts_per_car(self) -> np.ndarray:
+        """Car–car begin events each car took part in, in total."""
+        return self._contacts_car.copy()
+
+    @property
+    def contacts_per_car_step(self) -> np.ndarray:
+        """Car–car begin events each car took part in during the last :meth:`step` call."""
+        return self._contacts_car_step.copy()
+
+    def car_polygons(self) -> np.ndarray:
+        """(N, 4, 2) footprint corners, counter-clockwise from front-right."""
+        s = self._state()
+        th = s[:, self._col[_F.ANGLE]]
+        c = self._col[_F.POSITION]
+        hl, hw = 0.5 * self.params.length, 0.5 * self.params.width
+        local = np.array([[hl, -hw], [hl, hw], [-hl, hw], [-hl, -hw]])
+        cos, sin = np.cos(th)[:, None], np.sin(th)[:, None]
+        x = s[:, c, None] + cos * local[None, :, 0] - sin * local[None, :, 1]
+        y = s[:, c + 1, None] + sin * local[None, :, 0] + cos * local[None, :, 1]
+        return np.stack([x, y], axis=-1)
+
+    def penetration(self) -> np.ndarray:
+        """(N,) deepest overlap (m) of each car with obstacles, walls or other cars right now.
+
+        From Chipmunk's contact points of ``space.shape_query`` (works for crashed, kinematic
+        cars too, unlike arbiters).  For tests; not fast.
+        """
+        out = np.zeros(self.n)
+        for i, shape in enumerate(self.shapes):
+            for info in self.space.shape_query(shape):
+                for pt in info.contact_point_set.points:
+                    # The sign of ContactPoint.distance depends on the shape order here
+                    # (Poly-vs-Segment comes back positive); points exist only for overlaps.
+                    out[i] = max(out[i], abs(pt.distance))
+        return out
+
+    # ---------------------------------------------------------------------- step
+    def step(
+        self,
+        throttle=None,
+        steer=None,
+        n_physics_steps: int = 1,
+        controller: Optional[Callable[["CarWorld"], tuple]] = None,
+    ) -> None:
+        """Advance ``n_physics_steps`` physics steps of ``params.substeps`` pymunk steps each.
+
+        ``throttle`` and ``steer`` (N,) in [−1, 1] (clipped) are held for all of them unless
+        ``controller(world) -> (throttle, steer)`` is given: it is called before every physics
+        step and overrides them.  Crashed cars get zero commands.
+        """
+        self._crashed_step[:] = False
+        self._contacts_car_step[:] = 0
+        self.contacts_step = 0
+        if controller is None:
+            thr, st = self._commands(throttle, steer)
+        for _ in range(int(n_physics_steps)):
+            if controller is not None:
+                thr, st = self._commands(*controller(self))
+            elif self._crashed.any():
+                thr = np.where(self._crashed, 0.0, thr)
+                st = np.where(self._crashed, 0.0, st)
+            for _ in range(self.params.substeps):
+                self._substep(thr, st)
+            self.physics_steps += 1
+
+    def _commands(self, throttle, steer):
+        n = self.n
+        thr = np.zeros(n) if throttle is None else np.broadcast_to(np.asarray(throttle, float), (n,))
+        st = np.zeros(n) if steer is None else np.broadcast_to(np.asarray(steer, float), (n,))
+        if not (np.isfinite(thr).all() and np.isfinite(st).all()):
+            raise ValueError("throttle/steer: expected finite commands")
+        thr = _clip(thr, -1.0, 1.0)  # fresh arrays
+        st = _clip(st, -1.0, 1.0) * self.params.max_steer
+        if self._crashed.any():
+            thr[self._crashed] = 0.0
+            st[self._crashed] = 0.0
+        return thr, st
+
+    def _substep(self, thr: np.ndarray, delta_cmd: np.ndarray) -> None:
+        prm = self.params
+        dt = self.dt
+        rec = self._records()
+        col = self._col
+        th = rec[:, col[_F.ANGLE]]
+        cp = col[_F.VELOCITY]
+        vx, vy = rec[:, cp], rec[:, cp + 1]
+        w = rec[:, col[_F.ANGULAR_VELOCITY]]
+
+        # 1. steering servo
+        rate = STEER_RATE * dt
+        delta = self._steer
+        delta += _clip(delta_cmd - delta, -rate, rate)
+
+        c, s = np.cos(th), np.sin(th)
+        # 2. longitudinal force along the heading
+        v_long = vx * c + vy * s
+        f_long = thr * prm.engine_force - self._f_roll * _clip(v_long * (1.0 / ROLLING_V_EPS), -1.0, 1.0)
+        v_pred = v_long + f_long * self._dv_step
+        over = np.abs(v_pred) > prm.max_speed
+        if over.any():
+            f_gov = (_clip(v_pred, -prm.max_speed, prm.max_speed) - v_long) / self._dv_step
+            f_long = np.where(over, _clip(f_gov, -self._f_long_max, self._f_long_max), f_long)
+
+        # 3. lateral tyre forces; axle point velocities v + ω × (±a e)
+        a = self._a
+        aw = a * w
+        # front axle point velocity: (vx - aw s, vy + aw c); rear: (vx + aw s, vy - aw c)
+        cd, sd = np.cos(th + delta), np.sin(th + delta)
+        # lateral axes: front n_f = (-sd, cd), rear n = (-s, c)
+        slip_f = -(vx - aw * s) * sd + (vy + aw * c) * cd
+        slip_r = -(vx + aw * s) * s + (vy - aw * c) * c
+        k = -prm.cornering_stiffness
+        ff = _clip(k * slip_f, -self._f_axle, self._f_axle)
+        fr = _clip(k * slip_r, -self._f_axle, self._f_axle)
+
+        # 4. net force and torque (r × F with r_f = a e, r_r = -a e; e × n_f = cos δ, e × n = 1)
+        out = self._set_arr[: self.n] if self._rec_is_prefix else np.empty((self.n, 3))
+        out[:, 0] = f_long * c - ff * sd - fr * s
+        out[:, 1] = f_long * s + ff * cd + fr * c
+        out[:, 2] = a * (ff * np.cos(delta) - fr)
+        if not self._rec_is_prefix:
+            self._set_arr[self._rec] = out
+        pb.set_space_bodies(self.space, _SET_FIELDS, self._set_buf)
+        self.space.step(dt)
+        self.time += dt
+        self._cache = None
+        if self._pending:
+            self._freeze_pending()

@@ -1,0 +1,927 @@
+"""Low-level car controller: from the current pose to the coordination algorithm's target.
+
+The paper's control hierarchy (Sections III and V.B): every control period all cars plan at
+the same instant; car i gets a target p_i(k+1) inside its safe set W_i (a star-shaped region
+around its centre, already shrunk by the car's footprint radius, so "centre inside W_i" keeps
+the whole body in the unshrunk set).  The car must drive there within the period without its
+centre ever leaving W_i; if no manoeuvre fits, it brakes and stays inside W_i.  Fig. 5(b) of the
+paper shows the three situations this module resolves: (a) room to turn: one forward arc;
+(b) the natural arc would leave W_i: turn first (or drive straight first), then the rest;
+(c) the target is too close beside the car for a forward turn: reverse, then drive ahead.
+
+Geometry (kinematic bicycle)
+----------------------------
+Plans are built for the *rear axle*, which moves tangent to the heading: a manoeuvre is a
+chain of at most four primitives (rear-axle curvature κ, signed rear-axle length s; s < 0 is
+reverse), with ``|κ| ≤ curvature_margin · tan(max_steer) / wheelbase`` (at full lock the
+centre then turns on ``CarParams.min_turn_radius``).  The centre is ``rear + (wheelbase/2)·e``
+with e the heading, so the centre path of every primitive is exact for the kinematic model
+(the centre's velocity points at ``heading + atan(κ·wheelbase/2)``: the single arc of
+candidate (a) is the circle through the centre and the target whose middle lies on the rear
+axle line, the exact constant-steering path, rather than the circle tangent to the heading).
+
+Candidates (per car, generated in closed form for all cars at once)
+-------------------------------------------------------------------
+* ``arc``           : one forward arc (or the straight line) through the target;
+* ``turn-straight`` : forward arc with ``|κ| ∈ {1, 1/2}·κ_max``, left or right, then straight to
+  the target (the rear axle leaves the circle on its tangent through the target; Dubins CS);
+* ``straight-turn`` : straight, then a forward arc of those curvatures (both roots);
+* ``reverse``       : a reverse arc (steer left / straight / right, lengths ``REVERSE_LENGTHS``)
+  followed by any of the forward kinds above from the reached pose; also a single reverse arc
+  and reverse CS paths (targets behind the car).
+
+Every candidate's centre path is sampled at most ``spacing`` (1.5 cm) apart.  A candidate is
+feasible iff (1) its curvatures are admissible, (2) its travel time fits the period: per
+direction segment a trapezoidal stop-to-stop profile with ``a = 0.6·engine_force/mass`` and
+``max_speed``, plus the steering servo time to set the segment's first curvature while stopped
+(the tracker steers at standstill; :data:`~voroflock_env.dynamics.car.STEER_RATE`), a full stop at
+every direction change; (3) every sample after the start, the two points ``±margin`` off it
+along the path normal, and the points ``±margin`` along the path at every segment end, are
+inside W_i (the margin ramps up from 0 over the first ``margin_ramp`` of path, since the car
+starts exactly where it is; it covers the tracking error of the real physics).  The feasible
+candidate with the least time is chosen (ties: the shortest).  The oracle is queried lazily: the
+candidates of all unresolved cars are checked in order of increasing time, a few per car per
+round, so a typical car costs one or two oracle calls over ~8 candidates.
+
+A car moving at planning time first brakes straight to a stop (``v²/(2a)`` along its heading);
+its plan starts from the predicted stopping pose and includes the braking segment.
+
+Tracking
+--------
+:class:`WaypointTracker` follows the planned path with pure pursuit, batched over cars:
+forward segments steer the *centre* onto the circle through the lookahead point (exact for the
+kinematic bicycle: ``tan δ = 2·L·y / (d² + L·x)`` for the lookahead point (x, y) at distance d in
+the car frame), reverse segments use the rear-axle geometry (``tan δ = 2·L·y_r / d_r²`` on the
+rear-axle path).  The lookahead (0.15–0.25 m, growing with speed) runs past the end of a
+segment along its end tangent.  Speed reference ``v_ref = ±min(max_speed, sqrt(2·a·remaining))``
+on the current direction segment; ``throttle = clip(gain·(v_ref − v), −1, 1)``.  At a cusp the car
+stops, sets the next segment's steering at standstill, then goes on; at the end it holds the
+brake.
+
+:func:`drive_to_targets` is the env's waypoint step: plan, track for one control period, and
+report the outcome (see there for what ``excursion`` measures).
+
+:class:`KinematicCars` is an exact kinematic bicycle with the same interface and steering servo
+as :class:`~voroflock_env.dynamics.car.CarWorld`, for isolating planner from physics errors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .car import STEER_RATE
+from .car_params import CarParams
+
+__all__ = [
+    "KIND_NAMES",
+    "KIND_CODES",
+    "REVERSE_LENGTHS",
+    "Plans",
+    "plan_manoeuvres",
+    "WaypointTracker",
+    "drive_to_targets",
+    "KinematicCars",
+    "plan_acceleration",
+]
+
+#: Plan kinds by integer code (``Plans.kind``).  ``none``: no feasible manoeuvre, the car brakes;
+#: ``stay``: the target is within :data:`STAY_RADIUS` of the car.
+KIND_NAMES = ("none", "stay", "arc", "turn-straight", "straight-turn", "reverse")
+KIND_CODES = {name: code for code, name in enumerate(KIND_NAMES)}
+NONE, STAY, ARC, TURN_STRAIGHT, STRAIGHT_TURN, REVERSE = range(6)
+
+#: Rear-axle lengths (m) of the first (reverse) primitive of reverse manoeuvres.
+REVERSE_LENGTHS = (0.04, 0.08, 0.12, 0.16, 0.2, 0.25, 0.3, 0.4)
+#: Fractions of the admissible curvature used by turn-straight / straight-turn / reverse arcs.
+CURVATURE_FRACTIONS = (1.0, 0.5)
+#: Target this close to the car (m) gives the trivial plan (stay).
+STAY_RADIUS = 0.01
+#: Fraction of engine_force / mass the plans use for acceleration and braking.
+ACCEL_MARGIN = 0.6
+
+_TWO_PI = 2.0 * math.pi
+_EPS_S = 1e-9
+
+
+def plan_acceleration(params: CarParams) -> float:
+    """Acceleration (m/s²) of the planned speed profiles and of the tracker's braking curve."""
+    return ACCEL_MARGIN * params.engine_force / params.mass
+
+
+def _rear_curvature_limit(params: CarParams) -> float:
+    """Largest rear-axle curvature (1/m): full lock, ``tan(max_steer) / wheelbase``."""
+    return math.tan(params.max_steer) / params.wheelbase
+
+
+def _trap_time(length, a, vmax):
+    """Stop-to-stop time (s) over ``length`` (m) with acceleration ``a`` and speed limit ``vmax``."""
+    length = np.asarray(length, float)
+    full = length >= vmax * vmax / a
+    return np.where(full, length / vmax + vmax / a, 2.0 * np.sqrt(np.maximum(length, 0.0) / a))
+
+
+def _advance(x, y, th, k, s):
+    """Rear-axle pose after a primitive of curvature ``k`` and signed length ``s`` (exact, k = 0 ok)."""
+    dth = k * s
+    half = 0.5 * dth
+    chord = s * np.sinc(half / np.pi)
+    return x + chord * np.cos(th + half), y + chord * np.sin(th + half), th + dth
+
+
+def _signed_turn(delta, k, direction):
+    """Rotation (rad) that moves a rigid car by the angle ``delta`` (any branch) on a circle of
+    curvature ``k`` in ``direction`` (+1 forward, −1 reverse): its sign is ``direction·sign(k)``."""
+    sig = direction * np.sign(k)
+    return sig * np.mod(sig * delta, _TWO_PI)
+
+
+# --------------------------------------------------------------------------- closed forms
+# All in the local frame of the rear axle (origin, heading +x); the centre starts at (b, 0);
+# (X, Y) is the target of the centre.  Each returns (k, s) arrays of its primitives and a
+# validity mask (curvature limits are checked later).
+
+
+def _arc(X, Y, b, direction):
+    """Single arc (rear curvature k, rear length s) moving the centre from (b, 0) to (X, Y)."""
+    den = X * X + Y * Y - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.where(den != 0.0, 2.0 * Y / den, np.inf)
+        straight = np.abs(k) < 1e-9
+        R = np.where(straight | ~np.isfinite(k), 1.0, 1.0 / k)
+        # start and end vectors from the circle's middle (0, R)
+        ax, ay = b, -R
+        bx, by = X, Y - R
+        delta = np.arctan2(ax * by - ay * bx, ax * bx + ay * by)
+        s_arc = _signed_turn(delta, k, direction) / np.where(straight, 1.0, k)
+    s = np.where(straight, X - b, s_arc)
+    k = np.where(straight, 0.0, k)
+    ok = np.isfinite(k) & (s * direction >= 0.0) & np.isfinite(s)
+    return k, s, ok
+
+
+def _cs(X, Y, b, k, direction):
+    """Arc of curvature k, then straight (same direction): the rear axle leaves its circle on the
+    tangent that passes through the target, which the centre then reaches driving straight."""
+    R = 1.0 / k
+    t2 = X * X + (Y - R) ** 2 - R * R
+    ok = t2 >= 0.0
+    d = direction * np.sqrt(np.maximum(t2, 0.0))
+    th1 = np.arctan2(Y - R, X) - np.arctan2(-R, d)
+    s1 = _signed_turn(th1, k, direction) / k
+    s2 = d - b
+    ok &= s2 * direction >= 0.0
+    return s1, s2, ok
+
+
+def _sc(X, Y, b, k, root):
+    """Forward straight, then a forward arc of curvature k (``root`` ±1 picks the solution)."""
+    R = 1.0 / k
+    q = 2.0 * Y * R - Y * Y + b * b
+    ok = q >= 0.0
+    xr = root * np.sqrt(np.maximum(q, 0.0))
+    s1 = X - xr
+    ok &= s1 >= 0.0
+    delta = np.arctan2(b * (Y - R) + R * xr, b * xr - R * (Y - R))
+    s2 = _signed_turn(delta, k, 1.0) / k
+    return s1, s2, ok
+
+
+@dataclass
+class _Candidates:
+    car: np.ndarray  # (M,) int
+    kind: np.ndarray  # (M,) int
+    K: np.ndarray  # (M, 4) rear curvature per primitive (slot 0: braking prefix)
+    S: np.ndarray  # (M, 4) signed rear length per primitive
+    ok: np.ndarray  # (M,) bool
+
+
+def _generate(start, target_c, b, klim):
+    """All candidates of all cars.  ``start`` (N, 3) rear pose after braking; ``target_c`` (N, 2)."""
+    n = len(start)
+    cars = np.arange(n)
+    blocks = []  # (car, kind, [(k, s) x3], ok)
+
+    def local(pose, tgt):
+        dx, dy = tgt[:, 0] - pose[:, 0], tgt[:, 1] - pose[:, 1]
+        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        return c * dx + s * dy, -s * dx + c * dy
+
+    def forward_set(pose, tgt, car_idx, prefix, kind_override=None):
+        X, Y = local(pose, tgt)
+        out = []
+        k, s, ok = _arc(X, Y, b, 1.0)
+        out.append((ARC, [prefix[0], (k, s)], ok))
+        for frac in CURVATURE_FRACTIONS:
+            for sign in (1.0, -1.0):
+                kk = np.full(len(X), sign * frac * klim)
+                s1, s2, ok = _cs(X, Y, b, kk, 1.0)
+                out.append((TURN_STRAIGHT, [prefix[0], (kk, s1), (0.0 * kk, s2)], ok))
+                for root in (1.0, -1.0):
+                    s1, s2, ok = _sc(X, Y, b, kk, root)
+                    out.append((STRAIGHT_TURN, [prefix[0], (0.0 * kk, s1), (kk, s2)], ok))
+        for kind, prims, ok in out:
+            blocks.append((car_idx, kind if kind_override is None else kind_override, prims, ok))
+
+    zero = np.zeros(n)
+    forward_set(start, target_c, cars, [(zero, zero)])
+    # reverse-only: single reverse arc and reverse CS
+    X, Y = local(start, target_c)
+    k, s, ok = _arc(X, Y, b, -1.0)
+    blocks.append((cars, REVERSE, [(k, s)], ok))
+    for frac in CURVATURE_FRACTIONS:
+        for sign in (1.0, -1.0):
+            kk = np.full(n, sign * frac * klim)
+            s1, s2, ok = _cs(X, Y, b, kk, -1.0)
+            blocks.append((cars, REVERSE, [(kk, s1), (0.0 * kk, s2)], ok))
+    # reverse first, then forward
+    for kr in (klim, 0.0, -klim):
+        for length in REVERSE_LENGTHS:
+            kk = np.full(n, kr)
+            ss = np.full(n, -length)
+            x2, y2, th2 = _advance(start[:, 0], start[:, 1], start[:, 2], kk, ss)
+            pose2 = np.stack([x2, y2, th2], axis=1)
+            forward_set(pose2, target_c, cars, [(kk, ss)], kind_override=REVERSE)
+
+    # pack: slot 0 is the braking prefix (filled by the caller), slots 1..3 the manoeuvre
+    M = len(blocks) * n
+    car = np.empty(M, dtype=np.intp)
+    kind = np.empty(M, dtype=np.intp)
+    K = np.zeros((M, 4))
+    S = np.zeros((M, 4))
+    okall = np.empty(M, dtype=bool)
+    for bi, (cidx, kd, prims, ok) in enumerate(blocks):
+        sl = slice(bi * n, (bi + 1) * n)
+        car[sl] = cidx
+        kind[sl] = kd
+        okall[sl] = ok
+        for j, (k, s) in enumerate(prims):
+            K[sl, 1 + j] = k
+            S[sl, 1 + j] = s
+    # drop the dummy (zero) prefix entries: forward_set stored the prefix as primitive 1 → shift
+    # (blocks from forward_set start with the prefix tuple; zero prefixes are harmless: s = 0)
+    return _Candidates(car, kind, K, S, okall)
+
+
+def _segments(S, brake):
+    """Direction-segment index of every primitive slot (M, 4): a new segment starts at a slot
+    with motion in another direction than the previous moving slot, or after the brake slot."""
+    M = len(S)
+    seg = np.zeros((M, 4), dtype=np.intp)
+    cur = np.full(M, -1, dtype=np.intp)
+    last_dir = np.zeros(M)
+    for j in range(4):
+        moving = np.abs(S[:, j]) > _EPS_S
+        d = np.sign(S[:, j])
+        new = moving & ((d != last_dir) | ((j == 1) & brake))
+        cur = cur + new
+        seg[:, j] = np.maximum(cur, 0)
+        last_dir = np.where(moving, d, last_dir)
+    return seg
+
+
+def _durations(c: _Candidates, v0, steer0, params, a):
+    """Planned travel time (s) and centre path length (m) of every candidate."""
+    b = 0.5 * params.wheelbase
+    vmax = params.max_speed
+    wb = params.wheelbase
+    M = len(c.car)
+    v = v0[c.car]
+    t = np.abs(v) / a  # braking prefix
+    brake = np.abs(c.S[:, 0]) > _EPS_S
+    prev_delta = np.where(brake, 0.0, steer0[c.car])
+    seg_len = np.zeros(M)
+    last_dir = np.zeros(M)
+    total = np.abs(c.S[:, 0])
+    for j in range(1, 4):
+        sj = c.S[:, j]
+        moving = np.abs(sj) > _EPS_S
+        d = np.sign(sj)
+        new = moving & ((d != last_dir) | ((j == 1) & brake))
+        t = t + np.where(new & (seg_len > 0), _trap_time(seg_len, a, vmax), 0.0)
+        seg_len = np.where(new, 0.0, seg_len)
+        delta = np.arctan(wb * c.K[:, j])
+        t = t + np.where(new, np.abs(delta - prev_delta) / STEER_RATE, 0.0)
+        prev_delta = np.where(moving, delta, prev_delta)
+        last_dir = np.where(moving, d, last_dir)
+        lj = np.abs(sj) * np.sqrt(1.0 + (b * c.K[:, j]) ** 2)
+        seg_len = seg_len + np.where(moving, lj, 0.0)
+        total = total + np.where(moving, lj, 0.0)
+    t = t + np.where(seg_len > 0, _trap_time(seg_len, a, vmax), 0.0)
+    return t, total
+
+
+def _sample(start0, K, S, b, spacing, brake):
+    """Dense samples of candidates (nc rows).
+
+    ``start0`` (nc, 3) rear pose at slot 0; K, S (nc, 4).  Returns a dict of padded arrays:
+    ``centre (nc, P, 2)``, ``heading``, ``kappa``, ``dir``, ``seg`` (nc, P), ``n`` (nc,).
+    Padding repeats the last sample.
+    """
+    nc = len(K)
+    stretch = np.sqrt(1.0 + (b * K) ** 2)
+    cnt = np.where(np.abs(S) > _EPS_S, np.maximum(np.ceil(np.abs(S) * stretch / spacing), 1), 0).astype(np.intp)
+    n = 1 + cnt.sum(axis=1)
+    P = int(n.max()) if nc else 1
+    # start pose of every slot
+    poses = np.empty((nc, 4, 3))
+    x, y, th = start0[:, 0], start0[:, 1], start0[:, 2]
+    for j in range(4):
+        poses[:, j] = np.stack([x, y, th], axis=1)
+        x, y, th = _advance(x, y, th, K[:, j], S[:, j])
+    seg = _segments(S, brake)
+    offs = 1 + np.concatenate([np.zeros((nc, 1), np.intp), np.cumsum(cnt, axis=1)[:, :-1]], axis=1)
+    flat_cnt = cnt.ravel()
+    pair = np.repeat(np.arange(nc * 4), flat_cnt)
+    first = np.repeat(np.cumsum(flat_cnt) - flat_cnt, flat_cnt)
+    i_local = np.arange(len(pair)) - first + 1  # 1..cnt
+    row, slot = pair // 4, pair % 4
+    u = S[row, slot] * i_local / cnt[row, slot]
+    ps = poses[row, slot]
+    sx, sy, sth = _advance(ps[:, 0], ps[:, 1], ps[:, 2], K[row, slot], u)
+    col = offs[row, slot] + i_local - 1
+
+    rear = np.empty((nc, P, 3))
+    kappa = np.empty((nc, P))
+    dirs = np.empty((nc, P), dtype=np.int8)
+    segs = np.empty((nc, P), dtype=np.intp)
+    rear[:, 0] = start0
+    # first moving slot gives the attributes of sample 0
+    moving = np.abs(S) > _EPS_S
+    j0 = np.where(moving.any(axis=1), np.argmax(moving, axis=1), 0)
+    r = np.arange(nc)
+    kappa[:, 0] = K[r, j0]
+    dirs[:, 0] = np.where(moving.any(axis=1), np.sign(S[r, j0]), 1).astype(np.int8)
+    segs[:, 0] = seg[r, j0]
+    rear[row, col] = np.stack([sx, sy, sth], axis=1)
+    kappa[row, col] = K[row, slot]
+    dirs[row, col] = np.sign(S[row, slot]).astype(np.int8)
+    segs[row, col] = seg[row, slot]
+    # pad with the last sample
+    idx = np.minimum(np.arange(P)[None, :], (n - 1)[:, None])
+    rear = np.take_along_axis(rear, idx[..., None], axis=1)
+    kappa = np.take_along_axis(kappa, idx, axis=1)
+    dirs = np.take_along_axis(dirs, idx, axis=1)
+    segs = np.take_along_axis(segs, idx, axis=1)
+    th = rear[..., 2]
+    centre = rear[..., :2] + b * np.stack([np.cos(th), np.sin(th)], axis=-1)
+    return dict(centre=centre, heading=th, kappa=kappa, dir=dirs, seg=segs, n=n)
+
+
+def _check_points(smp, b, margin, margin_ramp):
+    """Points to test for each sampled candidate (nc, Q, 2) and the mask of those that count."""
+    centre, th, kappa, n = smp["centre"], smp["heading"], smp["kappa"], smp["n"]
+    nc, P = th.shape
+    valid = np.arange(P)[None, :] < n[:, None]
+    valid[:, 0] = False  # the car is where it is
+    if margin <= 0:
+        return centre, valid
+    step = np.linalg.norm(np.diff(centre, axis=1), axis=2)
+    s = np.concatenate([np.zeros((nc, 1)), np.cumsum(step, axis=1)], axis=1)
+    m = margin * np.clip(s / margin_ramp, 0.0, 1.0) if margin_ramp > 0 else np.full_like(s, margin)
+    phi = th + np.arctan(b * kappa)  # direction of the centre's velocity (up to sign)
+    tang = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    nrm = np.stack([-tang[..., 1], tang[..., 0]], axis=-1)
+    left = centre + m[..., None] * nrm
+    right = centre - m[..., None] * nrm
+    # segment ends: last sample of each segment (≤ 4 per candidate)
+    seg = smp["seg"]
+    is_end = np.zeros((nc, P), dtype=bool)
+    is_end[:, :-1] = seg[:, 1:] != seg[:, :-1]
+    is_end[np.arange(nc), n - 1] = True
+    is_end &= valid
+    order = np.argsort(~is_end, axis=1, kind="stable")[:, :4]
+    end_ok = np.take_along_axis(is_end, order, axis=1)
+    ec = np.take_along_axis(centre, order[..., None], axis=1)
+    et = np.take_along_axis(tang, order[..., None], axis=1)
+    em = np.take_along_axis(m, order, axis=1)[..., None]
+    pts = np.concatenate([centre, left, right, ec + em * et, ec - em * et], axis=1)
+    mask = np.concatenate([valid, valid, valid, end_ok, end_ok], axis=1)
+    return pts, mask
+
+
+@dataclass
+class Plans:
+    """Manoeuvres of N cars for one control period.
+
+    Attributes
+    ----------
+    path : (N, P, 2) float
+        Planned centre positions (m), ``n_points[i]`` valid samples per car (≤ 1.5 cm apart),
+        padded by repeating the last one.  Sample 0 is the car's position at planning time.
+    heading : (N, P) float
+        Planned heading (rad) at each sample.
+    kappa : (N, P) float
+        Rear-axle curvature (1/m) of the primitive that ends at each sample.
+    segment_dir : (N, P) int8
+        +1 forward, −1 reverse: the direction of the motion that arrives at each sample (sample
+        0: that of the first motion).
+    segment_id : (N, P) int
+        Direction segment of each sample (a stop separates segments; the sample ending one
+        segment starts the next in the tracker).
+    n_points : (N,) int
+    length : (N,) float
+        Length of the centre path (m).
+    duration : (N,) float
+        Planned travel time (s), ≤ the control period where feasible.
+    kind : (N,) int
+        Code into :data:`KIND_NAMES`.
+    feasible : (N,) bool
+        False: no manoeuvre fits; the car brakes to a stop (path = its position).
+    targets : (N, 2) float
+        The targets asked for (m).
+    candidates_checked : (N,) int
+        Candidates whose samples went to the oracle.
+    """
+
+    path: np.ndarray
+    heading: np.ndarray
+    kappa: np.ndarray
+    segment_dir: np.ndarray
+    segment_id: np.ndarray
+    n_points: np.ndarray
+    length: np.ndarray
+    duration: np.ndarray
+    kind: np.ndarray
+    feasible: np.ndarray
+    targets: np.ndarray
+    candidates_checked: np.ndarray
+
+    @property
+    def kind_names(self) -> list:
+        return [KIND_NAMES[int(k)] for k in self.kind]
+
+
+def plan_manoeuvres(
+    poses,
+    speeds,
+    targets,
+    inside: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    params: CarParams,
+    *,
+    margin: float = 0.03,
+    margin_ramp: float = 0.1,
+    steering=None,
+    curvature_margin: float = 0.9,
+    spacing: float = 0.015,
+    time_budget: float | None = None,
+    batch: int = 6,
+) -> Plans:
+    """Plan every car's manoeuvre to its target for one control period.
+
+    Parameters
+    ----------
+    poses : (N, 3) float
+        Centre x, y (m) and heading (rad).
+    speeds : (N,) float
+        Signed speed along the heading (m/s); a moving car first brakes straight to a stop.
+    targets : (N, 2) float
+        Targets of the centres (m), normally inside W_i.
+    inside : callable
+        ``inside(rows (n,) int, points (n, P, 2)) -> (n, P) bool``: membership of ``points[k]`` in
+        W of car ``rows[k]`` (the caller's oracle; W already shrunk by the footprint radius).
+    params : CarParams
+    margin : float
+        Tracking margin (m): the points ``±margin`` off every sample across the path (and along it
+        at segment ends) must be inside W too.  Ramps from 0 over the first ``margin_ramp`` m.
+    steering : (N,) float, optional
+        Current front-wheel angles (rad), for the servo time of the first segment (default 0).
+    curvature_margin : float
+        Fraction of the full-lock curvature plans may use (the rest is left to the tracker).
+    spacing : float
+        Largest distance between centre samples (m), ≤ 0.02.
+    time_budget : float, optional
+        Time available (s); default ``params.control_period``.
+    batch : int
+        Candidates per car per oracle round.
+
+    Returns
+    -------
+    Plans
+    """
+    poses = np.asarray(poses, float).reshape(-1, 3)
+    N = len(poses)
+    speeds = np.broadcast_to(np.asarray(speeds, float), (N,)).copy()
+    targets = np.asarray(targets, float).reshape(N, 2)
+    steer0 = np.zeros(N) if steering is None else np.broadcast_to(np.asarray(steering, float), (N,)).copy()
+    budget = params.control_period if time_budget is None else float(time_budget)
+    b = 0.5 * params.wheelbase
+    a = plan_acceleration(params)
+    klim = curvature_margin * _rear_curvature_limit(params)
+
+    centre0 = poses[:, :2]
+    th0 = poses[:, 2]
+    rear0 = centre0 - b * np.stack([np.cos(th0), np.sin(th0)], axis=1)
+    brake_len = speeds * np.abs(speeds) / (2.0 * a)
+    brake = np.abs(speeds) > 1e-3
+    brake_len = np.where(brake, brake_len, 0.0)
+    x1, y1, _ = _advance(rear0[:, 0], rear0[:, 1], th0, np.zeros(N), brake_len)
+    start = np.stack([x1, y1, th0], axis=1)
+    start0 = np.stack([rear0[:, 0], rear0[:, 1], th0], axis=1)
+
+    cand = _generate(start, targets, b, klim)
+    cand.S[:, 0] = brake_len[cand.car]
+    t, total = _durations(cand, speeds, steer0, params, a)
+    kabs_ok = np.all(np.abs(cand.K) <= klim * (1 + 1e-9), axis=1)
+    ok = cand.ok & kabs_ok & (t <= budget) & np.all(np.isfinite(cand.S), axis=1)
+    stay = np.linalg.norm(targets - centre0, axis=1) <= STAY_RADIUS
+
+    # order each car's admissible candidates by (time, length)
+    idx = np.flatnonzero(ok & ~stay[cand.car])
+    order = np.lexsort((total[idx], np.round(t[idx], 9), cand.car[idx]))
+    idx = idx[order]
+    car_of = cand.car[idx]
+    first = np.searchsorted(car_of, np.arange(N))
+    count = np.searchsorted(car_of, np.arange(N), side="right") - first
+
+    chosen = np.full(N, -1, dtype=np.intp)
+    checked = np.zeros(N, dtype=np.intp)
+    pos = np.zeros(N, dtype=np.intp)
+    round_size = batch
+    while True:
+        todo = np.flatnonzero((chosen < 0) & (pos < count) & ~stay)
+        if todo.size == 0:
+            break
+        take = np.minimum(count[todo] - pos[todo], round_size)
+        rows_car = np.repeat(todo, take)
+        rank = np.arange(take.sum()) - np.repeat(np.cumsum(take) - take, take)
+        cidx = idx[first[rows_car] + pos[rows_car] + rank]
+        smp = _sample(start0[rows_car], cand.K[cidx], cand.S[cidx], b, spacing, brake[rows_car])
+        pts, mask = _check_points(smp, b, margin, margin_ramp)
+        ins = np.asarray(inside(rows_car, pts), dtype=bool)
+        good = np.all(ins | ~mask, axis=1)
+        checked[todo] += take
+        # first good candidate of each car in this round (rows are in rank order per car)
+        for r in np.flatnonzero(good)[::-1]:
+            chosen[rows_car[r]] = cidx[r]
+        pos[todo] += take
+        round_size *= 4
+
+    # assemble the plans
+    feasible = (chosen >= 0) | stay
+    kind = np.where(stay, STAY, np.where(chosen >= 0, cand.kind[np.maximum(chosen, 0)], NONE))
+    sel = np.flatnonzero(chosen >= 0)
+    if sel.size:
+        smp = _sample(start0[sel], cand.K[chosen[sel]], cand.S[chosen[sel]], b, spacing, brake[sel])
+        P = smp["centre"].shape[1]
+    else:
+        P = 1
+    path = np.repeat(centre0[:, None, :], P, axis=1)
+    heading = np.repeat(th0[:, None], P, axis=1)
+    kappa = np.zeros((N, P))
+    sdir = np.ones((N, P), dtype=np.int8)
+    sid = np.zeros((N, P), dtype=np.intp)
+    n_points = np.ones(N, dtype=np.intp)
+    length = np.zeros(N)
+    duration = np.zeros(N)
+    if sel.size:
+        path[sel] = smp["centre"]
+        heading[sel] = smp["heading"]
+        kappa[sel] = smp["kappa"]
+        sdir[sel] = smp["dir"]
+        sid[sel] = smp["seg"]
+        n_points[sel] = smp["n"]
+        length[sel] = total[chosen[sel]]
+        duration[sel] = t[chosen[sel]]
+    return Plans(
+        path=path,
+        heading=heading,
+        kappa=kappa,
+        segment_dir=sdir,
+        segment_id=sid,
+        n_points=n_points,
+        length=length,
+        duration=duration,
+        kind=kind.astype(np.intp),
+        feasible=feasible,
+        targets=targets.copy(),
+        candidates_checked=checked,
+    )
+
+
+# ----------------------------------------------------------------------------------- tracker
+
+
+class WaypointTracker:
+    """Batched pure-pursuit path tracker with a stopping speed profile (a world controller).
+
+    ``tracker(world) -> (throttle (N,), steer (N,))`` in [−1, 1]; ``world`` has ``positions``,
+    ``headings``, ``speeds`` (signed, m/s) and ``steering`` (rad).  Per car state: the current
+    direction segment, the progress index on it, whether the segment's steering was set at
+    standstill, and whether the car is done (holding the brake at the target).
+
+    Parameters
+    ----------
+    plans : Plans
+    params : CarParams
+    gain : float
+        Throttle per m/s of speed error.
+    lookahead : (float, float)
+        Pure-pursuit lookahead range (m); ``clip(0.12 + 0.1·|v|, *lookahead)``.
+    tolerance : float
+        :meth:`status` reports ``reached`` within this distance of the target (m).
+    """
+
+    window = 12  # samples searched ahead for the projection
+    la_window = 40  # samples searched ahead for the lookahead point
+    cusp_tol = 0.015  # m of remaining segment length at which a stopped car switches segments
+    stop_speed = 0.05  # m/s counted as stopped
+    steer_tol = 0.06  # rad: steering error allowed before driving off from standstill
+
+    def __init__(self, plans: Plans, params: CarParams, *, gain: float = 4.0, lookahead=(0.15, 0.25),
+                 tolerance: float = 0.03) -> None:
+        self.plans = plans
+        self.params = params
+        self.gain = float(gain)
+        self.lookahead = (float(lookahead[0]), float(lookahead[1]))
+        self.tolerance = float(tolerance)
+        self.a_brake = plan_acceleration(params)
+        N, P = plans.heading.shape
+        self.N, self.P = N, P
+        b = 0.5 * params.wheelbase
+        self.b = b
+        th = plans.heading
+        self.centre = plans.path
+        self.rear = plans.path - b * np.stack([np.cos(th), np.sin(th)], axis=-1)
+        n = plans.n_points
+        self.last = n - 1
+        self.sid = plans.segment_id
+        self.sdir = plans.segment_dir.astype(float)
+        # cumulative arc length on each tracked path
+        self.s_c = self._cumlen(self.centre)
+        self.s_r = self._cumlen(self.rear)
+        # end index of every sample's segment
+        ar = np.arange(P)
+        is_end = np.zeros((N, P), dtype=bool)
+        is_end[:, :-1] = self.sid[:, 1:] != self.sid[:, :-1]
+        is_end[np.arange(N), self.last] = True
+        is_end &= ar[None, :] <= self.last[:, None]
+        # next end at or after each index
+        nxt = np.where(is_end, ar[None, :], P)
+        self.seg_end_of = np.minimum.accumulate(nxt[:, ::-1], axis=1)[:, ::-1]
+        self.seg_end_of = np.minimum(self.seg_end_of, self.last[:, None])
+        # unit tangents (direction of travel) of both paths, per sample: from the previous sample,
+        # sample 0 and segment starts from the next one
+        self.t_c = self._tangents(self.centre)
+        self.t_r = self._tangents(self.rear)
+        # state
+        self.start = np.zeros(N, dtype=np.intp)
+        self.end = self.seg_end_of[:, 0].copy()
+        self.idx = np.zeros(N, dtype=np.intp)
+        self.launched = np.zeros(N, dtype=bool)
+        self.done = (n <= 1) | ~plans.feasible
+        self._rows = np.arange(N)
+
+    @staticmethod
+    def _cumlen(p):
+        d = np.linalg.norm(np.diff(p, axis=1), axis=2)
+        return np.concatenate([np.zeros((len(p), 1)), np.cumsum(d, axis=1)], axis=1)
+
+    def _tangents(self, p):
+        d = np.diff(p, axis=1)  # (N, P-1, 2)
+        sdir = self.sdir
+        t = np.zeros_like(p)
+        if p.shape[1] > 1:
+            t[:, 1:] = d * sdir[:, 1:, None]
+            t[:, 0] = d[:, 0] * sdir[:, 1, None] if p.shape[1] > 1 else 0.0
+            # a segment start takes the tangent of its first step
+            start = np.zeros(sdir.shape, dtype=bool)
+            start[:, 1:-1] = self.sid[:, 2:] != self.sid[:, 1:-1]
+            r, c = np.nonzero(start)
+            t[r, c] = d[r, c] * sdir[r, c + 1, None]
+        nrm = np.linalg.norm(t, axis=-1, keepdims=True)
+        t = np.where(nrm > 1e-12, t / np.maximum(nrm, 1e-300), 0.0)
+        # fill zero tangents (padding, duplicates) with the previous non-zero one
+        bad = nrm[..., 0] <= 1e-12
+        if bad.any():
+            for i, j in zip(*np.nonzero(bad)):
+                t[i, j] = t[i, j - 1] if j > 0 else [0.0, 0.0]
+        return t
+
+    def _gather(self, arr, idx):
+        if arr.ndim == 3:
+            return np.take_along_axis(arr, idx[..., None], axis=1)
+        return np.take_along_axis(arr, idx, axis=1)
+
+    def __call__(self, world):
+        N = self.N
+        pos = np.asarray(world.positions, float)
+        th = np.asarray(world.headings, float)
+        v = np.asarray(world.speeds, float)
+        delta_now = np.asarray(world.steering, float)
+        prm = self.params
+        rows = self._rows
+        e = np.stack([np.cos(th), np.sin(th)], axis=1)
+        rear = pos - self.b * e
+
+        # segment switching at cusps / end
+        for _ in range(2):
+            d_seg = self.sdir[rows, self.end]
+            fwd = d_seg > 0
+            p_tr = np.where(fwd[:, None], pos, rear)
+            path = np.where(fwd[:, None, None], self.centre, self.rear)
+            s_arr = np.where(fwd[:, None], self.s_c, self.s_r)
+            t_arr = np.where(fwd[:, None, None], self.t_c, self.t_r)
+            # projection in a window ahead of the current index, within the segment
+            w = self.idx[:, None] + np.arange(self.window)[None, :]
+            w = np.minimum(w, self.end[:, None])
+            pw = self._gather(path, w)
+            dist = np.sum((pw - p_tr[:, None, :]) ** 2, axis=2)
+            j = w[rows, np.argmin(dist, axis=1)]
+            self.idx = np.maximum(self.idx, j)
+            pj = path[rows, self.idx]
+            tj = t_arr[rows, self.idx]
+            s_proj = s_arr[rows, self.idx] + np.sum((p_tr - pj) * tj, axis=1)
+            rem = s_arr[rows, self.end] - s_proj
+            stopped = np.abs(v) < self.stop_speed
+            at_end = (rem < self.cusp_tol) & stopped & ~self.done
+            final = self.end >= self.last
+            newly_done = at_end & final
+            self.done |= newly_done
+            switch = at_end & ~final
+            if not switch.any():
+                break
+            self.start = np.where(switch, self.end, self.start)
+            self.idx = np.where(switch, self.end, self.idx)
+            self.end = np.where(switch, self.seg_end_of[rows, np.minimum(self.end + 1, self.last)], self.end)
+            self.launched &= ~switch
+
+        # lookahead point: at s_proj + ld on the tracked path, extended along the end tangent
+        ld = np.clip(0.12 + 0.1 * np.abs(v), *self.lookahead)
+        s_target = s_proj + ld
+        w = self.idx[:, None] + np.arange(self.la_window)[None, :]
+        w = np.minimum(w, self.end[:, None])
+        sw = self._gather(s_arr, w)
+        beyond = sw >= s_target[:, None]
+        has = beyond.any(axis=1)
+        k = np.argmax(beyond, axis=1)
+        j1 = w[rows, k]
+        j0 = np.maximum(j1 - 1, self.idx)
+        s0, s1 = s_arr[rows, j0], s_arr[rows, j1]
+        frac = np.where(s1 > s0, np.clip((s_target - s0) / np.maximum(s1 - s0, 1e-12), 0.0, 1.0), 1.0)
+        look = path[rows, j0] + frac[:, None] * (path[rows, j1] - path[rows, j0])
+        endp = path[rows, self.end]
+        ext = endp + np.maximum(s_target - s_arr[rows, self.end], 0.0)[:, None] * t_arr[rows, self.end]
+        look = np.where(has[:, None], look, ext)
+
+        rel = look - p_tr
+        lx = rel[:, 0] * e[:, 0] + rel[:, 1] * e[:, 1]
+        ly = -rel[:, 0] * e[:, 1] + rel[:, 1] * e[:, 0]
+        d2 = lx * lx + ly * ly
+        wb = prm.wheelbase
+        den_f = np.maximum(d2 + wb * lx, 0.3 * d2)
+        tan_f = 2.0 * wb * ly / np.maximum(den_f, 1e-9)
+        tan_r = 2.0 * wb * ly / np.maximum(d2, 1e-9)
+        delta = np.arctan(np.where(fwd, tan_f, tan_r))
+        steer = np.clip(delta / prm.max_steer, -1.0, 1.0)
+
+        # speed reference on the current segment
+        v_mag = np.minimum(prm.max_speed, np.sqrt(2.0 * self.a_brake * np.abs(rem)))
+        v_ref = d_seg * np.sign(rem) * v_mag
+        thr = np.clip(self.gain * (v_ref - v), -1.0, 1.0)
+        # set the steering at standstill before driving off
+        steer_err = np.abs(np.clip(delta, -prm.max_steer, prm.max_steer) - delta_now)
+        self.launched |= (steer_err < self.steer_tol) | ~stopped
+        wait = ~self.launched
+        hold = self.done | wait
+        thr = np.where(hold, np.clip(-self.gain * v, -1.0, 1.0), thr)
+        steer = np.where(self.done, 0.0, steer)
+        return thr, steer
+
+    def status(self, world) -> dict:
+        """Per car: ``reached`` (within ``tolerance`` of the target), ``error`` (m), ``done``."""
+        err = np.linalg.norm(np.asarray(world.positions, float) - self.plans.targets, axis=1)
+        return {"reached": err <= self.tolerance, "error": err, "done": self.done.copy()}
+
+
+# ----------------------------------------------------------------------------- env step
+
+
+def drive_to_targets(world, targets, inside, params: CarParams, *, margin: float = 0.03, tracker_kwargs=None,
+                     **plan_kwargs) -> dict:
+    """Plan and drive all cars of ``world`` to ``targets`` for one control period.
+
+    ``world`` is a :class:`~voroflock_env.dynamics.car.CarWorld` (or :class:`KinematicCars`);
+    it advances ``params.physics_steps_per_control`` physics steps.
+
+    Returns
+    -------
+    dict with per-car arrays:
+        ``feasible`` (bool), ``kind`` (int codes, :data:`KIND_NAMES`), ``error`` (final distance to
+        the target, m), ``reached`` (error ≤ tracker tolerance), ``steps_outside`` (physics steps
+        whose recorded centre the oracle puts outside W), ``excursion`` (m, 0 if always inside:
+        for recorded centres outside W, the distance to the nearest recorded centre inside W —
+        an upper bound of the true distance outside W), ``length`` and ``duration`` (planned),
+        and ``plans``, ``trajectory`` ((T+1, N, 2) centres at every physics step),
+        ``plan_time`` (s of wall time spent planning).
+    """
+    import time
+
+    N = world.positions.shape[0]
+    poses = np.concatenate([world.positions, world.headings[:, None]], axis=1)
+    t0 = time.perf_counter()
+    plans = plan_manoeuvres(poses, world.speeds, targets, inside, params, margin=margin,
+                            steering=world.steering, **plan_kwargs)
+    plan_time = time.perf_counter() - t0
+    tracker = WaypointTracker(plans, params, **(tracker_kwargs or {}))
+    traj = []
+
+    def ctrl(w):
+        traj.append(np.asarray(w.positions, float))
+        return tracker(w)
+
+    world.step(None, None, n_physics_steps=params.physics_steps_per_control, controller=ctrl)
+    traj.append(np.asarray(world.positions, float))
+    traj = np.asarray(traj)  # (T+1, N, 2)
+    pts = np.ascontiguousarray(traj.transpose(1, 0, 2))  # (N, T+1, 2)
+    ins = np.asarray(inside(np.arange(N), pts), dtype=bool)
+    steps_outside = (~ins).sum(axis=1)
+    excursion = np.zeros(N)
+    for i in np.flatnonzero(steps_outside):
+        out_p = pts[i][~ins[i]]
+        in_p = pts[i][ins[i]]
+        if len(in_p) == 0:
+            excursion[i] = np.inf
+            continue
+        d = np.linalg.norm(out_p[:, None, :] - in_p[None, :, :], axis=2).min(axis=1)
+        excursion[i] = d.max()
+    st = tracker.status(world)
+    return {
+        "feasible": plans.feasible.copy(),
+        "kind": plans.kind.copy(),
+        "error": st["error"],
+        "reached": st["reached"],
+        "steps_outside": steps_outside,
+        "excursion": excursion,
+        "length": plans.length.copy(),
+        "duration": plans.duration.copy(),
+        "plans": plans,
+        "trajectory": traj,
+        "plan_time": plan_time,
+    }
+
+
+# ------------------------------------------------------------------------ kinematic cars
+
+
+class KinematicCars:
+    """Exact kinematic bicycle cars with CarWorld's command interface (no tyres, no contacts).
+
+    Throttle u gives the acceleration ``u·engine_force/mass`` along the heading (speed clipped to
+    ±max_speed); steering goes through the same rate-limited servo as CarWorld; the rear axle
+    moves along the heading, ``θ' = v·tan δ / wheelbase`` with v the signed longitudinal speed.
+    Integrated in closed form per substep.
+    """
+
+    def __init__(self, params: CarParams, positions, headings) -> None:
+        self.params = params
+        p = np.asarray(positions, float).reshape(-1, 2)
+        self.n = len(p)
+        self._th = np.asarray(headings, float).reshape(self.n).copy()
+        b = 0.5 * params.wheelbase
+        self._rear = p - b * np.stack([np.cos(self._th), np.sin(self._th)], axis=1)
+        self._v = np.zeros(self.n)
+        self._steer = np.zeros(self.n)
+        self.dt = params.physics_dt / params.substeps
+        self.time = 0.0
+
+    @property
+    def positions(self):
+        b = 0.5 * self.params.wheelbase
+        return self._rear + b * np.stack([np.cos(self._th), np.sin(self._th)], axis=1)
+
+    @property
+    def headings(self):
+        return self._th.copy()
+
+    @property
+    def speeds(self):
+        return self._v.copy()
+
+    @property
+    def steering(self):
+        return self._steer.copy()
+
+    @property
+    def crashed(self):
+        return np.zeros(self.n, dtype=bool)
+
+    def step(self, throttle=None, steer=None, n_physics_steps: int = 1, controller=None) -> None:
+        prm = self.params
+        for _ in range(int(n_physics_steps)):
+            if controller is not None:
+                throttle, steer = controller(self)
+            thr = np.clip(np.zeros(self.n) if throttle is None else np.asarray(throttle, float), -1, 1)
+            cmd = np.clip(np.zeros(self.n) if steer is None else np.asarray(steer, float), -1, 1) * prm.max_steer
+            for _ in range(prm.substeps):
+                self._steer += np.clip(cmd - self._steer, -STEER_RATE * self.dt, STEER_RATE * self.dt)
+                self._v = np.clip(self._v + thr * prm.engine_force / prm.mass * self.dt, -prm.max_speed, prm.max_speed)
+                s = self._v * self.dt
+                k = np.tan(self._steer) / prm.wheelbase
+                x, y, th = _advance(self._rear[:, 0], self._rear[:, 1], self._th, k, s)
+                self._rear = np.stack([x, y], axis=1)
+                self._th = th
+                self.time += self.dt
