@@ -24,7 +24,7 @@ from voroflock_env.scenario import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-BUILTINS = ["paper-fig3", "paper-fig4", "corridor", "two-gaps", "u-trap", "forest", "random"]
+BUILTINS = ["paper-fig3", "paper-fig4", "paper-fig6", "corridor", "two-gaps", "u-trap", "forest", "random"]
 
 # A small valid scenario to break in the negative tests.
 BASE = {
@@ -253,8 +253,9 @@ BAD_CASES = [
     ("controller.n_rays", 4, "controller.n_rays", r"expected an integer >= 8"),
     ("controller.connectivity", 6, "controller.connectivity", r"expected 4 or 8"),
     ("controller.grid_resolution", 0.0, "controller.grid_resolution", r"expected a number > 0"),
-    ("dynamics.model", "car", "dynamics.model", r"expected one of " + ", ".join(DYNAMICS_MODELS)),
-    ("dynamics.wheelbase", 1.0, "dynamics.wheelbase", r"unknown key"),
+    ("dynamics.model", "boat", "dynamics.model", r"expected one of " + ", ".join(DYNAMICS_MODELS)),
+    ("dynamics.wheelbase", 1.0, "dynamics.wheelbase", r"unknown key"),  # a car key on an integrator
+    ("dynamics.model", "car", "vehicles.radius", r"footprint circumradius"),
     ("episode.goal_radius", 0, "episode.goal_radius", r"expected a number > 0"),
     ("reward.collision", -1.0, "reward.collision", r"expected a number >= 0"),
     ("reward.bonus", 1.0, "reward.bonus", r"unknown key 'bonus'.*progress, formation"),

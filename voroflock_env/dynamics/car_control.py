@@ -261,25 +261,26 @@ def _generate(start, target_c, b, klim):
         for j, (k, s) in enumerate(prims):
             K[sl, 1 + j] = k
             S[sl, 1 + j] = s
-    # drop the dummy (zero) prefix entries: forward_set stored the prefix as primitive 1 → shift
-    # (blocks from forward_set start with the prefix tuple; zero prefixes are harmless: s = 0)
+    # forward-only blocks carry a zero-length slot 1 (their "prefix"): harmless, it has no samples
     return _Candidates(car, kind, K, S, okall)
 
 
 def _segments(S, brake):
-    """Direction-segment index of every primitive slot (M, 4): a new segment starts at a slot
-    with motion in another direction than the previous moving slot, or after the brake slot."""
+    """Direction-segment index of every primitive slot (M, 4): a new segment starts at a moving
+    slot whose direction differs from the previous moving slot's, or right after the brake slot."""
     M = len(S)
     seg = np.zeros((M, 4), dtype=np.intp)
     cur = np.full(M, -1, dtype=np.intp)
     last_dir = np.zeros(M)
+    after_brake = np.zeros(M, dtype=bool)
     for j in range(4):
         moving = np.abs(S[:, j]) > _EPS_S
         d = np.sign(S[:, j])
-        new = moving & ((d != last_dir) | ((j == 1) & brake))
+        new = moving & ((d != last_dir) | after_brake)
         cur = cur + new
         seg[:, j] = np.maximum(cur, 0)
         last_dir = np.where(moving, d, last_dir)
+        after_brake = np.where(moving, (j == 0) & brake, after_brake)
     return seg
 
 
@@ -300,7 +301,7 @@ def _durations(c: _Candidates, v0, steer0, params, a):
         sj = c.S[:, j]
         moving = np.abs(sj) > _EPS_S
         d = np.sign(sj)
-        new = moving & ((d != last_dir) | ((j == 1) & brake))
+        new = moving & (d != last_dir)  # the first moving slot always starts a segment
         t = t + np.where(new & (seg_len > 0), _trap_time(seg_len, a, vmax), 0.0)
         seg_len = np.where(new, 0.0, seg_len)
         delta = np.arctan(wb * c.K[:, j])
@@ -663,10 +664,11 @@ class WaypointTracker:
         nxt = np.where(is_end, ar[None, :], P)
         self.seg_end_of = np.minimum.accumulate(nxt[:, ::-1], axis=1)[:, ::-1]
         self.seg_end_of = np.minimum(self.seg_end_of, self.last[:, None])
-        # unit tangents (direction of travel) of both paths, per sample: from the previous sample,
-        # sample 0 and segment starts from the next one
-        self.t_c = self._tangents(self.centre)
-        self.t_r = self._tangents(self.rear)
+        # unit tangents of both paths per sample, pointing forward along the car (exact: the rear
+        # axle moves along the heading, the centre at heading + atan(b·κ)); travel = d_seg·t
+        phi = th + np.arctan(b * plans.kappa)
+        self.t_c = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+        self.t_r = np.stack([np.cos(th), np.sin(th)], axis=-1)
         # state
         self.start = np.zeros(N, dtype=np.intp)
         self.end = self.seg_end_of[:, 0].copy()
@@ -679,27 +681,6 @@ class WaypointTracker:
     def _cumlen(p):
         d = np.linalg.norm(np.diff(p, axis=1), axis=2)
         return np.concatenate([np.zeros((len(p), 1)), np.cumsum(d, axis=1)], axis=1)
-
-    def _tangents(self, p):
-        d = np.diff(p, axis=1)  # (N, P-1, 2)
-        sdir = self.sdir
-        t = np.zeros_like(p)
-        if p.shape[1] > 1:
-            t[:, 1:] = d * sdir[:, 1:, None]
-            t[:, 0] = d[:, 0] * sdir[:, 1, None] if p.shape[1] > 1 else 0.0
-            # a segment start takes the tangent of its first step
-            start = np.zeros(sdir.shape, dtype=bool)
-            start[:, 1:-1] = self.sid[:, 2:] != self.sid[:, 1:-1]
-            r, c = np.nonzero(start)
-            t[r, c] = d[r, c] * sdir[r, c + 1, None]
-        nrm = np.linalg.norm(t, axis=-1, keepdims=True)
-        t = np.where(nrm > 1e-12, t / np.maximum(nrm, 1e-300), 0.0)
-        # fill zero tangents (padding, duplicates) with the previous non-zero one
-        bad = nrm[..., 0] <= 1e-12
-        if bad.any():
-            for i, j in zip(*np.nonzero(bad)):
-                t[i, j] = t[i, j - 1] if j > 0 else [0.0, 0.0]
-        return t
 
     def _gather(self, arr, idx):
         if arr.ndim == 3:
@@ -734,7 +715,7 @@ class WaypointTracker:
             self.idx = np.maximum(self.idx, j)
             pj = path[rows, self.idx]
             tj = t_arr[rows, self.idx]
-            s_proj = s_arr[rows, self.idx] + np.sum((p_tr - pj) * tj, axis=1)
+            s_proj = s_arr[rows, self.idx] + d_seg * np.sum((p_tr - pj) * tj, axis=1)
             rem = s_arr[rows, self.end] - s_proj
             stopped = np.abs(v) < self.stop_speed
             at_end = (rem < self.cusp_tol) & stopped & ~self.done
@@ -764,7 +745,7 @@ class WaypointTracker:
         frac = np.where(s1 > s0, np.clip((s_target - s0) / np.maximum(s1 - s0, 1e-12), 0.0, 1.0), 1.0)
         look = path[rows, j0] + frac[:, None] * (path[rows, j1] - path[rows, j0])
         endp = path[rows, self.end]
-        ext = endp + np.maximum(s_target - s_arr[rows, self.end], 0.0)[:, None] * t_arr[rows, self.end]
+        ext = endp + (d_seg * np.maximum(s_target - s_arr[rows, self.end], 0.0))[:, None] * t_arr[rows, self.end]
         look = np.where(has[:, None], look, ext)
 
         rel = look - p_tr
