@@ -39,7 +39,9 @@ every direction change; (3) every sample after the start, the two points ``±mar
 along the path normal, and the points ``±margin`` along the path at every segment end, are
 inside W_i (the margin ramps up from 0 over the first ``margin_ramp`` of path, since the car
 starts exactly where it is; it covers the tracking error of the real physics).  The feasible
-candidate with the least time is chosen (ties: the shortest).  The oracle is queried lazily: the
+candidate with the least time is chosen (ties: the shortest), except that the single forward arc
+is taken whenever it is feasible (``prefer_arc``: the paper's case (a); in open space a
+max-curvature turn-straight path is usually a little shorter than the arc).  The oracle is queried lazily: the
 candidates of all unresolved cars are checked in order of increasing time, a few per car per
 round, so a typical car costs one or two oracle calls over ~8 candidates.
 
@@ -52,7 +54,7 @@ Tracking
 forward segments steer the *centre* onto the circle through the lookahead point (exact for the
 kinematic bicycle: ``tan δ = 2·L·y / (d² + L·x)`` for the lookahead point (x, y) at distance d in
 the car frame), reverse segments use the rear-axle geometry (``tan δ = 2·L·y_r / d_r²`` on the
-rear-axle path).  The lookahead (0.15–0.25 m, growing with speed) runs past the end of a
+rear-axle path).  The lookahead (0.08–0.14 m, growing with speed) runs past the end of a
 segment along its end tangent.  Speed reference ``v_ref = ±min(max_speed, sqrt(2·a·remaining))``
 on the current direction segment; ``throttle = clip(gain·(v_ref − v), −1, 1)``.  At a cusp the car
 stops, sets the next segment's steering at standstill, then goes on; at the end it holds the
@@ -177,16 +179,16 @@ def _cs(X, Y, b, k, direction):
     return s1, s2, ok
 
 
-def _sc(X, Y, b, k, root):
-    """Forward straight, then a forward arc of curvature k (``root`` ±1 picks the solution)."""
+def _sc(X, Y, b, k, root, direction=1.0):
+    """Straight, then an arc of curvature k, both in ``direction`` (``root`` ±1 picks the solution)."""
     R = 1.0 / k
     q = 2.0 * Y * R - Y * Y + b * b
     ok = q >= 0.0
     xr = root * np.sqrt(np.maximum(q, 0.0))
     s1 = X - xr
-    ok &= s1 >= 0.0
+    ok &= s1 * direction >= 0.0
     delta = np.arctan2(b * (Y - R) + R * xr, b * xr - R * (Y - R))
-    s2 = _signed_turn(delta, k, 1.0) / k
+    s2 = _signed_turn(delta, k, direction) / k
     return s1, s2, ok
 
 
@@ -237,6 +239,9 @@ def _generate(start, target_c, b, klim):
             kk = np.full(n, sign * frac * klim)
             s1, s2, ok = _cs(X, Y, b, kk, -1.0)
             blocks.append((cars, REVERSE, [(kk, s1), (0.0 * kk, s2)], ok))
+            for root in (1.0, -1.0):
+                s1, s2, ok = _sc(X, Y, b, kk, root, -1.0)
+                blocks.append((cars, REVERSE, [(0.0 * kk, s1), (kk, s2)], ok))
     # reverse first, then forward
     for kr in (klim, 0.0, -klim):
         for length in REVERSE_LENGTHS:
@@ -285,13 +290,15 @@ def _segments(S, brake):
 
 
 def _durations(c: _Candidates, v0, steer0, params, a):
-    """Planned travel time (s) and centre path length (m) of every candidate."""
+    """Planned travel time (s), its motion part (without the servo time) and the centre path
+    length (m) of every candidate."""
     b = 0.5 * params.wheelbase
     vmax = params.max_speed
     wb = params.wheelbase
     M = len(c.car)
     v = v0[c.car]
     t = np.abs(v) / a  # braking prefix
+    t_servo = np.zeros(M)
     brake = np.abs(c.S[:, 0]) > _EPS_S
     prev_delta = np.where(brake, 0.0, steer0[c.car])
     seg_len = np.zeros(M)
@@ -305,14 +312,14 @@ def _durations(c: _Candidates, v0, steer0, params, a):
         t = t + np.where(new & (seg_len > 0), _trap_time(seg_len, a, vmax), 0.0)
         seg_len = np.where(new, 0.0, seg_len)
         delta = np.arctan(wb * c.K[:, j])
-        t = t + np.where(new, np.abs(delta - prev_delta) / STEER_RATE, 0.0)
+        t_servo = t_servo + np.where(new, np.abs(delta - prev_delta) / STEER_RATE, 0.0)
         prev_delta = np.where(moving, delta, prev_delta)
         last_dir = np.where(moving, d, last_dir)
         lj = np.abs(sj) * np.sqrt(1.0 + (b * c.K[:, j]) ** 2)
         seg_len = seg_len + np.where(moving, lj, 0.0)
         total = total + np.where(moving, lj, 0.0)
     t = t + np.where(seg_len > 0, _trap_time(seg_len, a, vmax), 0.0)
-    return t, total
+    return t + t_servo, t, total
 
 
 def _sample(start0, K, S, b, spacing, brake):
@@ -470,6 +477,7 @@ def plan_manoeuvres(
     spacing: float = 0.015,
     time_budget: float | None = None,
     batch: int = 6,
+    prefer_arc: bool = True,
 ) -> Plans:
     """Plan every car's manoeuvre to its target for one control period.
 
@@ -498,6 +506,10 @@ def plan_manoeuvres(
         Time available (s); default ``params.control_period``.
     batch : int
         Candidates per car per oracle round.
+    prefer_arc : bool
+        Take the single forward arc whenever it is feasible (the paper's Fig. 5(b)a: "sufficient
+        space to turn"), even where a max-curvature turn-straight path would be a little faster;
+        otherwise the least-time candidate.
 
     Returns
     -------
@@ -524,15 +536,23 @@ def plan_manoeuvres(
     start0 = np.stack([rear0[:, 0], rear0[:, 1], th0], axis=1)
 
     cand = _generate(start, targets, b, klim)
+    bad = ~(cand.ok & np.all(np.isfinite(cand.K), axis=1) & np.all(np.isfinite(cand.S), axis=1))
+    cand.ok &= ~bad
+    cand.K[bad] = 0.0
+    cand.S[bad] = 0.0
     cand.S[:, 0] = brake_len[cand.car]
-    t, total = _durations(cand, speeds, steer0, params, a)
+    t, t_motion, total = _durations(cand, speeds, steer0, params, a)
     kabs_ok = np.all(np.abs(cand.K) <= klim * (1 + 1e-9), axis=1)
     ok = cand.ok & kabs_ok & (t <= budget) & np.all(np.isfinite(cand.S), axis=1)
     stay = np.linalg.norm(targets - centre0, axis=1) <= STAY_RADIUS
 
     # order each car's admissible candidates by (time, length)
     idx = np.flatnonzero(ok & ~stay[cand.car])
-    order = np.lexsort((total[idx], np.round(t[idx], 9), cand.car[idx]))
+    # (kinds are coded simplest first: an arc beats an equal straight-turn with a zero arc; with
+    # prefer_arc the single arc goes first whenever it is feasible: the paper's case (a))
+    not_arc = (cand.kind[idx] != ARC) if prefer_arc else np.zeros(idx.size, dtype=bool)
+    order = np.lexsort((cand.kind[idx], np.round(total[idx], 9), np.round(t_motion[idx], 9), not_arc,
+                        cand.car[idx]))
     idx = idx[order]
     car_of = cand.car[idx]
     first = np.searchsorted(car_of, np.arange(N))
@@ -621,24 +641,31 @@ class WaypointTracker:
     gain : float
         Throttle per m/s of speed error.
     lookahead : (float, float)
-        Pure-pursuit lookahead range (m); ``clip(0.12 + 0.1·|v|, *lookahead)``.
+        Pure-pursuit lookahead range (m); ``clip(0.07 + 0.05·|v|, *lookahead)``.  Shorter than the
+        textbook 0.15–0.25 m: a long lookahead cuts the corner where a max-curvature arc meets a
+        straight (measured: 3 cm off the plan with 0.15–0.25 m, 1.5 cm with these).
     tolerance : float
         :meth:`status` reports ``reached`` within this distance of the target (m).
+    lateral_accel : float
+        Cornering speed limit ``sqrt(lateral_accel / κ)`` (m/s²) over the path up to the lookahead
+        point: keeps the tyre slip, hence the deviation from the kinematic plan, small.
     """
 
     window = 12  # samples searched ahead for the projection
     la_window = 40  # samples searched ahead for the lookahead point
     cusp_tol = 0.015  # m of remaining segment length at which a stopped car switches segments
+    end_tol = 0.004  # m of remaining length at which a stopped car is done at the target
     stop_speed = 0.05  # m/s counted as stopped
     steer_tol = 0.06  # rad: steering error allowed before driving off from standstill
 
-    def __init__(self, plans: Plans, params: CarParams, *, gain: float = 4.0, lookahead=(0.15, 0.25),
-                 tolerance: float = 0.03) -> None:
+    def __init__(self, plans: Plans, params: CarParams, *, gain: float = 4.0, lookahead=(0.08, 0.14),
+                 tolerance: float = 0.03, lateral_accel: float = 3.0) -> None:
         self.plans = plans
         self.params = params
         self.gain = float(gain)
         self.lookahead = (float(lookahead[0]), float(lookahead[1]))
         self.tolerance = float(tolerance)
+        self.lateral_accel = float(lateral_accel)
         self.a_brake = plan_acceleration(params)
         N, P = plans.heading.shape
         self.N, self.P = N, P
@@ -718,8 +745,8 @@ class WaypointTracker:
             s_proj = s_arr[rows, self.idx] + d_seg * np.sum((p_tr - pj) * tj, axis=1)
             rem = s_arr[rows, self.end] - s_proj
             stopped = np.abs(v) < self.stop_speed
-            at_end = (rem < self.cusp_tol) & stopped & ~self.done
             final = self.end >= self.last
+            at_end = (np.abs(rem) < np.where(final, self.end_tol, self.cusp_tol)) & stopped & ~self.done
             newly_done = at_end & final
             self.done |= newly_done
             switch = at_end & ~final
@@ -731,7 +758,7 @@ class WaypointTracker:
             self.launched &= ~switch
 
         # lookahead point: at s_proj + ld on the tracked path, extended along the end tangent
-        ld = np.clip(0.12 + 0.1 * np.abs(v), *self.lookahead)
+        ld = np.clip(0.07 + 0.05 * np.abs(v), *self.lookahead)
         s_target = s_proj + ld
         w = self.idx[:, None] + np.arange(self.la_window)[None, :]
         w = np.minimum(w, self.end[:, None])
@@ -760,9 +787,20 @@ class WaypointTracker:
         steer = np.clip(delta / prm.max_steer, -1.0, 1.0)
 
         # speed reference on the current segment
-        v_mag = np.minimum(prm.max_speed, np.sqrt(2.0 * self.a_brake * np.abs(rem)))
-        v_ref = d_seg * np.sign(rem) * v_mag
-        thr = np.clip(self.gain * (v_ref - v), -1.0, 1.0)
+        # (the remaining length one physics step ahead; on the braking branch a feedforward of the
+        # planned deceleration, so the P term does not lag behind the curve)
+        rem_ahead = rem - d_seg * v * prm.physics_dt
+        v_stop = np.sqrt(2.0 * self.a_brake * np.abs(rem_ahead))
+        v_mag = np.minimum(prm.max_speed, v_stop)
+        # cornering: |v| ≤ sqrt(lateral_accel / κ_centre) over the samples up to the lookahead point
+        kw = np.abs(self._gather(self.plans.kappa, w))
+        kw = np.where(w <= j1[:, None], kw, 0.0).max(axis=1)
+        kc = kw / np.sqrt(1.0 + (self.b * kw) ** 2)
+        v_mag = np.minimum(v_mag, np.sqrt(self.lateral_accel / np.maximum(kc, 1e-9)))
+        v_ref = d_seg * np.sign(rem_ahead) * v_mag
+        braking = (v_stop <= v_mag) & (v_stop < prm.max_speed) & (v * v_ref > 0) & (np.abs(v) > self.stop_speed)
+        ff = np.where(braking, -np.sign(v_ref) * self.a_brake * prm.mass / prm.engine_force, 0.0)
+        thr = np.clip(self.gain * (v_ref - v) + ff, -1.0, 1.0)
         # set the steering at standstill before driving off
         steer_err = np.abs(np.clip(delta, -prm.max_steer, prm.max_steer) - delta_now)
         self.launched |= (steer_err < self.steer_tol) | ~stopped

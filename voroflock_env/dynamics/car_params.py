@@ -57,7 +57,7 @@ class CarParams:
     cornering_stiffness: float = 40.0
     physics_dt: float = 0.01
     substeps: int = 2
-    control_period: float = 1.0
+    control_period: float = 2.0
     action_repeat: int = 10
 
     def __post_init__(self) -> None:
