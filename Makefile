@@ -53,6 +53,7 @@ test: venv
 
 figures: venv
 	$(TEST_ENV) $(VENV_PY) docs/make_paper_figures.py
+	$(TEST_ENV) $(VENV_PY) docs/make_fig5.py
 
 bench: venv
 	@set -e; for f in benchmarks/*.py; do \

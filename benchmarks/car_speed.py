@@ -87,7 +87,40 @@ def main(argv=None) -> int:
             f"{n:>5} {steps / t_world:>10.0f} {steps / t_bare:>13.0f} {t_bare / t_world:>6.2f} "
             f"{overhead * 1e6:>15.2f} {crashed:>8g} {contacts:>9g}"
         )
+    control_steps(args.quick)
     return 0
+
+
+def control_steps(quick: bool) -> None:
+    """Env control steps per second in waypoint mode (one step = one control period of
+    physics with the low-level tracker), with random waypoints and with the Voronoi policy."""
+    import voroflock_env
+    from baselines.gap_report import as_dynamics
+    from baselines.policies import RandomPolicy, VoronoiPolicy
+
+    cases = [("paper-fig6", voroflock_env.parallel_env("paper-fig6"))]
+    if not quick:
+        big = as_dynamics("random", "car").with_overrides({"vehicles.count": 200, "procedural.size": 60.0})
+        cases.append(("random 60 m x 60 m", voroflock_env.parallel_env(big)))
+    steps = 2 if quick else 6
+    print(f"\nenv control steps (waypoint mode, control period {CarParams().control_period} s), "
+          f"median of {steps} steps after one warm-up step")
+    print(f"{'scenario':<22} {'N':>5} {'policy':>8} {'control steps/s':>16} {'physics steps/s':>16}")
+    for name, env in cases:
+        for policy in (RandomPolicy(seed=0), VoronoiPolicy()):
+            obs, _ = env.reset(seed=0)
+            policy.reset(env, seed=0)
+            times = []
+            for k in range(steps + 1):
+                if not env.agents:
+                    break
+                t0 = time.perf_counter()
+                obs, *_ = env.step(policy.predict(obs))
+                if k:
+                    times.append(time.perf_counter() - t0)
+            t = statistics.median(times)
+            per = env.unwrapped.scenario.dynamics.car.physics_steps_per_control
+            print(f"{name:<22} {len(env.possible_agents):>5} {policy.name:>8} {1 / t:>16.2f} {per / t:>16.0f}")
 
 
 if __name__ == "__main__":

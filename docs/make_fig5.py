@@ -5,7 +5,7 @@ so the car turns first and drives straight; (c) the target is too close beside t
 forward turn: it reverses, then drives ahead.  Each panel: W_i (dashed), the initial pose
 (triangle), the target (x), the planned centre path (thin grey), the executed centre
 trajectory of the pymunk car (:class:`~voroflock_env.dynamics.car.CarWorld`), and the car's
-outline at a few instants.  (a) uses the default 1 s control period, (b) and (c) 2 s: with
+outline at a few instants.  (a) uses a 1 s control period, (b) and (c) 2 s (the default): with
 1 s and the default car, reverse manoeuvres only fit for targets almost straight behind.
 
 Usage: ``python docs/make_fig5.py [out.png]`` (default docs/figures/fig5_car_manoeuvres.png).

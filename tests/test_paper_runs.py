@@ -53,8 +53,15 @@ def test_figure_script_runs_quickly(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
 
 
+def test_fig5_script_runs(tmp_path):
+    out = tmp_path / "fig5.png"
+    r = subprocess.run([sys.executable, str(ROOT / "docs" / "make_fig5.py"), str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert out.stat().st_size > 0
+
+
 def test_benchmark_scripts_run_quickly():
-    for script in ("controller_speed.py", "navigation_build.py", "env_speed.py"):
+    for script in ("controller_speed.py", "navigation_build.py", "env_speed.py", "car_speed.py"):
         args = [sys.executable, str(ROOT / "benchmarks" / script)]
         if script != "navigation_build.py":
             args.append("--quick")

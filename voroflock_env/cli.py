@@ -103,7 +103,8 @@ def cmd_run(args) -> int:
         view = base.world_view()
         save_snapshots(out / "snapshots.png", arrays["positions"], view, title=f"{base.scenario.name}: {args.policy}")
         if args.render == "gif":
-            save_animation(out / "animation.gif", arrays["positions"], view, fps=base.metadata["render_fps"])
+            save_animation(out / "animation.gif", arrays["positions"], view, fps=base.metadata["render_fps"],
+                           headings=np.asarray(res.headings) if res.headings else None)
     print(_summary_line(metrics))
     print(f"outputs: {out}")
     if res.interrupted:

@@ -362,9 +362,22 @@ class Renderer:
         xmin, _, xmax, _ = (float(v) for v in view["bounds"])
         diam = max(2.0 * r, 3.0 * (xmax - xmin) / self.size_px)
         veh = dyn["vehicles"]
-        veh.set_widths(np.full(n, diam))
-        veh.set_heights(np.full(n, diam))
-        veh.set_angles(np.zeros(n))
+        footprint, headings = view.get("footprint"), view.get("headings")
+        if footprint is not None and headings is not None:
+            # cars: an ellipse inscribed in the body box, along the heading (crashed ones red)
+            veh.set_widths(np.full(n, max(float(footprint[0]), diam)))
+            veh.set_heights(np.full(n, max(float(footprint[1]), diam / 2)))
+            veh.set_angles(np.degrees(np.asarray(headings, float)))
+            crashed = view.get("crashed")
+            if crashed is not None:
+                from matplotlib.colors import to_rgba
+
+                ok, bad = to_rgba(_VEHICLE_FACE), to_rgba("tab:red")
+                veh.set_facecolors([bad if c else ok for c in np.asarray(crashed, bool)])
+        else:
+            veh.set_widths(np.full(n, diam))
+            veh.set_heights(np.full(n, diam))
+            veh.set_angles(np.zeros(n))
         veh.set_offsets(pos)
         params = view.get("params")
         if "links" in dyn:
@@ -484,7 +497,7 @@ def _frame_indices(n_states: int, max_frames: int) -> np.ndarray:
 
 
 def save_animation(path, trajectory, static_view: dict, fps: float = 10, max_frames: int = 120,
-                   size_px: int = 360) -> int:
+                   size_px: int = 360, headings=None) -> int:
     """Write an animated GIF of a run (vehicles with trails, step counter).
 
     Parameters
@@ -502,6 +515,8 @@ def save_animation(path, trajectory, static_view: dict, fps: float = 10, max_fra
         included).  Trails still follow every step of the trajectory.
     size_px : int
         Width and height of the frames in pixels.
+    headings : array_like, shape (T+1, N), optional
+        Car headings (rad); with the view's ``footprint`` the cars are drawn as oriented bodies.
 
     Returns
     -------
@@ -523,6 +538,8 @@ def save_animation(path, trajectory, static_view: dict, fps: float = 10, max_fra
             view = dict(static_view)
             view["positions"] = traj[k]
             view["step"] = int(k)
+            if headings is not None:
+                view["headings"] = np.asarray(headings)[k]
             frames.append(renderer.draw(view, trail=traj[: k + 1]))
     finally:
         renderer.close()
