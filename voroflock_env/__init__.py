@@ -18,6 +18,7 @@ from .environment import VoroflockEnv, env, parallel_env, raw_env, register_with
 from .controller import ControllerParams, FlockStep, SafeSets, VoronoiController, compute_safe_sets, flock_step
 from .errors import ConfigError, ConfigurationError, GoalError, VoroflockError
 from .navigation import NavigationFunction
+from .safety import SafetyFilter
 from .simulate import Rollout, simulate
 
 __version__ = "0.1.0"
@@ -38,6 +39,7 @@ __all__ = [
     "compute_safe_sets",
     "flock_step",
     "simulate",
+    "SafetyFilter",
     "VoroflockEnv",
     "env",
     "parallel_env",

@@ -81,6 +81,7 @@ __all__ = [
     "find_neighbours",
     "cell_halfplanes",
     "ray_extent",
+    "nearest_safe_points",
     "needs_mirrors",
     "compute_safe_sets",
     "flock_step",
@@ -642,7 +643,9 @@ _BISECTIONS = 24
 
 
 def _solve_slow(rows, safe, centroid, f_limit, nav, params):
-    """Problem (3) for the vehicles whose fast path failed.  Returns (points, feasible)."""
+    """The point of W_i ∩ B_{u_max}(p_i) with f < f_limit nearest to ``centroid[rows]``, by
+    candidates on rays and a feasible pattern search (problem (3) when the fast path failed,
+    and the safety filter's projection).  Returns (points, feasible)."""
     p = safe.positions[rows]
     c_rel = centroid[rows] - p
     n = len(rows)
@@ -796,6 +799,55 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
         f_after=f1,
         safe_sets=safe,
     )
+
+
+def nearest_safe_points(safe: SafeSets, proposals, nav, params: ControllerParams, *, descent: bool = False):
+    """Project proposed next positions onto each vehicle's W_i ∩ B_{u_max}(p_i).
+
+    The safety filter's core: a proposal that is already in W_i ∩ B_{u_max}(p_i) (and, with
+    ``descent``, satisfies f(q) < f(p_i) − ε) is returned unchanged, bit for bit; otherwise the
+    nearest such point found by the solver of problem (3), or p_i itself when none exists
+    (only possible with ``descent``).
+
+    Parameters
+    ----------
+    safe : SafeSets
+        From :func:`compute_safe_sets` at the current positions.
+    proposals : (N, 2) float array
+        Proposed next positions (m).
+    descent : bool
+        Also enforce the descent constraint of eq. (3).
+
+    Returns
+    -------
+    points : (N, 2) float array
+    changed : (N,) bool array
+    feasible : (N,) bool array
+        False where no point satisfied the constraints (the vehicle stands still).
+    """
+    p = safe.positions
+    q = np.asarray(proposals, dtype=float)
+    n = len(p)
+    rel = q - p
+    dist = np.linalg.norm(rel, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dirs = np.where(dist[:, None] > 0, rel / dist[:, None], [1.0, 0.0])
+    ext = ray_extent(safe, np.arange(n), dirs[:, None, :], nav, params)[:, 0]
+    f_limit = nav.value(p) - params.epsilon if descent else np.full(n, np.inf)
+    # Accept with half the controller's margin: a controller step, rounded through an action
+    # (next - p) / u_max and back, must pass unchanged, and is still inside W_i by margin / 2.
+    accept = np.minimum(ext * (1.0 - 1e-9) - 0.5 * params.safety_margin, params.u_max * (1.0 + 1e-12))
+    ok = (dist == 0) | (dist <= accept)
+    if descent:
+        ok &= (dist > 0) & (nav.value(q) < f_limit)
+    out = np.where(ok[:, None], q, p)
+    feasible = ok.copy()
+    rows = np.flatnonzero(~ok)
+    if rows.size:
+        pts, found = _solve_slow(rows, safe, q, f_limit[rows], nav, params)
+        out[rows] = pts
+        feasible[rows] = found
+    return out, ~ok, feasible
 
 
 def is_settled(step_norms_history, tolerance: float, steps: int) -> bool:

@@ -1,0 +1,128 @@
+"""The safety filter: zero collisions whatever the policy does (integrators), unchanged safe
+actions, the descent mode, spaces kept, and its use with cars."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import voroflock_env
+from baselines.evaluation import run_episode
+from baselines.policies import Policy, RandomPolicy, VoronoiPolicy
+from voroflock_env import SafetyFilter
+from voroflock_env.errors import ConfigError
+from voroflock_env.metrics import min_clearance, min_separation
+
+
+class Adversary(Policy):
+    """Full speed at the nearest vehicle, the flock's centre, the nearest obstacle or the nearest wall."""
+
+    def __init__(self, target: str) -> None:
+        self.target = target
+        self.name = f"adversary-{target}"
+
+    def predict(self, observations):
+        env = self.env
+        p = env.positions
+        idx = {a: i for i, a in enumerate(env.possible_agents)}
+        out = {}
+        xmin, ymin, xmax, ymax = env.scenario.map.bounds
+        for agent, obs in observations.items():
+            i = idx[agent]
+            if self.target == "neighbour":
+                d = np.linalg.norm(p - p[i], axis=1)
+                d[i] = np.inf
+                v = p[int(np.argmin(d))] - p[i]
+            elif self.target == "centre":
+                v = p.mean(axis=0) - p[i]
+            elif self.target == "obstacle":
+                ranges = env.layout.get(obs, "ranges")
+                k = int(np.argmin(ranges))
+                ang = 2 * np.pi * k / len(ranges)
+                v = np.array([np.cos(ang), np.sin(ang)])
+            else:  # wall
+                gaps = np.array([p[i, 0] - xmin, xmax - p[i, 0], p[i, 1] - ymin, ymax - p[i, 1]])
+                v = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]][int(np.argmin(gaps))], float)
+            n = np.linalg.norm(v)
+            out[agent] = v / n if n > 0 else np.zeros(2)
+        return out
+
+
+POLICIES = ["random", "neighbour", "centre", "obstacle", "wall"]
+
+
+def _policy(name, seed):
+    return RandomPolicy(seed=seed) if name == "random" else Adversary(name)
+
+
+def _episode(env, policy, seed):
+    res = run_episode(env, policy, seed=seed)
+    arr = res.arrays()
+    return res, arr, int(arr["collisions_vehicle"].sum() + arr["collisions_obstacle"].sum())
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), policy=st.sampled_from(POLICIES), mode=st.sampled_from(["safe", "safe+progress"]))
+def test_filter_gives_zero_collisions_for_any_policy_on_random_maps(seed, policy, mode):
+    env = SafetyFilter(voroflock_env.parallel_env("random", episode={"max_steps": 40}), mode=mode)
+    res, arr, collisions = _episode(env, _policy(policy, seed), seed)
+    assert collisions == 0
+    base = env.unwrapped
+    r = base.scenario.vehicles.radius
+    for x in arr["positions"]:
+        assert min_separation(x) >= 2 * r
+        assert min_clearance(x, base.obstacles, base.scenario.map.bounds).min() >= r
+    if mode == "safe+progress":
+        moved = np.linalg.norm(np.diff(arr["positions"], axis=0), axis=2) > 0
+        assert np.all(np.diff(arr["f"], axis=0)[moved] < 0)
+
+
+@pytest.mark.parametrize("policy", ["neighbour", "centre", "wall"])
+def test_without_the_filter_the_adversaries_do_collide(policy):
+    # the control experiment: the same adversaries, unfiltered, are stopped by the env's contacts
+    env = voroflock_env.parallel_env("random", episode={"max_steps": 40})
+    _, _, collisions = _episode(env, _policy(policy, 0), 0)
+    assert collisions > 0
+
+
+def test_safe_actions_pass_unchanged():
+    env = SafetyFilter(voroflock_env.parallel_env("paper-fig3"))
+    obs, _ = env.reset(seed=0)
+    pol = VoronoiPolicy()
+    pol.reset(env, seed=0)
+    for _ in range(5):
+        acts = pol.predict(obs)
+        filtered, changed, correction = env.filter_actions(acts)
+        assert not changed.any() and all(filtered[a] is acts[a] for a in acts)
+        obs, _, _, _, infos = env.step(acts)
+        assert not any(i["filter_changed"] for i in infos.values())
+    tiny = {a: np.array([1e-3, 0.0], dtype=np.float32) for a in env.agents}
+    filtered, changed, _ = env.filter_actions(tiny)
+    assert not changed.any() and all(filtered[a] is tiny[a] for a in tiny)
+
+
+def test_filter_reports_changes_and_keeps_spaces():
+    base = voroflock_env.parallel_env("corridor")
+    env = SafetyFilter(base)
+    assert env.observation_space("vehicle_0") is base.observation_space("vehicle_0")
+    assert env.action_space("vehicle_0") is base.action_space("vehicle_0")
+    env.reset(seed=1)
+    _, _, _, _, infos = env.step({a: np.array([-1.0, -1.0]) for a in env.agents})  # into the walls
+    assert any(i["filter_changed"] for i in infos.values())
+    assert all(i["filter_correction"] >= 0 for i in infos.values())
+    assert max(i["filter_correction"] for i in infos.values()) <= 2 * env.unwrapped.controller_params.u_max
+
+
+def test_filter_with_cars():
+    env = SafetyFilter(voroflock_env.parallel_env("paper-fig6", episode={"max_steps": 3}))
+    res = run_episode(env, RandomPolicy(seed=0), seed=0)
+    assert res.metrics(env)["steps"] == 3
+    with pytest.raises(ConfigError, match="actuator"):
+        SafetyFilter(voroflock_env.parallel_env("paper-fig6", dynamics={"action": "actuator"}))
+
+
+def test_bad_mode_is_rejected():
+    with pytest.raises(ConfigError, match="mode"):
+        SafetyFilter(voroflock_env.parallel_env("paper-fig3"), mode="yolo")

@@ -1,0 +1,108 @@
+"""A safety filter for any policy: the paper's safe sets as an action filter.
+
+``SafetyFilter(env, mode="safe")`` wraps a voroflock ParallelEnv.  Before every step it turns
+each vehicle's action into the target it proposes — integrators: ``p_i + u_max·a``; cars in
+waypoint mode: the waypoint, the same formula — and, when that target lies outside
+W_i ∩ B_{u_max}(p_i), replaces it by the nearest point of that set (W_i exactly as the
+controller builds it: Voronoi cell with mirror neighbours, bisectors moved by the vehicle
+radius, visibility among the motion obstacle, disc of radius R/2 − r).  Actions already inside
+pass unchanged, bit for bit.
+
+``mode="safe+progress"`` also enforces the descent constraint of eq. (3),
+f(q) < f(p_i) − ε, taking the feasible point nearest the proposal, or standing still when none
+exists (the paper's Remark 3.3).
+
+Guarantee (integrator dynamics): the W_i are pairwise at least 2r apart, free of obstacles and
+star-shaped about p_i, so every filtered move — a segment inside its own W_i — is collision
+free at every instant: zero collisions whatever the policy does (Prop. 4.1 for any policy).
+With cars the low-level controller must still track the waypoint; what that costs is measured
+(``voroflock gap``, the benchmark), not promised.  Car actuator mode has no position target to
+filter and is rejected.
+
+``info[agent]`` gains ``filter_changed`` (bool) and ``filter_correction`` (m, distance between
+the proposed and the filtered target).  The wrapper keeps the env's spaces, so learning code
+runs unchanged inside it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from .controller import compute_safe_sets, nearest_safe_points
+from .errors import ConfigError
+
+__all__ = ["SafetyFilter", "FILTER_MODES"]
+
+FILTER_MODES = ("safe", "safe+progress")
+
+
+class SafetyFilter(BaseParallelWrapper):
+    """Keep every action of any policy inside the safe set W_i (see the module docstring).
+
+    Parameters
+    ----------
+    env : ParallelEnv
+        A voroflock env (possibly wrapped).
+    mode : {"safe", "safe+progress"}
+    """
+
+    def __init__(self, env, mode: str = "safe") -> None:
+        super().__init__(env)
+        if mode not in FILTER_MODES:
+            raise ConfigError(f"SafetyFilter mode: expected one of {', '.join(FILTER_MODES)}, got {mode!r}")
+        base = env.unwrapped
+        dyn = base.scenario.dynamics
+        if dyn.model == "car" and dyn.action != "waypoint":
+            raise ConfigError(
+                "SafetyFilter: car dynamics in actuator mode have no position target to filter; "
+                "use dynamics.action: waypoint"
+            )
+        self.mode = mode
+        self.last_changed = None
+        self.last_correction = None
+
+    def filter_actions(self, actions: dict) -> tuple[dict, np.ndarray, np.ndarray]:
+        """The filtered actions, and per vehicle (indexed like ``possible_agents``) whether the
+        filter changed the action and by how much (m)."""
+        base = self.env.unwrapped
+        params = base.controller_params
+        p = base.positions
+        n = len(p)
+        index = {a: i for i, a in enumerate(base.possible_agents)}
+        a = np.zeros((n, 2))
+        given = np.zeros(n, dtype=bool)
+        for agent, act in actions.items():
+            if act is None or agent not in index:
+                continue
+            v = np.asarray(act, dtype=float).reshape(2)
+            a[index[agent]] = np.where(np.isfinite(v), v, 0.0)
+            given[index[agent]] = True
+        norm = np.linalg.norm(a, axis=1, keepdims=True)
+        a = np.where(norm > 1.0, a / np.maximum(norm, 1e-300), a)  # the env's own clipping
+        proposals = p + params.u_max * a
+        safe = compute_safe_sets(p, base.navigation_function, params)
+        q, changed, _ = nearest_safe_points(
+            safe, proposals, base.navigation_function, params, descent=self.mode == "safe+progress"
+        )
+        changed &= given
+        correction = np.where(changed, np.linalg.norm(q - proposals, axis=1), 0.0)
+        out = {}
+        for agent, act in actions.items():
+            i = index.get(agent)
+            if i is None:
+                continue
+            # unchanged actions pass through untouched (same object, same dtype)
+            out[agent] = (q[i] - p[i]) / params.u_max if changed[i] else act
+        return out, changed, correction
+
+    def step(self, actions: dict):
+        filtered, changed, correction = self.filter_actions(actions)
+        self.last_changed, self.last_correction = changed, correction
+        obs, rew, term, trunc, infos = self.env.step(filtered)
+        index = {a: i for i, a in enumerate(self.env.unwrapped.possible_agents)}
+        for agent, info in infos.items():
+            i = index[agent]
+            info["filter_changed"] = bool(changed[i])
+            info["filter_correction"] = float(correction[i])
+        return obs, rew, term, trunc, infos
