@@ -44,6 +44,7 @@ class EpisodeResult:
     interventions: list = field(default_factory=list)
     excursions: list = field(default_factory=list)
     headings: list = field(default_factory=list)
+    braked: list = field(default_factory=list)
     interrupted: bool = False
     seed: int | None = None
 
@@ -91,6 +92,8 @@ class EpisodeResult:
             valid = np.isfinite(exc)
             m["left_safe_set_fraction"] = float(np.mean(exc[valid] > 0)) if valid.any() else 0.0
             m["max_excursion"] = float(np.max(exc[valid], initial=0.0)) if valid.any() else 0.0
+            # car-steps in which no manoeuvre fitted W_i and the period, so the car braked
+            m["braked_fraction"] = float(np.mean(np.asarray(self.braked)[valid])) if valid.any() else 0.0
         m["interventions"] = int(np.sum(self.interventions)) if self.interventions else 0
         m["interrupted"] = bool(self.interrupted)
         m["seed"] = self.seed
@@ -132,6 +135,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
             rw = np.zeros(n)
             changed = 0
             exc = np.full(n, np.nan)
+            brk = np.zeros(n, dtype=bool)
             for i, agent in enumerate(base.possible_agents):
                 info = infos.get(agent, {})
                 cv[i] = info.get("collisions_vehicle", 0)
@@ -140,6 +144,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
                 changed += int(info.get("filter_changed", False))
                 if "excursion" in info:
                     exc[i] = info["excursion"]
+                brk[i] = bool(info.get("braked", False))
             res.positions.append(base.positions)
             if base.headings is not None:
                 res.headings.append(base.headings)
@@ -150,6 +155,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
             res.rewards.append(rw)
             res.interventions.append(changed)
             res.excursions.append(exc)
+            res.braked.append(brk)
             step += 1
             if on_step is not None:
                 on_step(step, infos)

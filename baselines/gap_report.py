@@ -73,7 +73,8 @@ def _mean(agg, key, digits=3):
 
 def markdown_table(records) -> str:
     head = ("| scenario | dynamics | episodes | success rate | collisions / crashes | car contacts | "
-            "min separation (m) | min clearance (m) | steps to gather | car-steps outside W_i | max excursion (m) |")
+            "min separation (m) | min clearance (m) | steps to gather | f increases | car-steps braked | "
+            "car-steps outside W_i | max excursion (m) |")
     lines = [head, "|---" * (head.count("|") - 1) + "|"]
     for r in records:
         a = r["aggregate"]
@@ -82,6 +83,7 @@ def markdown_table(records) -> str:
             f"| {r['scenario']} | {r['dynamics']} | {r['episodes']} | {_mean(a, 'gathered', 2)} | "
             f"{_mean(a, 'crashes' if car else 'collisions', 1)} | {_mean(a, 'car_contacts', 1) if car else '-'} | "
             f"{_mean(a, 'min_separation')} | {_mean(a, 'min_clearance')} | {_mean(a, 'steps_to_gather', 1)} | "
+            f"{_mean(a, 'nav_increases', 1)} | {_mean(a, 'braked_fraction', 3) if car else '-'} | "
             f"{_mean(a, 'left_safe_set_fraction', 4) if car else '-'} | {_mean(a, 'max_excursion', 4) if car else '-'} |"
         )
     return "\n".join(lines)

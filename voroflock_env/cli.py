@@ -1,4 +1,4 @@
-"""The ``voroflock`` command line: run, evaluate, scenarios, check.
+"""The ``voroflock`` command line: run, evaluate, gap, benchmark, demos, scenarios, check.
 
 User errors (a bad scenario file, a bad flag) exit with status 2 and one readable line, never
 a traceback.  Outputs are written atomically; a run interrupted with Ctrl-C keeps a valid
@@ -56,10 +56,10 @@ def _make_env(scenario, sets, render_mode=None):
     return parallel_env(sc, render_mode=render_mode)
 
 
-def _progress(total, desc, enabled=True):
+def _progress(total, desc, enabled=True, unit="step"):
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="step", disable=not enabled, leave=False, file=sys.stderr)
+    return tqdm(total=total, desc=desc, unit=unit, disable=not enabled, leave=False, file=sys.stderr)
 
 
 # ------------------------------------------------------------------------------ commands
@@ -208,6 +208,79 @@ def cmd_gap(args) -> int:
     return 0
 
 
+def _positive(value, flag):
+    if value is not None and value <= 0:
+        raise UsageError(f"{flag}: expected a positive integer, got {value}")
+
+
+def _check_scenarios(specs, sets) -> None:
+    """Load (and override) every scenario once, so that a bad one fails before any progress bar."""
+    from .scenario import load_scenario
+
+    for spec in specs:
+        sc = load_scenario(spec)
+        if sets:
+            sc.with_overrides(sets)
+
+
+def cmd_benchmark(args) -> int:
+    from baselines.benchmark import BenchmarkInterrupted, markdown_table, parse_policy, run_benchmark, safety_filter
+
+    _positive(args.episodes, "--episodes")
+    _positive(args.steps, "--steps")
+    if args.seed < 0:
+        raise UsageError(f"--seed: expected a non-negative integer, got {args.seed}")
+    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    if not policies:
+        raise UsageError(f"--policies: expected a comma-separated list of policies, got {args.policies!r}")
+    specs = [parse_policy(p) for p in policies]  # unknown names fail here, before any episode
+    if any(spec.filtered for spec in specs):
+        safety_filter()
+    sets = _parse_sets(args.set)
+    _check_scenarios(args.scenarios, sets)
+    total = len(args.scenarios) * len(policies) * args.episodes
+    bar = _progress(total, "benchmark", not args.quiet, unit="episode")
+    out = Path(args.out)
+    try:
+        records = run_benchmark(args.scenarios, policies, args.episodes, args.seed, out, max_steps=args.steps,
+                                overrides=sets, progress=lambda: bar.update(1))
+    except BenchmarkInterrupted as stop:
+        bar.close()
+        print(markdown_table(stop.records))
+        done = sum(r["episodes"] for r in stop.records)
+        print(f"interrupted: wrote the {done} finished episodes to {out}", file=sys.stderr)
+        return 130
+    finally:
+        bar.close()
+    print(markdown_table(records))
+    print(f"outputs: {out}")
+    return 0
+
+
+def cmd_demos(args) -> int:
+    from baselines.demos import collect_demos
+
+    _positive(args.episodes, "--episodes")
+    _positive(args.steps, "--steps")
+    if args.seed < 0:
+        raise UsageError(f"--seed: expected a non-negative integer, got {args.seed}")
+    if not args.out.endswith(".npz"):
+        raise UsageError(f"--out: expected a .npz file, got {args.out!r}")
+    sets = _parse_sets(args.set)
+    _check_scenarios(args.scenarios, sets)
+    bar = _progress(len(args.scenarios) * args.episodes, "demos", not args.quiet, unit="episode")
+    try:
+        demos = collect_demos(args.scenarios, args.episodes, args.seed, max_steps=args.steps, overrides=sets,
+                              progress=lambda: bar.update(1))
+    finally:
+        bar.close()
+    write_npz_atomic(args.out, **demos)
+    n_ep = len(demos["episode_seeds"])
+    print(f"{len(demos['actions'])} transitions, {n_ep} episodes, observation size {demos['observations'].shape[1]}: "
+          f"{args.out}")
+    return 0
+
+
 def cmd_scenarios(args) -> int:
     from .scenario import builtin_names, load_scenario
 
@@ -261,6 +334,28 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--out", default="runs/gap", help="folder for gap_report.md and gap_report.json")
     g.add_argument("--quiet", action="store_true")
     g.set_defaults(func=cmd_gap)
+
+    b = sub.add_parser("benchmark", help="seed-matched benchmark of several policies on several scenarios")
+    b.add_argument("--scenarios", nargs="+", required=True, metavar="SCENARIO", help="built-in names or YAML paths")
+    b.add_argument("--policies", required=True,
+                   help="comma-separated NAME[:ARG][+filter], e.g. voronoi,greedy,random+filter")
+    b.add_argument("--episodes", type=int, default=5, help="episodes per policy and scenario (default 5)")
+    b.add_argument("--seed", type=int, default=0, help="episode e uses env seed 1000000 + SEED + e")
+    b.add_argument("--out", default="runs/benchmark", help="output folder (default runs/benchmark)")
+    b.add_argument("--steps", type=int, default=None, help="step limit per episode (default: the scenario's)")
+    b.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=cmd_benchmark)
+
+    dm = sub.add_parser("demos", help="Voronoi-policy demonstrations for behaviour cloning (.npz)")
+    dm.add_argument("scenarios", nargs="+", help="built-in names or YAML paths")
+    dm.add_argument("--episodes", type=int, default=10, help="episodes per scenario (default 10)")
+    dm.add_argument("--seed", type=int, default=0, help="episode e uses env seed SEED + e (< 1000000)")
+    dm.add_argument("--out", required=True, help="output .npz file")
+    dm.add_argument("--steps", type=int, default=None, help="step limit per episode (default: the scenario's)")
+    dm.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
+    dm.add_argument("--quiet", action="store_true", help="no progress bar")
+    dm.set_defaults(func=cmd_demos)
 
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=cmd_scenarios)

@@ -1,0 +1,148 @@
+"""Learned policies behind the common policy interface (``reset(env, seed)``, ``predict(obs)``).
+
+:class:`PPOPolicy` wraps a stable-baselines3 PPO model trained by ``baselines/train_ppo.py``:
+one network shared by all vehicles, so one ``model.predict`` call acts for the whole flock (all
+agents' observations batched).  Models trained in ``residual`` mode (their saved
+``config.yaml`` says so) add the Voronoi policy's action, as in training.  ``use_filter=True``
+passes the actions through :class:`voroflock_env.SafetyFilter`'s ``filter_actions`` before
+returning them; to have the filter's interventions counted in the metrics wrap the *env* instead
+(the benchmark's ``ppo:PATH+filter``).
+
+:func:`make_ppo_policy` is the registry factory (``factory(seed=..., arg=PATH)``): ``arg`` is a
+model zip or the folder holding ``model.zip``; without it the shipped model
+``baselines/models/ppo_integrator/model.zip``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from voroflock_env.errors import ConfigError
+
+from .policies import Policy, VoronoiPolicy
+
+__all__ = ["PPOPolicy", "make_ppo_policy", "SHIPPED_MODEL", "resolve_model_path", "saved_config"]
+
+#: The shipped model (trained with ``configs/train/ppo_integrator.yaml``).
+SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "ppo_integrator" / "model.zip"
+TRAIN_HINT = ("train it with `python baselines/train_ppo.py configs/train/ppo_integrator.yaml "
+              "--out baselines/models/ppo_integrator`")
+
+
+def resolve_model_path(path) -> Path:
+    """``path`` itself if it is a file, else ``path/model.zip``; a clear error when missing."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "model.zip"
+    if not p.is_file() and p.suffix != ".zip" and p.with_suffix(".zip").is_file():
+        p = p.with_suffix(".zip")
+    if not p.is_file():
+        raise ConfigError(f"PPO model: no such file {p}")
+    return p
+
+
+def saved_config(model_path) -> dict:
+    """The ``config.yaml`` saved by ``train_ppo`` beside the model (or one folder up, for
+    ``checkpoints/model_<steps>.zip``); ``{}`` if there is none."""
+    import yaml
+
+    p = Path(model_path)
+    for folder in (p.parent, p.parent.parent):
+        cfg = folder / "config.yaml"
+        if cfg.is_file():
+            with open(cfg, encoding="utf-8") as fh:
+                data = yaml.safe_load(fh)
+            return data if isinstance(data, dict) else {}
+    return {}
+
+
+class PPOPolicy(Policy):
+    """A trained SB3 PPO model as a policy for every vehicle of a voroflock env.
+
+    Parameters
+    ----------
+    path : str, Path or a stable_baselines3 model
+        A model zip, the folder holding ``model.zip``, or an in-memory model (training-time
+        evaluation).
+    deterministic : bool
+        Act with the mean action (default) or sample from the policy's distribution.
+    use_filter : bool
+        Project the actions into the safe sets with :class:`voroflock_env.SafetyFilter`.
+    residual : bool, optional
+        Add the Voronoi action (norm clipped to 1).  Default: what the saved config says.
+    """
+
+    name = "ppo"
+
+    def __init__(self, path, deterministic: bool = True, use_filter: bool = False, residual: bool | None = None) -> None:
+        if hasattr(path, "predict") and hasattr(path, "policy"):
+            self.model = path
+            self.path = None
+            cfg = {}
+        else:
+            from stable_baselines3 import PPO
+
+            self.path = resolve_model_path(path)
+            try:
+                self.model = PPO.load(str(self.path), device="cpu")
+            except Exception as exc:  # a zip that is not an SB3 model
+                raise ConfigError(f"PPO model {self.path}: cannot load ({type(exc).__name__}: {exc})") from exc
+            cfg = saved_config(self.path)
+        self.config = cfg
+        self.residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
+        self.deterministic = bool(deterministic)
+        self.use_filter = bool(use_filter)
+        self._voronoi = VoronoiPolicy() if self.residual else None
+        self._filter = None
+        self.interventions = 0
+
+    def reset(self, env, seed: int | None = None) -> None:
+        super().reset(env, seed)
+        base = self.env
+        obs_shape = base.observation_space(base.possible_agents[0]).shape
+        if tuple(self.model.observation_space.shape) != tuple(obs_shape):
+            raise ConfigError(
+                f"PPO model{'' if self.path is None else ' ' + str(self.path)}: observation size "
+                f"{self.model.observation_space.shape[0]} does not match the env's {obs_shape[0]} "
+                "(other observation.neighbours / rays or dynamics model)"
+            )
+        if self._voronoi is not None:
+            self._voronoi.reset(env, seed)
+        if self.use_filter:
+            from voroflock_env.safety import SafetyFilter
+
+            self._filter = SafetyFilter(base)
+        if seed is not None and not self.deterministic:
+            import torch
+
+            torch.manual_seed(int(seed))  # SB3 samples actions with torch's global generator
+
+    def predict(self, observations: dict) -> dict:
+        agents = list(observations)
+        if not agents:
+            return {}
+        batch = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
+        act, _ = self.model.predict(batch, deterministic=self.deterministic)
+        act = np.clip(np.asarray(act, dtype=np.float64), -1.0, 1.0)
+        if self._voronoi is not None:
+            from .sb3_vec_env import clip_norm
+
+            base = self._voronoi.predict(observations)
+            act = clip_norm(act + np.stack([np.asarray(base[a], dtype=np.float64) for a in agents]))
+        actions = {a: act[k] for k, a in enumerate(agents)}
+        if self._filter is not None:
+            actions, changed, _ = self._filter.filter_actions(actions)
+            self.interventions += int(np.sum(changed))
+        return actions
+
+
+def make_ppo_policy(seed: int | None = None, arg: str | None = None) -> PPOPolicy:
+    """Registry factory: ``arg`` a model zip or its folder; default the shipped model."""
+    if arg is None or str(arg).strip() == "":
+        if not SHIPPED_MODEL.is_file():
+            raise ConfigError(f"policy ppo: no shipped model at {SHIPPED_MODEL}; {TRAIN_HINT}, "
+                              "or pass a model as ppo:PATH")
+        return PPOPolicy(SHIPPED_MODEL)
+    return PPOPolicy(arg)
