@@ -39,10 +39,9 @@ import numpy as np
 from voroflock_env.environment import parallel_env
 from voroflock_env.errors import ConfigError
 from voroflock_env.io import atomic_write, write_json_atomic, write_text_atomic
-from voroflock_env.scenario import load_scenario
 
 from . import registry
-from .evaluation import aggregate, run_episode
+from .evaluation import aggregate, format_mean, load_with_overrides, run_episode
 
 __all__ = [
     "SEED_OFFSET",
@@ -146,11 +145,7 @@ def _load_scenarios(scenarios, max_steps, overrides):
     """[(label, source, Scenario)], validated; labels unique (a repeated name gets ``-2``...)."""
     out, seen = [], {}
     for spec in scenarios:
-        sc = load_scenario(spec)
-        if overrides:
-            sc = sc.with_overrides(dict(overrides))
-        if max_steps is not None:
-            sc = sc.with_overrides({"episode.max_steps": int(max_steps)})
+        sc = load_with_overrides(spec, overrides, max_steps)
         label = sc.name
         seen[label] = seen.get(label, 0) + 1
         if seen[label] > 1:
@@ -366,12 +361,6 @@ def _ci(stat, digits=2, clip=None):
     return f"{stat['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
-def _mean(stat, digits=2):
-    if not stat or stat.get("mean") is None:
-        return "-"
-    return f"{stat['mean']:.{digits}f}"
-
-
 def markdown_table(records) -> str:
     """The Markdown table of the records (95 % t-intervals in brackets)."""
     head = ("| policy | scenario | episodes | success rate [95 % CI] | collisions (total, /ep) | "
@@ -388,9 +377,9 @@ def markdown_table(records) -> str:
                  if sep and sep.get("mean") is not None and r.get("min_separation_min") is not None else "-")
         lines.append(
             f"| {r['policy']} | {r['scenario']} | {n} | {_ci(a.get('gathered'), 2, (0.0, 1.0))} | {coll} | {sep_s} | "
-            f"{_ci(a.get('steps_to_gather'), 1, (0.0, math.inf))} | {_mean(a.get('spacing_error'), 3)} | "
-            f"{_mean(a.get('stalls'), 1)} | {_mean(a.get('interventions'), 1)} | "
-            f"{_mean(a.get('compute_ms_per_step'), 2)} / {_mean(a.get('wall_ms_per_step'), 2)} |"
+            f"{_ci(a.get('steps_to_gather'), 1, (0.0, math.inf))} | {format_mean(a.get('spacing_error'), 3)} | "
+            f"{format_mean(a.get('stalls'), 1)} | {format_mean(a.get('interventions'), 1)} | "
+            f"{format_mean(a.get('compute_ms_per_step'), 2)} / {format_mean(a.get('wall_ms_per_step'), 2)} |"
         )
     return "\n".join(lines)
 

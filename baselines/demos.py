@@ -38,8 +38,8 @@ import numpy as np
 
 from voroflock_env.environment import parallel_env
 from voroflock_env.errors import ConfigError
-from voroflock_env.scenario import load_scenario
 
+from .evaluation import load_with_overrides
 from .registry import make_policy
 
 __all__ = ["collect_demos", "layout_json", "DEMO_KEYS"]
@@ -90,12 +90,7 @@ def collect_demos(scenarios, episodes: int, seed: int = 0, max_steps: int | None
         raise ConfigError(f"max_steps: expected a positive integer, got {max_steps!r}")
     envs = []
     for spec in scenarios:
-        sc = load_scenario(spec)
-        if overrides:
-            sc = sc.with_overrides(dict(overrides))
-        if max_steps is not None:
-            sc = sc.with_overrides({"episode.max_steps": int(max_steps)})
-        envs.append(parallel_env(sc))
+        envs.append(parallel_env(load_with_overrides(spec, overrides, max_steps)))
     if not envs:
         raise ConfigError("scenarios: expected at least one scenario")
     layout = envs[0].layout

@@ -16,7 +16,7 @@ import numpy as np
 
 from voroflock_env.metrics import summarize_episode
 
-__all__ = ["EpisodeResult", "run_episode", "aggregate", "headings_from_trajectory"]
+__all__ = ["EpisodeResult", "run_episode", "aggregate", "headings_from_trajectory", "load_with_overrides", "format_mean"]
 
 
 @dataclass
@@ -162,6 +162,25 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
     except KeyboardInterrupt:
         res.interrupted = True
     return res
+
+
+def load_with_overrides(spec, overrides=None, max_steps: int | None = None):
+    """A scenario (name, path or object) with ``--set``-style overrides and a step limit."""
+    from voroflock_env.scenario import load_scenario
+
+    sc = load_scenario(spec)
+    if overrides:
+        sc = sc.with_overrides(dict(overrides))
+    if max_steps is not None:
+        sc = sc.with_overrides({"episode.max_steps": int(max_steps)})
+    return sc
+
+
+def format_mean(stat, digits: int = 2) -> str:
+    """``"1.23"`` from an :func:`aggregate` entry, ``"-"`` when undefined."""
+    if not stat or stat.get("mean") is None:
+        return "-"
+    return f"{stat['mean']:.{digits}f}"
 
 
 def headings_from_trajectory(positions: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from voroflock_env.environment import parallel_env
 from voroflock_env.scenario import load_scenario
 
-from .evaluation import aggregate, run_episode
+from .evaluation import aggregate, format_mean, run_episode
 from .registry import make_policy
 
 __all__ = ["gap_report", "as_dynamics", "markdown_table"]
@@ -65,10 +65,7 @@ def gap_report(scenarios, episodes: int = 3, seed: int = 0, max_steps: int | Non
 
 
 def _mean(agg, key, digits=3):
-    stat = agg.get(key)
-    if not stat or stat.get("mean") is None:
-        return "-"
-    return f"{stat['mean']:.{digits}f}"
+    return format_mean(agg.get(key), digits)
 
 
 def markdown_table(records) -> str:
