@@ -10,6 +10,7 @@ import inspect
 
 from voroflock_env.errors import ConfigError
 
+from .learned import make_ppo_policy
 from .olfati_saber import OlfatiSaberPolicy
 from .policies import GreedyPolicy, RandomPolicy, VoronoiPolicy
 
@@ -52,3 +53,5 @@ register_policy("voronoi", lambda seed=None: VoronoiPolicy())
 register_policy("greedy", lambda seed=None: GreedyPolicy())
 register_policy("random", lambda seed=None: RandomPolicy(seed))
 register_policy("olfati-saber", lambda seed=None: OlfatiSaberPolicy())
+# learned: the shipped model, or ppo:PATH (stable-baselines3 is imported only when one is made)
+register_policy("ppo", make_ppo_policy)

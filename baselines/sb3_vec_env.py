@@ -45,15 +45,16 @@ Processes
 ---------
 By default all copies step in this process.  ``subprocess=True`` runs each copy in a worker
 process (``multiprocessing`` with pipes, the ``forkserver`` start method where available, as
-SB3's ``SubprocVecEnv``); the copies then step concurrently.  See ``baselines/train_ppo.py``
-for the measured trade-off.
+SB3's ``SubprocVecEnv``); the copies then step concurrently.  On the 2-core development machine
+this was slower or no faster than one process in every mode (table in ``baselines/train_ppo.py``),
+so it is off by default.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from gymnasium import spaces
@@ -263,7 +264,10 @@ class _RemoteCopy:
         self.waiting = False
 
     def _recv(self):
-        status, out = self.remote.recv()
+        try:
+            status, out = self.remote.recv()
+        except EOFError:
+            raise RuntimeError("VoroflockVecEnv: a worker process died (see its error output above)") from None
         if status == "error":
             raise out
         return out
@@ -470,5 +474,5 @@ def make_vec_env(
     if isinstance(copies, bool) or int(copies) != copies or copies < 1:
         raise ConfigError(f"copies: expected a positive integer, got {copies!r}")
     overrides = dict(overrides or {})
-    envs: list[Callable | Any] = [parallel_env(scenario, render_mode=render_mode, **overrides) for _ in range(int(copies))]
+    envs = [parallel_env(scenario, render_mode=render_mode, **overrides) for _ in range(int(copies))]
     return VoroflockVecEnv(envs, mode=mode, filter_penalty=filter_penalty, subprocess=subprocess)

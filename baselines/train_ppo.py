@@ -26,15 +26,27 @@ TensorBoard event file (SB3's logger; ``eval/*`` rows included), ``checkpoints/m
 ``train_summary.json`` (wall time, timesteps, agent-transitions per second, evaluations).
 Exit status 2 and one line for a bad config or flag; Ctrl-C saves the model so far (status 130).
 
-Throughput measured on the 2-core development machine (shared with other jobs, so ±20 %):
-see ``train_summary.json`` of each run and the numbers in the config files' comments.
+Throughput (agent-transitions/s, whole ``learn`` loop, ``random`` scenario with 10 vehicles,
+n_steps 256, batch 256, 5 epochs, one torch thread; the 2-core development machine while other
+jobs ran, so ±20 %):
+
+=========  ========  ========  ==========================
+mode       copies 1  copies 2  copies 2, subprocess=True
+=========  ========  ========  ==========================
+none       4900      5800      4400
+filter     1100      1350      1170
+residual   725-940   770-830   600 (loaded machine)
+=========  ========  ========  ==========================
+
+The PPO update costs about the same per transition in every mode; the filter (safe sets of the
+whole flock) and the Voronoi controller dominate their steps.  Worker processes did not pay on
+2 cores: the update keeps one core busy and the pipes cost more than the overlap gains.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import sys
 import time
@@ -341,7 +353,7 @@ def behaviour_clone(model, cfg: TrainConfig) -> dict:
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
         losses.append(total / len(obs))
     policy.set_training_mode(False)
     return {"demos": str(path), "transitions": int(len(obs)), "epochs": cfg.bc_epochs, "mse": losses}
@@ -468,6 +480,7 @@ def train(config: TrainConfig, out_dir) -> Path:
         learn_s = time.perf_counter() - t0
         if not interrupted and cfg.eval_episodes > 0:
             callback.run_eval()
+            model.logger.record("time/total_timesteps", model.num_timesteps)
             model.logger.dump(model.num_timesteps)
         _save_model(model, out_dir / "model.zip")
         wall = time.perf_counter() - t0

@@ -46,14 +46,16 @@ def _parse_sets(items) -> dict:
     return out
 
 
-def _make_env(scenario, sets, render_mode=None):
+def _make_env(scenario, sets, render_mode=None, filtered=False):
     from .environment import parallel_env
+    from .safety import SafetyFilter
     from .scenario import load_scenario
 
     sc = load_scenario(scenario)
     if sets:
         sc = sc.with_overrides(sets)
-    return parallel_env(sc, render_mode=render_mode)
+    env = parallel_env(sc, render_mode=render_mode)
+    return SafetyFilter(env) if filtered else env
 
 
 def _progress(total, desc, enabled=True, unit="step"):
@@ -67,12 +69,13 @@ def _progress(total, desc, enabled=True, unit="step"):
 
 def cmd_run(args) -> int:
     from baselines.evaluation import headings_from_trajectory, run_episode
-    from baselines.registry import make_policy
+    from baselines.benchmark import parse_policy
 
     from .render import save_animation, save_snapshots
 
-    env = _make_env(args.scenario, _parse_sets(args.set))
-    policy = make_policy(args.policy, seed=args.seed)
+    spec = parse_policy(args.policy)
+    env = _make_env(args.scenario, _parse_sets(args.set), filtered=spec.filtered)
+    policy = spec.make(seed=args.seed)
     base = env.unwrapped
     max_steps = args.steps if args.steps is not None else base.scenario.episode.max_steps
     if max_steps <= 0:
@@ -127,22 +130,23 @@ def _summary_line(m) -> str:
 
 def cmd_evaluate(args) -> int:
     from baselines.evaluation import aggregate, run_episode
-    from baselines.registry import make_policy
+    from baselines.benchmark import parse_policy
 
     if args.episodes <= 0:
         raise UsageError(f"--episodes: expected a positive integer, got {args.episodes}")
+    spec = parse_policy(args.policy)
     sets = _parse_sets(args.set)
-    envs = [(_make_env(s, sets), s) for s in args.scenarios]  # validate every scenario first
+    envs = [(_make_env(s, sets, filtered=spec.filtered), s) for s in args.scenarios]  # validate first
     out = Path(args.out) if args.out else None
     report = {"policy": args.policy, "seed": args.seed, "episodes": args.episodes, "scenarios": {}}
     rows = []
     interrupted = False
-    for env, spec in envs:
+    for env, source in envs:
         name = env.unwrapped.scenario.name
         episodes = []
         bar = _progress(args.episodes, f"{name} / {args.policy}", not args.quiet)
         for e in range(args.episodes):
-            policy = make_policy(args.policy, seed=args.seed + e)
+            policy = spec.make(seed=args.seed + e)
             res = run_episode(env, policy, args.seed + e)
             m = res.metrics(env)
             episodes.append(m)
@@ -152,7 +156,7 @@ def cmd_evaluate(args) -> int:
                 break
         bar.close()
         agg = aggregate(episodes)
-        report["scenarios"][name] = {"source": str(spec), "episodes": episodes, "aggregate": agg}
+        report["scenarios"][name] = {"source": str(source), "episodes": episodes, "aggregate": agg}
         rows.append((name, agg, len(episodes)))
         if out is not None:
             write_json_atomic(out / "metrics.json", report)
@@ -281,6 +285,13 @@ def cmd_demos(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    from baselines.train_ppo import main as train_main
+
+    argv = [args.config] + (["--out", args.out] if args.out else []) + (["--seed", str(args.seed)] if args.seed is not None else [])
+    return int(train_main(argv))
+
+
 def cmd_scenarios(args) -> int:
     from .scenario import builtin_names, load_scenario
 
@@ -307,7 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run one episode and write its outputs")
     r.add_argument("scenario", nargs="?", default="paper-fig3", help="built-in name or YAML path (default paper-fig3)")
-    r.add_argument("--policy", default="voronoi", help="voronoi, greedy, random (default voronoi)")
+    r.add_argument("--policy", default="voronoi",
+                   help="NAME[:ARG][+filter]: voronoi, olfati-saber, greedy, random, ppo, ppo:PATH (default voronoi)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--steps", type=int, default=None, help="step limit (default: the scenario's max_steps)")
     r.add_argument("--out", default=None, help="output folder (default runs/SCENARIO-POLICY-seedS)")
@@ -318,7 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="seeded episodes per scenario, aggregate metrics")
     e.add_argument("scenarios", nargs="+", help="built-in names or YAML paths")
-    e.add_argument("--policy", default="voronoi")
+    e.add_argument("--policy", default="voronoi", help="NAME[:ARG][+filter], as for run")
     e.add_argument("--episodes", type=int, default=5)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--out", default=None, help="folder for metrics.json")
@@ -356,6 +368,12 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
     dm.add_argument("--quiet", action="store_true", help="no progress bar")
     dm.set_defaults(func=cmd_demos)
+
+    t = sub.add_parser("train", help="train a PPO policy shared by all vehicles (stable-baselines3)")
+    t.add_argument("config", help="training config YAML, e.g. configs/train/ppo_integrator.yaml")
+    t.add_argument("--out", default=None, help="output folder (default runs/ppo/CONFIG-seedS)")
+    t.add_argument("--seed", type=int, default=None, help="override the config's seed")
+    t.set_defaults(func=cmd_train)
 
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=cmd_scenarios)

@@ -1,0 +1,376 @@
+"""The stable-baselines3 path: the VecEnv adapter against SB3's conventions, the training
+script (config validation, a smoke run, determinism) and the learned-policy wrapper."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import voroflock_env  # noqa: E402
+from baselines import learned  # noqa: E402
+from baselines.evaluation import run_episode  # noqa: E402
+from baselines.learned import PPOPolicy, make_ppo_policy  # noqa: E402
+from baselines.policies import VoronoiPolicy  # noqa: E402
+from baselines.sb3_vec_env import VoroflockVecEnv, make_vec_env  # noqa: E402
+from baselines.train_ppo import TrainConfig, load_config, main, train  # noqa: E402
+from voroflock_env.errors import ConfigError  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "configs" / "train" / "ppo_smoke.yaml"
+SMALL = {"procedural": {"size": 10.0, "obstacles": 2}, "vehicles": {"count": 3}}
+
+
+def small_vec(copies=2, max_steps=30, **kw):
+    return make_vec_env("random", copies=copies, overrides={**SMALL, "episode": {"max_steps": max_steps}}, **kw)
+
+
+def gathered_at_once():
+    """Two integrator vehicles already inside the goal region: the first step terminates."""
+    return {
+        "name": "at-goal",
+        "map": {"bounds": [0, 0, 10, 10], "goal": [5.0, 5.0], "obstacles": []},
+        "vehicles": {"count": 2, "radius": 0.1, "start": {"positions": [[4.5, 5.0], [5.5, 5.0]]}},
+        "controller": {"d": 1.0, "R": 3.0, "k": 1.0, "u_max": 0.3},
+        "dynamics": {"model": "integrator"},
+        "episode": {"max_steps": 50, "goal_radius": 2.0},
+    }
+
+
+def ditch_cars(max_steps=120):
+    """tests/test_car_env.py's two cars, vehicle_0 facing a ditch across its straight path."""
+    return {
+        "name": "ditch-ahead",
+        "map": {"bounds": [0, 0, 14, 8], "goal": [12.0, 4.0],
+                "obstacles": [[[6.0, 2.5], [7.0, 2.5], [7.0, 5.5], [6.0, 5.5]]]},
+        "vehicles": {"count": 2, "radius": 0.25, "start": {"positions": [[2.0, 4.0], [2.0, 6.8]]}},
+        "controller": {"d": 1.0, "R": 3.0, "k": 1.0, "u_max": 0.5},
+        "dynamics": {"model": "car", "action": "actuator"},
+        "episode": {"max_steps": max_steps, "goal_radius": 1.0},
+    }
+
+
+# ============================================================================ adapter
+
+
+def test_spaces_and_reset():
+    v = small_vec(copies=2)
+    env = voroflock_env.parallel_env("random", **SMALL)
+    assert v.num_envs == 2 * 3 and v.copies == 2 and v.vehicles == 3
+    assert v.observation_space == env.observation_space("vehicle_0")
+    assert v.observation_space.dtype == np.float32
+    assert v.action_space.shape == (2,) and np.all(v.action_space.low == -1) and np.all(v.action_space.high == 1)
+    v.seed(0)
+    obs = v.reset()
+    assert obs.shape == (6, v.observation_space.shape[0]) and obs.dtype == np.float32
+    assert all(v.observation_space.contains(o) for o in obs)
+    assert len(v.reset_infos) == 6
+    v.close()
+
+
+def test_step_shapes_and_rewards_per_vehicle():
+    v = small_vec(copies=2)
+    v.seed(1)
+    v.reset()
+    rng = np.random.default_rng(0)
+    obs, rew, dones, infos = v.step(rng.uniform(-1, 1, (v.num_envs, 2)).astype(np.float32))
+    assert obs.shape == (6, v.observation_space.shape[0]) and obs.dtype == np.float32
+    assert rew.shape == (6,) and rew.dtype == np.float32 and np.all(np.isfinite(rew))
+    assert dones.shape == (6,) and dones.dtype == bool and not dones.any()
+    assert len(infos) == 6 and all("reward_terms" in i for i in infos)
+    assert all(v.observation_space.contains(o) for o in obs)
+    v.close()
+
+
+def test_truncation_terminal_observation_and_auto_reset():
+    v = small_vec(copies=2, max_steps=5)
+    v.seed(3)
+    v.reset()
+    zero = np.zeros((v.num_envs, 2), dtype=np.float32)
+    for k in range(4):
+        obs, rew, dones, infos = v.step(zero + 0.5)
+        assert not dones.any()
+        assert v.get_attr("step_count") == [k + 1] * 6
+    obs, rew, dones, infos = v.step(zero + 0.5)
+    assert dones.all()
+    for i, info in enumerate(infos):
+        term = info["terminal_observation"]
+        assert term.shape == v.observation_space.shape and term.dtype == np.float32
+        assert info["TimeLimit.truncated"] is True
+        assert info["episode"]["l"] == 5 and np.isfinite(info["episode"]["r"])
+        assert v.observation_space.contains(obs[i])
+        assert not np.array_equal(term, obs[i])  # the returned observation is the new episode's
+    assert v.get_attr("step_count") == [0] * 6  # auto-reset
+    obs2, _, dones2, _ = v.step(zero)
+    assert not dones2.any()
+    v.close()
+
+
+def test_termination_is_not_a_truncation():
+    v = VoroflockVecEnv([voroflock_env.parallel_env(gathered_at_once())])
+    v.seed(0)
+    v.reset()
+    _, _, dones, infos = v.step(np.zeros((2, 2), dtype=np.float32))
+    assert dones.all()
+    assert all(i["TimeLimit.truncated"] is False and "terminal_observation" in i for i in infos)
+    assert all(i["reward_terms"]["goal"] == 1.0 for i in infos)
+    v.close()
+
+
+def _rollout(v, steps, seed=0):
+    rng = np.random.default_rng(seed)
+    out = [v.reset()]
+    dones = []
+    for _ in range(steps):
+        obs, rew, d, infos = v.step(rng.uniform(-1, 1, (v.num_envs, 2)).astype(np.float32))
+        out.append((obs, rew))
+        dones.append(d)
+    return out, np.array(dones)
+
+
+def test_seeding_is_deterministic_and_auto_resets_continue_the_generator():
+    runs = []
+    for _ in range(2):
+        v = small_vec(copies=2, max_steps=6)
+        assert v.seed(11) == [11, 11, 11, 12, 12, 12]
+        runs.append(_rollout(v, 14))
+        v.close()
+    (a, da), (b, db) = runs
+    assert np.array_equal(a[0], b[0])
+    for (oa, ra), (ob, rb) in zip(a[1:], b[1:]):
+        assert np.array_equal(oa, ob) and np.array_equal(ra, rb)
+    assert np.array_equal(da, db) and da[5].all() and da[11].all()
+    # episode starts: the second and third are new episodes (the copy's generator goes on)
+    starts = [a[0], a[6][0], a[12][0]]
+    assert not np.array_equal(starts[0], starts[1]) and not np.array_equal(starts[1], starts[2])
+    # another seed, another stream
+    v = small_vec(copies=2, max_steps=6)
+    v.seed(12)
+    other = v.reset()
+    v.close()
+    assert not np.array_equal(other, a[0])
+    assert np.array_equal(other[:3], a[0][3:])  # copy 0 with seed 12 == copy 1 with seed 11
+
+
+def test_copy_c_resets_with_seed_s_plus_c():
+    v = small_vec(copies=2)
+    v.seed(40)
+    obs = v.reset()
+    env = voroflock_env.parallel_env("random", **{**SMALL, "episode": {"max_steps": 30}})
+    ref, _ = env.reset(seed=41)
+    assert np.array_equal(obs[3:], np.stack([ref[a] for a in env.possible_agents]))
+    v.close()
+
+
+def test_black_death_for_a_crashed_car():
+    v = VoroflockVecEnv([voroflock_env.parallel_env(ditch_cars(max_steps=120))])
+    v.seed(0)
+    v.reset()
+    full = np.array([[1.0, 0.0], [1.0, 0.0]], dtype=np.float32)
+    crash_step = None
+    for k in range(120):
+        obs, rew, dones, infos = v.step(full)
+        if dones[0]:
+            crash_step = k
+            break
+    assert crash_step is not None, "vehicle_0 should crash into the ditch"
+    assert infos[0]["crashed"] and infos[0]["TimeLimit.truncated"] is False
+    assert np.any(infos[0]["terminal_observation"] != 0) and np.all(obs[0] == 0)
+    crashed_at = v.copy_envs[0].unwrapped.positions[0]
+    after = 0
+    while True:
+        obs, rew, dones, infos = v.step(full * 5)  # the dead car's actions are ignored
+        if dones[1]:
+            break
+        assert not dones[0] and rew[0] == 0.0 and np.all(obs[0] == 0) and infos[0] == {}
+        assert np.array_equal(v.copy_envs[0].unwrapped.positions[0], crashed_at)
+        after += 1
+    assert after > 0
+    # the copy reset: the survivor ends its episode, the dead car's afterlife ends as a termination
+    assert dones.all()
+    assert infos[0]["TimeLimit.truncated"] is False and "episode" not in infos[0]
+    assert np.all(infos[0]["terminal_observation"] == 0)
+    assert "episode" in infos[1]
+    assert np.any(obs[0] != 0) and v.get_attr("step_count") == [0, 0]  # both alive again
+    v.close()
+
+
+def test_filter_mode_penalises_the_correction():
+    rewards, corrections = [], []
+    for penalty in (0.0, 2.0):
+        v = small_vec(copies=1, mode="filter", filter_penalty=penalty)
+        v.seed(5)
+        v.reset()
+        rng = np.random.default_rng(2)
+        r_all, c_all = [], []
+        for _ in range(6):
+            _, rew, _, infos = v.step(rng.uniform(-1, 1, (v.num_envs, 2)).astype(np.float32))
+            assert all("filter_changed" in i and "filter_correction" in i for i in infos)
+            r_all.append(rew)
+            c_all.append([i["filter_correction"] for i in infos])
+        assert v.env_is_wrapped(voroflock_env.SafetyFilter) == [True] * 3
+        v.close()
+        rewards.append(np.array(r_all))
+        corrections.append(np.array(c_all))
+    assert np.array_equal(corrections[0], corrections[1]) and corrections[0].max() > 0
+    u_max = 0.3
+    assert np.allclose(rewards[0] - rewards[1], 2.0 * corrections[0] / u_max, atol=1e-5)
+
+
+def test_residual_mode_with_zero_action_is_the_voronoi_policy():
+    overrides = {**SMALL, "episode": {"max_steps": 30}}
+    v = make_vec_env("random", copies=1, overrides=overrides, mode="residual")
+    v.seed(8)
+    v.reset()
+    env = voroflock_env.parallel_env("random", **overrides)
+    obs, _ = env.reset(seed=8)
+    pol = VoronoiPolicy()
+    pol.reset(env, seed=8)
+    for _ in range(4):
+        vobs, _, _, _ = v.step(np.zeros((3, 2), dtype=np.float32))
+        obs, *_ = env.step(pol.predict(obs))
+        assert np.array_equal(v.copy_envs[0].unwrapped.positions, env.positions)
+        assert np.array_equal(vobs, np.stack([obs[a] for a in env.possible_agents]))
+    v.close()
+
+
+def test_vec_env_methods_and_render():
+    v = make_vec_env("random", copies=2, overrides=SMALL, render_mode="rgb_array")
+    v.seed(0)
+    v.reset()
+    assert v.get_attr("render_mode") == ["rgb_array"] * 6
+    assert v.get_attr("step_count", indices=[0, 5]) == [0, 0]
+    v.set_attr("render_overlays", ("links",), indices=[4])
+    assert v.get_attr("render_overlays") == [()] * 3 + [("links",)] * 3
+    assert v.env_method("observation_space", "vehicle_0", indices=0)[0] == v.observation_space
+    assert v.env_is_wrapped(voroflock_env.SafetyFilter) == [False] * 6
+    frame = v.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    v.close()
+
+
+def test_subprocess_copies_match_in_process_copies():
+    a = small_vec(copies=2)
+    b = small_vec(copies=2, subprocess=True)
+    try:
+        for v in (a, b):
+            v.seed(21)
+        ra, _ = _rollout(a, 5)
+        rb, _ = _rollout(b, 5)
+        assert np.array_equal(ra[0], rb[0])
+        for (oa, wa), (ob, wb) in zip(ra[1:], rb[1:]):
+            assert np.array_equal(oa, ob) and np.array_equal(wa, wb)
+        assert b.get_attr("step_count") == [5] * 6
+    finally:
+        a.close()
+        b.close()
+
+
+def test_bad_mode_is_a_config_error():
+    with pytest.raises(ConfigError, match="mode"):
+        small_vec(mode="shield")
+
+
+# ============================================================================ training
+
+
+def test_config_rejects_unknown_keys(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("scenario: random\ntotal_timestep: 10\nlearning_rate: 0.1\n")
+    with pytest.raises(ConfigError, match="learning_rate, total_timestep"):
+        load_config(p)
+    p.write_text("ppo: {n_step: 128}\n")
+    with pytest.raises(ConfigError, match="ppo: unknown key.*n_step"):
+        load_config(p)
+    p.write_text("mode: shield\n")
+    with pytest.raises(ConfigError, match="mode"):
+        load_config(p)
+    p.write_text("seed: 999999\ncopies: 2\n")
+    with pytest.raises(ConfigError, match="seed"):
+        load_config(p)
+    assert main([str(p)]) == 2
+    assert main([str(tmp_path / "missing.yaml")]) == 2
+
+
+def test_smoke_training_saves_a_model_that_acts(tmp_path):
+    cfg = load_config(SMOKE)
+    out = train(cfg, tmp_path / "run")
+    for name in ("config.yaml", "model.zip", "progress.csv", "learning_curve.png", "train_summary.json"):
+        assert (out / name).is_file(), name
+    assert (out / "checkpoints" / "model_2048.zip").is_file()
+    assert any(out.glob("events.out.tfevents.*"))
+    s = json.loads((out / "train_summary.json").read_text())
+    assert s["timesteps"] >= cfg.total_timesteps and s["agent_transitions_per_s"] > 0
+    assert [h["timesteps"] for h in s["eval_history"]][-1] == s["timesteps"]
+    header = (out / "progress.csv").read_text().splitlines()[0]
+    assert "eval/success" in header and "eval/return_mean" in header
+
+    env = voroflock_env.parallel_env(cfg.scenario, **cfg.overrides)
+    policy = PPOPolicy(out)
+    res = run_episode(env, policy, seed=2_000_000, max_steps=10)
+    assert res.steps == 10
+    actions = policy.predict(env.reset(seed=1)[0])
+    assert set(actions) == set(env.possible_agents)
+    assert all(a.shape == (2,) and np.all(np.abs(a) <= 1) for a in actions.values())
+    # registry factory and filter option
+    assert isinstance(make_ppo_policy(seed=0, arg=str(out / "model.zip")), PPOPolicy)
+    assert isinstance(make_ppo_policy(seed=0, arg=str(out)), PPOPolicy)
+    res = run_episode(voroflock_env.parallel_env(cfg.scenario, **cfg.overrides), PPOPolicy(out, use_filter=True),
+                      seed=2_000_001, max_steps=10)
+    assert res.metrics(env)["collisions"] == 0
+    # observation size mismatch is a clear error
+    with pytest.raises(ConfigError, match="observation size"):
+        PPOPolicy(out).reset(voroflock_env.parallel_env("random", observation={"rays": 8}))
+
+
+def test_training_is_deterministic_given_the_seed(tmp_path):
+    import torch
+
+    cfg = TrainConfig(scenario="random", overrides={**SMALL, "episode": {"max_steps": 40}}, copies=1,
+                      total_timesteps=1536, eval_episodes=0, seed=3,
+                      ppo={"n_steps": 128, "batch_size": 128, "n_epochs": 2, "policy_kwargs": {"net_arch": [16]}})
+    params = []
+    for k in range(2):
+        out = train(cfg, tmp_path / f"run{k}")
+        params.append(PPOPolicy(out).model.policy.state_dict())
+    assert params[0].keys() == params[1].keys()
+    assert all(torch.equal(params[0][k], params[1][k]) for k in params[0])
+
+
+def test_residual_and_filter_modes_train_and_bc_warm_start(tmp_path):
+    base = dict(scenario="random", overrides={**SMALL, "episode": {"max_steps": 20}}, copies=1,
+                total_timesteps=256, eval_episodes=1, eval_max_steps=5,
+                ppo={"n_steps": 64, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}})
+    out = train(TrainConfig(mode="residual", **base), tmp_path / "res")
+    pol = PPOPolicy(out)
+    assert pol.residual
+    # demos for behaviour cloning (the `voroflock demos` keys used): Voronoi actions, env layout
+    env = voroflock_env.parallel_env("random", **base["overrides"])
+    obs, _ = env.reset(seed=0)
+    voronoi = VoronoiPolicy()
+    voronoi.reset(env, seed=0)
+    rows, acts = [], []
+    while env.agents:
+        a = voronoi.predict(obs)
+        rows.extend(obs[k] for k in obs)
+        acts.extend(a[k] for k in obs)
+        obs, *_ = env.step(a)
+    path = tmp_path / "demos.npz"
+    np.savez(path, observations=np.asarray(rows, np.float32), actions=np.asarray(acts, np.float32))
+    out = train(TrainConfig(mode="filter", bc_demos=str(path), bc_epochs=3, **base), tmp_path / "flt")
+    s = json.loads((out / "train_summary.json").read_text())
+    mse = s["behaviour_cloning"]["mse"]
+    assert len(mse) == 3 and mse[-1] < mse[0]
+    assert not PPOPolicy(out).residual
+
+
+def test_make_ppo_policy_without_a_shipped_model_says_how_to_train(monkeypatch, tmp_path):
+    monkeypatch.setattr(learned, "SHIPPED_MODEL", tmp_path / "models" / "ppo_integrator" / "model.zip")
+    with pytest.raises(ConfigError, match="train_ppo.py configs/train/ppo_integrator.yaml"):
+        make_ppo_policy()
+    with pytest.raises(ConfigError, match="no such file"):
+        make_ppo_policy(arg=str(tmp_path / "nothing.zip"))
