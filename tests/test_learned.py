@@ -1,0 +1,50 @@
+"""The learned policies in the product: `voroflock train`, the shipped PPO model, and learned
+rows in the benchmark."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+import voroflock_env
+from baselines.benchmark import parse_policy
+from baselines.evaluation import run_episode
+from baselines.learned import SHIPPED_MODEL
+from baselines.registry import make_policy
+from voroflock_env import SafetyFilter
+from voroflock_env.cli import main
+
+
+def test_train_command_runs_the_smoke_config(tmp_path):
+    out = tmp_path / "smoke"
+    assert main(["train", "configs/train/ppo_smoke.yaml", "--out", str(out), "--seed", "3"]) == 0
+    for name in ("model.zip", "config.yaml", "progress.csv", "learning_curve.png", "train_summary.json"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "train_summary.json").read_text())
+    assert summary["timesteps"] >= 4096
+    # the trained model acts through the policy interface, and as ppo:PATH
+    spec = parse_policy(f"ppo:{out / 'model.zip'}+filter")
+    assert spec.filtered and spec.name == "ppo"
+    env = SafetyFilter(voroflock_env.parallel_env("random", episode={"max_steps": 10}))
+    res = run_episode(env, spec.make(seed=0), seed=1)
+    assert res.steps == 10
+
+
+def test_bad_train_config_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("scenario: random\ntotal_timestepz: 10\n")
+    assert main(["train", str(bad)]) == 2
+    assert "total_timestepz" in capsys.readouterr().err
+
+
+def test_shipped_model_with_the_filter_has_zero_collisions():
+    assert SHIPPED_MODEL.is_file(), "the shipped model is committed"
+    policy = make_policy("ppo")
+    env = SafetyFilter(voroflock_env.parallel_env("u-trap", episode={"max_steps": 150}))
+    res = run_episode(env, policy, seed=0)
+    arr = res.arrays()
+    assert arr["collisions_vehicle"].sum() == 0 and arr["collisions_obstacle"].sum() == 0
+    # and it makes progress towards the goal
+    assert arr["f"][-1].mean() < arr["f"][0].mean() - 5.0
+    assert np.all(np.isfinite(arr["positions"]))
