@@ -45,7 +45,6 @@ whole flock) and the Voronoi controller dominate their steps.  Worker processes 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import sys

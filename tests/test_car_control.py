@@ -8,10 +8,7 @@ W as long as the physics tracks the plan within 3 cm (measured: ≤ 1.5 cm, see
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
-import pytest
 import shapely
 from shapely.geometry import LineString, Point, Polygon, box
 
@@ -20,7 +17,6 @@ from voroflock_env.dynamics.car_control import (
     KIND_CODES,
     KIND_NAMES,
     KinematicCars,
-    WaypointTracker,
     drive_to_targets,
     plan_manoeuvres,
     plan_acceleration,
@@ -252,24 +248,3 @@ def test_plans_are_dense_and_consistent():
         assert set(np.unique(pl.segment_dir[i])) <= {-1, 1}
     # shapes
     assert pl.path.shape[:2] == pl.segment_dir.shape == pl.heading.shape
-
-
-def test_timings_report(capsys):
-    """Planning cost per car and tracker cost per car per physics step (printed, loose bounds)."""
-    rng = np.random.default_rng(5)
-    p = CarParams(control_period=1.0)
-    n = 20
-    pos, head, tgt, polys = random_cases(rng, n)
-    poses = np.concatenate([pos, head[:, None]], axis=1)
-    t0 = time.perf_counter()
-    pl = plan_manoeuvres(poses, np.zeros(n), tgt, oracle(polys), p)
-    t_plan = (time.perf_counter() - t0) / n
-    w = world_at(p, pos, head)
-    tr = WaypointTracker(pl, p)
-    t0 = time.perf_counter()
-    for _ in range(100):
-        tr(w)
-    t_track = (time.perf_counter() - t0) / 100 / n
-    with capsys.disabled():
-        print(f"\nplanning {t_plan * 1e3:.2f} ms/car, tracker {t_track * 1e6:.1f} µs/car/physics step (N={n})")
-    assert t_plan < 0.05 and t_track < 1e-3

@@ -715,7 +715,6 @@ class WaypointTracker:
         return np.take_along_axis(arr, idx, axis=1)
 
     def __call__(self, world):
-        N = self.N
         pos = np.asarray(world.positions, float)
         th = np.asarray(world.headings, float)
         v = np.asarray(world.speeds, float)
