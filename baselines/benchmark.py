@@ -51,6 +51,7 @@ __all__ = [
     "parse_policy",
     "safety_filter",
     "env_seeds",
+    "run_one",
     "run_benchmark",
     "write_outputs",
     "markdown_table",
@@ -154,7 +155,43 @@ def _load_scenarios(scenarios, max_steps, overrides):
     return out
 
 
-def _record(pol: PolicySpec, label, source, sc, seed, requested, metrics, starts, sample, interrupted):
+def run_one(scenario_spec, policy_spec_label, env_seed, max_steps=None, overrides=None, sample=False,
+            env=None, policy=None) -> dict:
+    """One benchmark episode; the per-episode work of both backends (local and Ray).
+
+    Builds the scenario (``load_with_overrides(scenario_spec, overrides, max_steps)``), the env
+    (wrapped in the safety filter for a ``+filter`` spec) and the policy (:func:`parse_policy`),
+    plays ``run_episode`` from ``env_seed`` and returns ``res.metrics(env)`` plus
+    ``wall_ms_per_step``.  In-memory extras: ``_start`` (the (N, 2) start positions) and, with
+    ``sample``, ``_trajectory`` (positions and world view).  ``env``/``policy`` reuse an
+    already-built env and policy instance (the local backend does, one per block).
+    Raises KeyboardInterrupt if the episode was interrupted.
+    """
+    pol = parse_policy(policy_spec_label)
+    if env is None:
+        sc = load_with_overrides(scenario_spec, overrides, max_steps)
+        env = parallel_env(sc)
+        if pol.filtered:
+            env = safety_filter()(env, mode="safe")
+    if policy is None:
+        policy = pol.make(seed=env_seed)
+    stamps = []
+    res = run_episode(env, policy, env_seed, on_step=lambda k, info: stamps.append(time.perf_counter()))
+    if res.interrupted:
+        raise KeyboardInterrupt
+    m = res.metrics(env)
+    gaps = np.diff(stamps)
+    m["wall_ms_per_step"] = float(gaps.mean() * 1e3) if gaps.size else None
+    m["_start"] = np.asarray(res.positions[0], float)
+    if sample:
+        view = dict(env.unwrapped.world_view())
+        view.pop("positions", None)
+        m["_trajectory"] = {"positions": res.arrays()["positions"], "view": view, "seed": env_seed}
+    return m
+
+
+def _record(pol: PolicySpec, label, source, sc, seed, requested, metrics, starts, sample, interrupted,
+            failed_episodes=None):
     agg = aggregate(metrics)
 
     def mean(key):
@@ -184,6 +221,7 @@ def _record(pol: PolicySpec, label, source, sc, seed, requested, metrics, starts
         "steps_to_gather_mean": mean("steps_to_gather"),
         "interventions": int(sum(m.get("interventions", 0) for m in metrics)),
         "interrupted": bool(interrupted),
+        "failed_episodes": list(failed_episodes or []),
         "aggregate": agg,
         "episode_metrics": metrics,
         # in memory only (not in results.json): for the plots and the tests
@@ -194,7 +232,8 @@ def _record(pol: PolicySpec, label, source, sc, seed, requested, metrics, starts
 
 
 def run_benchmark(scenarios, policies, episodes: int, seed: int, out=None, max_steps: int | None = None,
-                  overrides: dict | None = None, progress=None) -> list[dict]:
+                  overrides: dict | None = None, progress=None, backend: str = "local",
+                  address: str | None = None, num_cpus: int | None = None) -> list[dict]:
     """Play every policy on every scenario, seed-matched; one record per (policy, scenario).
 
     Parameters
@@ -214,6 +253,12 @@ def run_benchmark(scenarios, policies, episodes: int, seed: int, out=None, max_s
         Dotted scenario overrides (``{"controller.d": "1.2"}``), applied before ``max_steps``.
     progress : callable, optional
         Called with no argument after every finished episode.
+    backend : {"local", "ray"}
+        ``"ray"`` plays the episodes as Ray tasks (:mod:`baselines.ray_backend`; needs the
+        ``distributed`` extra); an episode whose task fails twice is left out of the metrics and
+        listed in the record's ``failed_episodes`` (``{"failed": true, "error": ..., "seed": ...}``).
+    address, num_cpus : optional
+        Ray cluster address (``ray.init(address=...)``), or the CPUs of a local Ray.
 
     Returns
     -------
@@ -231,6 +276,8 @@ def run_benchmark(scenarios, policies, episodes: int, seed: int, out=None, max_s
     BenchmarkInterrupted
         On Ctrl-C, after writing the finished episodes.
     """
+    if backend not in ("local", "ray"):
+        raise ConfigError(f"backend: expected 'local' or 'ray', got {backend!r}")
     if isinstance(episodes, bool) or int(episodes) != episodes or episodes <= 0:
         raise ConfigError(f"episodes: expected a positive integer, got {episodes!r}")
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
@@ -253,6 +300,8 @@ def run_benchmark(scenarios, policies, episodes: int, seed: int, out=None, max_s
     # one instance per policy, made before anything runs (a learned policy loads its file once,
     # and a bad path fails here); reset(env, seed) rebinds and reseeds it at every episode
     instances = {s.label: s.make(seed=seeds[0]) for s in specs}
+    if backend == "ray":
+        return _run_benchmark_ray(loaded, specs, seeds, seed, episodes, out, progress, address, num_cpus)
 
     records: list[dict] = []
     block = None  # the (policy, scenario) block in progress
@@ -268,20 +317,8 @@ def run_benchmark(scenarios, policies, episodes: int, seed: int, out=None, max_s
                          "sample": None}
                 policy = instances[pol.label]
                 for e, s in enumerate(seeds):
-                    stamps = []
-                    res = run_episode(env, policy, s, on_step=lambda k, info: stamps.append(time.perf_counter()))
-                    if res.interrupted:
-                        raise KeyboardInterrupt
-                    m = res.metrics(env)
-                    gaps = np.diff(stamps)
-                    m["wall_ms_per_step"] = float(gaps.mean() * 1e3) if gaps.size else None
-                    block["metrics"].append(m)
-                    block["starts"].append(np.asarray(res.positions[0], float))
-                    if e == TRAJECTORY_EPISODE:
-                        view = dict(env.unwrapped.world_view())
-                        view.pop("positions", None)
-                        block["sample"] = {"positions": res.arrays()["positions"], "view": view, "seed": s,
-                                           "episode": e}
+                    m = run_one(sc, pol.label, s, sample=e == TRAJECTORY_EPISODE, env=env, policy=policy)
+                    _add_episode(block, e, m)
                     if progress is not None:
                         progress()
                 records.append(_record(pol, label, source, sc, seed, episodes, block["metrics"], block["starts"],
@@ -306,6 +343,55 @@ def run_benchmark(scenarios, policies, episodes: int, seed: int, out=None, max_s
                     pass
             else:
                 write_outputs(records, out, plots=True)
+    if interrupted:
+        raise BenchmarkInterrupted(records)
+    return records
+
+
+def _add_episode(block, e, m):
+    """Put run_one's result ``m`` of episode ``e`` into the block (metrics, start, sample)."""
+    block["starts"].append(m.pop("_start"))
+    sample = m.pop("_trajectory", None)
+    if sample is not None:
+        block["sample"] = dict(sample, episode=e)
+    block["metrics"].append(m)
+
+
+def _run_benchmark_ray(loaded, specs, seeds, seed, episodes, out, progress, address, num_cpus):
+    """The ``backend="ray"`` branch of :func:`run_benchmark`: one Ray task per episode."""
+    from .ray_backend import RayInterrupted, run_episodes_ray
+
+    keys, jobs = [], []
+    for bi, (label, source, sc) in enumerate(loaded):
+        for pol in specs:
+            for e, s in enumerate(seeds):
+                keys.append((label, pol.label, e, s))
+                jobs.append((sc, pol.label, s, None, None, e == TRAJECTORY_EPISODE))
+    interrupted = False
+    try:
+        results = run_episodes_ray(jobs, address=address, num_cpus=num_cpus, progress=progress)
+    except RayInterrupted as stop:
+        results, interrupted = stop.results, True
+    by_key = dict(zip(keys, results))
+    records = []
+    for label, source, sc in loaded:
+        for pol in specs:
+            block = {"metrics": [], "starts": [], "sample": None}
+            failed, missing = [], False
+            for e, s in enumerate(seeds):
+                m = by_key[(label, pol.label, e, s)]
+                if m is None:
+                    missing = True
+                elif m.get("failed"):
+                    failed.append(dict(m, seed=s, episode=e))
+                else:
+                    _add_episode(block, e, m)
+            if interrupted and not block["metrics"] and not failed:
+                continue
+            records.append(_record(pol, label, source, sc, seed, episodes, block["metrics"], block["starts"],
+                                   block["sample"], interrupted and missing, failed))
+    if out is not None:
+        write_outputs(records, out, plots=True)
     if interrupted:
         raise BenchmarkInterrupted(records)
     return records
@@ -370,6 +456,8 @@ def markdown_table(records) -> str:
     for r in records:
         a = r.get("aggregate", {})
         n = f"{r['episodes']}" + (" (interrupted)" if r.get("interrupted") else "")
+        if r.get("failed_episodes"):
+            n += f" ({len(r['failed_episodes'])} failed)"
         col = a.get("collisions")
         coll = f"{r['collisions']} ({col['mean']:.1f})" if col and col.get("mean") is not None else f"{r['collisions']}"
         sep = a.get("min_separation")

@@ -240,6 +240,12 @@ def cmd_benchmark(args) -> int:
     specs = [parse_policy(p) for p in policies]  # unknown names fail here, before any episode
     if any(spec.filtered for spec in specs):
         safety_filter()
+    if args.address and args.backend != "ray":
+        raise UsageError("--address: only with --backend ray")
+    if args.backend == "ray":
+        from baselines.ray_backend import import_ray
+
+        import_ray()  # without ray: exit 2 with the install hint, before any episode
     sets = _parse_sets(args.set)
     _check_scenarios(args.scenarios, sets)
     total = len(args.scenarios) * len(policies) * args.episodes
@@ -247,7 +253,8 @@ def cmd_benchmark(args) -> int:
     out = Path(args.out)
     try:
         records = run_benchmark(args.scenarios, policies, args.episodes, args.seed, out, max_steps=args.steps,
-                                overrides=sets, progress=lambda: bar.update(1))
+                                overrides=sets, progress=lambda: bar.update(1), backend=args.backend,
+                                address=args.address)
     except BenchmarkInterrupted as stop:
         bar.close()
         print(markdown_table(stop.records))
@@ -257,6 +264,9 @@ def cmd_benchmark(args) -> int:
     finally:
         bar.close()
     print(markdown_table(records))
+    failed = sum(len(r.get("failed_episodes", [])) for r in records)
+    if failed:
+        print(f"warning: {failed} episode(s) failed (see failed_episodes in results.json)", file=sys.stderr)
     print(f"outputs: {out}")
     return 0
 
@@ -357,6 +367,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--steps", type=int, default=None, help="step limit per episode (default: the scenario's)")
     b.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local (default) or ray: one Ray task per episode (needs the distributed extra)")
+    b.add_argument("--address", default=None, metavar="ADDR",
+                   help="Ray cluster address for --backend ray (default: start a local Ray)")
     b.set_defaults(func=cmd_benchmark)
 
     dm = sub.add_parser("demos", help="Voronoi-policy demonstrations for behaviour cloning (.npz)")
