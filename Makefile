@@ -10,7 +10,7 @@ VENV_PY     := $(VENV)/bin/python
 VENV_PIP    := $(VENV)/bin/pip
 STAMP       := $(VENV)/.installed
 CONSTRAINTS := constraints.txt
-EXTRAS      := dev,train
+EXTRAS      := dev,train,distributed
 
 # Local wheel directory holding the CPU build of torch 2.13.0 on this kind of
 # machine. PyPI's torch 2.13.0 is the CUDA build (with several GB of nvidia-*
@@ -35,7 +35,7 @@ $(VENV_PY):
 
 # Re-runs the install only when pyproject.toml or constraints.txt change
 # (or the venv is new).
-$(STAMP): pyproject.toml $(CONSTRAINTS) | $(VENV_PY)
+$(STAMP): pyproject.toml $(CONSTRAINTS) Makefile | $(VENV_PY)
 	$(VENV_PY) -m pip install --upgrade pip
 	$(VENV_PIP) install -c $(CONSTRAINTS) $(FIND_LINKS) -e ".[$(EXTRAS)]"
 	touch $@
