@@ -49,3 +49,16 @@ def random_configuration(rng, nav, n: int, radius: float, region=None, min_dist=
 def open_nav():
     """An obstacle-free 40 m × 40 m map with the goal at the upper right."""
     return NavigationFunction((0.0, 0.0, 40.0, 40.0), (38.0, 38.0), [], resolution=0.1)
+
+
+def ditch_cars(max_steps: int = 120) -> dict:
+    """Two cars (actuator mode); vehicle_0 faces a ditch lying across its straight path to the goal."""
+    return {
+        "name": "ditch-ahead",
+        "map": {"bounds": [0, 0, 14, 8], "goal": [12.0, 4.0],
+                "obstacles": [[[6.0, 2.5], [7.0, 2.5], [7.0, 5.5], [6.0, 5.5]]]},
+        "vehicles": {"count": 2, "radius": 0.25, "start": {"positions": [[2.0, 4.0], [2.0, 6.8]]}},
+        "controller": {"d": 1.0, "R": 3.0, "k": 1.0, "u_max": 0.5},
+        "dynamics": {"model": "car", "action": "actuator"},
+        "episode": {"max_steps": max_steps, "goal_radius": 1.0},
+    }

@@ -11,6 +11,7 @@ from pettingzoo.test import parallel_api_test
 
 import voroflock_env
 from baselines.evaluation import run_episode
+from conftest import ditch_cars
 from baselines.gap_report import as_dynamics
 from baselines.policies import VoronoiPolicy
 from voroflock_env.cli import main
@@ -63,15 +64,7 @@ def test_car_rollouts_are_deterministic():
 
 def test_crashed_car_stops_and_is_terminated():
     # two cars facing a ditch that lies across the straight line to the goal
-    sc = {
-        "name": "ditch-ahead",
-        "map": {"bounds": [0, 0, 14, 8], "goal": [12.0, 4.0],
-                "obstacles": [[[6.0, 2.5], [7.0, 2.5], [7.0, 5.5], [6.0, 5.5]]]},
-        "vehicles": {"count": 2, "radius": 0.25, "start": {"positions": [[2.0, 4.0], [2.0, 6.8]]}},
-        "controller": {"d": 1.0, "R": 3.0, "k": 1.0, "u_max": 0.5},
-        "dynamics": {"model": "car", "action": "actuator"},
-        "episode": {"max_steps": 200, "goal_radius": 1.0},
-    }
+    sc = ditch_cars(max_steps=200)
     env = voroflock_env.parallel_env(sc)
     env.reset(seed=0)
     crashed_at = None

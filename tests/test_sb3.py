@@ -14,6 +14,7 @@ pytest.importorskip("stable_baselines3")
 import voroflock_env  # noqa: E402
 from baselines import learned  # noqa: E402
 from baselines.evaluation import run_episode  # noqa: E402
+from conftest import ditch_cars  # noqa: E402
 from baselines.learned import PPOPolicy, make_ppo_policy  # noqa: E402
 from baselines.policies import VoronoiPolicy  # noqa: E402
 from baselines.sb3_vec_env import VoroflockVecEnv, make_vec_env  # noqa: E402
@@ -38,19 +39,6 @@ def gathered_at_once():
         "controller": {"d": 1.0, "R": 3.0, "k": 1.0, "u_max": 0.3},
         "dynamics": {"model": "integrator"},
         "episode": {"max_steps": 50, "goal_radius": 2.0},
-    }
-
-
-def ditch_cars(max_steps=120):
-    """tests/test_car_env.py's two cars, vehicle_0 facing a ditch across its straight path."""
-    return {
-        "name": "ditch-ahead",
-        "map": {"bounds": [0, 0, 14, 8], "goal": [12.0, 4.0],
-                "obstacles": [[[6.0, 2.5], [7.0, 2.5], [7.0, 5.5], [6.0, 5.5]]]},
-        "vehicles": {"count": 2, "radius": 0.25, "start": {"positions": [[2.0, 4.0], [2.0, 6.8]]}},
-        "controller": {"d": 1.0, "R": 3.0, "k": 1.0, "u_max": 0.5},
-        "dynamics": {"model": "car", "action": "actuator"},
-        "episode": {"max_steps": max_steps, "goal_radius": 1.0},
     }
 
 
