@@ -736,6 +736,17 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
     return q, feasible
 
 
+def _accept_or_solve(safe, accepted, points, targets, f_limit, nav, params):
+    """``points`` where ``accepted``; elsewhere the solver's point of W_i ∩ B_{u_max}(p_i) with
+    f < f_limit nearest to ``targets`` (p_i when none).  Returns (points (N, 2), feasible (N,))."""
+    out = np.where(accepted[:, None], points, safe.positions)
+    feasible = accepted.copy()
+    rows = np.flatnonzero(~accepted)
+    if rows.size:
+        out[rows], feasible[rows] = _solve_slow(rows, safe, targets, f_limit[rows], nav, params)
+    return out, feasible
+
+
 def flock_step(positions, nav, params: ControllerParams, *, validate: bool = True) -> FlockStep:
     """One synchronous update of the coordination algorithm for the whole flock.
 
@@ -779,13 +790,7 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
     q_fast = p + t[:, None] * cdir
     f_fast = nav.value(q_fast)
     fast = (t > 0) & (t <= _usable(ext_c, params)) & (f_fast < f_limit)
-    nxt = np.where(fast[:, None], q_fast, p)
-    feasible = fast.copy()
-    slow_rows = np.flatnonzero(~fast)
-    if slow_rows.size:
-        q, ok = _solve_slow(slow_rows, safe, centroid, f_limit[slow_rows], nav, params)
-        nxt[slow_rows] = q
-        feasible[slow_rows] = ok
+    nxt, feasible = _accept_or_solve(safe, fast, q_fast, centroid, f_limit, nav, params)
     f1 = nav.value(nxt)
     return FlockStep(
         next_positions=nxt,
@@ -840,13 +845,7 @@ def nearest_safe_points(safe: SafeSets, proposals, nav, params: ControllerParams
     ok = (dist == 0) | (dist <= accept)
     if descent:
         ok &= (dist > 0) & (nav.value(q) < f_limit)
-    out = np.where(ok[:, None], q, p)
-    feasible = ok.copy()
-    rows = np.flatnonzero(~ok)
-    if rows.size:
-        pts, found = _solve_slow(rows, safe, q, f_limit[rows], nav, params)
-        out[rows] = pts
-        feasible[rows] = found
+    out, feasible = _accept_or_solve(safe, ok, q, q, f_limit, nav, params)
     return out, ~ok, feasible
 
 
