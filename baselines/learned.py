@@ -1,5 +1,9 @@
 """Learned policies behind the common policy interface (``reset(env, seed)``, ``predict(obs)``).
 
+:class:`PPOPolicy` (stable-baselines3, ``ppo`` / ``ppo:PATH``) and :class:`RLlibPolicy` (an RLlib
+checkpoint, ``rllib:PATH``) share :class:`LearnedPolicy`: one network for all vehicles, the
+residual and filter options, the observation-size check.
+
 :class:`PPOPolicy` wraps a stable-baselines3 PPO model trained by ``baselines/train_ppo.py``:
 one network shared by all vehicles, so one ``model.predict`` call acts for the whole flock (all
 agents' observations batched).  Models trained in ``residual`` mode (their saved
@@ -15,6 +19,8 @@ model zip or the folder holding ``model.zip``; without it the shipped model
 
 from __future__ import annotations
 
+import contextlib
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +29,8 @@ from voroflock_env.errors import ConfigError
 
 from .policies import Policy, VoronoiPolicy
 
-__all__ = ["PPOPolicy", "make_ppo_policy", "SHIPPED_MODEL", "resolve_model_path", "saved_config"]
+__all__ = ["LearnedPolicy", "PPOPolicy", "RLlibPolicy", "make_ppo_policy", "make_rllib_policy", "SHIPPED_MODEL",
+           "resolve_model_path", "saved_config"]
 
 #: The shipped model (trained with ``configs/train/ppo_integrator.yaml``).
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "ppo_integrator" / "model.zip"
@@ -43,13 +50,14 @@ def resolve_model_path(path) -> Path:
     return p
 
 
-def saved_config(model_path) -> dict:
-    """The ``config.yaml`` saved by ``train_ppo`` beside the model (or one folder up, for
-    ``checkpoints/model_<steps>.zip``); ``{}`` if there is none."""
+def saved_config(model_path, folders=None) -> dict:
+    """The ``config.yaml`` saved by the training script beside the model (or one folder up, for
+    ``checkpoints/model_<steps>.zip``); ``{}`` if there is none.  ``folders``: where to look
+    instead (first match wins)."""
     import yaml
 
     p = Path(model_path)
-    for folder in (p.parent, p.parent.parent):
+    for folder in folders if folders is not None else (p.parent, p.parent.parent):
         cfg = folder / "config.yaml"
         if cfg.is_file():
             with open(cfg, encoding="utf-8") as fh:
@@ -58,7 +66,69 @@ def saved_config(model_path) -> dict:
     return {}
 
 
-class PPOPolicy(Policy):
+class LearnedPolicy(Policy):
+    """A network shared by all vehicles as a policy: one batched call acts for the whole flock.
+
+    Subclasses set ``self.obs_shape`` (what the network takes) and implement ``_act(batch)``
+    ((n, obs) float32 -> (n, 2) actions).  ``residual`` adds the Voronoi action (norm clipped to
+    1); ``use_filter`` projects the actions into the safe sets (:class:`voroflock_env.SafetyFilter`).
+    """
+
+    name = "learned"
+
+    def __init__(self, deterministic: bool = True, use_filter: bool = False, residual: bool = False,
+                 config: dict | None = None, label: str = "") -> None:
+        self.config = dict(config or {})
+        self.residual = bool(residual)
+        self.deterministic = bool(deterministic)
+        self.use_filter = bool(use_filter)
+        self.label = label
+        self._voronoi = VoronoiPolicy() if self.residual else None
+        self._filter = None
+        self.interventions = 0
+
+    def _act(self, batch: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def reset(self, env, seed: int | None = None) -> None:
+        super().reset(env, seed)
+        base = self.env
+        obs_shape = base.observation_space(base.possible_agents[0]).shape
+        if tuple(self.obs_shape) != tuple(obs_shape):
+            raise ConfigError(
+                f"{self.label}: observation size {self.obs_shape[0]} does not match the env's {obs_shape[0]} "
+                "(other observation.neighbours / rays or dynamics model)"
+            )
+        if self._voronoi is not None:
+            self._voronoi.reset(env, seed)
+        if self.use_filter:
+            from voroflock_env.safety import SafetyFilter
+
+            self._filter = SafetyFilter(base)
+        if seed is not None and not self.deterministic:
+            import torch
+
+            torch.manual_seed(int(seed))  # both libraries sample actions with torch's global generator
+
+    def predict(self, observations: dict) -> dict:
+        agents = list(observations)
+        if not agents:
+            return {}
+        batch = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
+        act = np.clip(np.asarray(self._act(batch), dtype=np.float64).reshape(len(agents), 2), -1.0, 1.0)
+        if self._voronoi is not None:
+            from .training_modes import clip_norm
+
+            base = self._voronoi.predict(observations)
+            act = clip_norm(act + np.stack([np.asarray(base[a], dtype=np.float64) for a in agents]))
+        actions = {a: act[k] for k, a in enumerate(agents)}
+        if self._filter is not None:
+            actions, changed, _ = self._filter.filter_actions(actions)
+            self.interventions += int(np.sum(changed))
+        return actions
+
+
+class PPOPolicy(LearnedPolicy):
     """A trained SB3 PPO model as a policy for every vehicle of a voroflock env.
 
     Parameters
@@ -90,52 +160,79 @@ class PPOPolicy(Policy):
             except Exception as exc:  # a zip that is not an SB3 model
                 raise ConfigError(f"PPO model {self.path}: cannot load ({type(exc).__name__}: {exc})") from exc
             cfg = saved_config(self.path)
-        self.config = cfg
-        self.residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
-        self.deterministic = bool(deterministic)
-        self.use_filter = bool(use_filter)
-        self._voronoi = VoronoiPolicy() if self.residual else None
-        self._filter = None
-        self.interventions = 0
+        residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
+        super().__init__(deterministic, use_filter, residual, cfg,
+                         "PPO model" + ("" if self.path is None else f" {self.path}"))
+        self.obs_shape = tuple(self.model.observation_space.shape)
 
-    def reset(self, env, seed: int | None = None) -> None:
-        super().reset(env, seed)
-        base = self.env
-        obs_shape = base.observation_space(base.possible_agents[0]).shape
-        if tuple(self.model.observation_space.shape) != tuple(obs_shape):
-            raise ConfigError(
-                f"PPO model{'' if self.path is None else ' ' + str(self.path)}: observation size "
-                f"{self.model.observation_space.shape[0]} does not match the env's {obs_shape[0]} "
-                "(other observation.neighbours / rays or dynamics model)"
-            )
-        if self._voronoi is not None:
-            self._voronoi.reset(env, seed)
-        if self.use_filter:
-            from voroflock_env.safety import SafetyFilter
-
-            self._filter = SafetyFilter(base)
-        if seed is not None and not self.deterministic:
-            import torch
-
-            torch.manual_seed(int(seed))  # SB3 samples actions with torch's global generator
-
-    def predict(self, observations: dict) -> dict:
-        agents = list(observations)
-        if not agents:
-            return {}
-        batch = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
+    def _act(self, batch: np.ndarray) -> np.ndarray:
         act, _ = self.model.predict(batch, deterministic=self.deterministic)
-        act = np.clip(np.asarray(act, dtype=np.float64), -1.0, 1.0)
-        if self._voronoi is not None:
-            from .sb3_vec_env import clip_norm
+        return act
 
-            base = self._voronoi.predict(observations)
-            act = clip_norm(act + np.stack([np.asarray(base[a], dtype=np.float64) for a in agents]))
-        actions = {a: act[k] for k, a in enumerate(agents)}
-        if self._filter is not None:
-            actions, changed, _ = self._filter.filter_actions(actions)
-            self.interventions += int(np.sum(changed))
-        return actions
+
+class RLlibPolicy(LearnedPolicy):
+    """The shared RLModule of an RLlib training run (``baselines/train_rllib.py``) as a policy.
+
+    Parameters
+    ----------
+    path : str, Path or an RLModule
+        A training output folder, an algorithm checkpoint (``checkpoint/``,
+        ``checkpoints/step_<t>/``), the RLModule folder inside one, or an in-memory module
+        (training-time evaluation).  Loading needs ray[rllib] and torch, not a running Ray.
+    deterministic, use_filter, residual : as for :class:`PPOPolicy` (residual defaults to the
+        ``mode`` of the ``config.yaml`` saved by the training run).
+    """
+
+    name = "rllib"
+
+    def __init__(self, path, deterministic: bool = True, use_filter: bool = False, residual: bool | None = None) -> None:
+        if hasattr(path, "forward_inference"):
+            self.module, self.path, cfg = path, None, {}
+        else:
+            try:
+                from ray.rllib.core.rl_module.rl_module import RLModule
+            except ImportError:
+                from .ray_backend import RayUnavailableError
+
+                raise RayUnavailableError("policy rllib:PATH needs ray[rllib]: install the distributed extra "
+                                          "(pip install -c constraints.txt -e .[distributed])") from None
+            from .train_rllib import module_checkpoint_path
+
+            given = Path(path)
+            self.path = module_checkpoint_path(given)
+            try:
+                with _quiet_rllib():
+                    self.module = RLModule.from_checkpoint(str(self.path.resolve()))
+            except Exception as exc:  # noqa: BLE001  (a folder that is not an RLModule checkpoint)
+                raise ConfigError(f"RLlib checkpoint {self.path}: cannot load ({type(exc).__name__}: {exc})") from exc
+            cfg = saved_config(given, folders=(given, given.parent, given.parent.parent))
+        residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
+        super().__init__(deterministic, use_filter, residual, cfg,
+                         "RLlib module" + ("" if self.path is None else f" {self.path}"))
+        self.obs_shape = tuple(self.module.observation_space.shape)
+        self._dist = self.module.get_inference_action_dist_cls()
+
+    def _act(self, batch: np.ndarray) -> np.ndarray:
+        import torch
+
+        with torch.no_grad():
+            out = self.module.forward_inference({"obs": torch.as_tensor(batch)})
+            dist = self._dist.from_logits(out["action_dist_inputs"])
+            if self.deterministic:
+                dist = dist.to_deterministic()
+            return dist.sample().cpu().numpy()
+
+
+@contextlib.contextmanager
+def _quiet_rllib():
+    """RLlib's deprecation warnings about its own internals, silenced while a module loads."""
+    logger = logging.getLogger("ray.rllib")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 def make_ppo_policy(seed: int | None = None, arg: str | None = None) -> PPOPolicy:
@@ -146,3 +243,11 @@ def make_ppo_policy(seed: int | None = None, arg: str | None = None) -> PPOPolic
                               "or pass a model as ppo:PATH")
         return PPOPolicy(SHIPPED_MODEL)
     return PPOPolicy(arg)
+
+
+def make_rllib_policy(seed: int | None = None, arg: str | None = None) -> RLlibPolicy:
+    """Registry factory: ``arg`` an RLlib training folder or checkpoint (``rllib:PATH``)."""
+    if arg is None or str(arg).strip() == "":
+        raise ConfigError("policy rllib: expected rllib:PATH, the output folder or a checkpoint of "
+                          "`voroflock train configs/train/rllib_ppo.yaml`")
+    return RLlibPolicy(arg)

@@ -10,7 +10,7 @@ import inspect
 
 from voroflock_env.errors import ConfigError
 
-from .learned import make_ppo_policy
+from .learned import make_ppo_policy, make_rllib_policy
 from .olfati_saber import OlfatiSaberPolicy
 from .policies import GreedyPolicy, RandomPolicy, VoronoiPolicy
 
@@ -55,3 +55,5 @@ register_policy("random", lambda seed=None: RandomPolicy(seed))
 register_policy("olfati-saber", lambda seed=None: OlfatiSaberPolicy())
 # learned: the shipped model, or ppo:PATH (stable-baselines3 is imported only when one is made)
 register_policy("ppo", make_ppo_policy)
+# an RLlib checkpoint, rllib:PATH (ray[rllib] is imported only when one is made)
+register_policy("rllib", make_rllib_policy)

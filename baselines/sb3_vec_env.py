@@ -30,8 +30,8 @@ Conventions (SB3's, see ``stable_baselines3.common.vec_env.DummyVecEnv``)
   themselves from OS entropy.  Training code should keep ``s + C <= 1_000_000`` (training env
   seeds stay below the benchmark's, :data:`baselines.benchmark.SEED_OFFSET`).
 
-Modes
------
+Modes (the wrappers of :mod:`baselines.training_modes`, shared with the RLlib path)
+-----------------------------------------------------------------------------------
 * ``"none"``: the env as it is.
 * ``"filter"``: each copy is wrapped in :class:`voroflock_env.SafetyFilter` (``filter_mode``),
   and ``-filter_penalty · info["filter_correction"] / u_max`` is added to each vehicle's reward
@@ -62,44 +62,30 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from voroflock_env.errors import ConfigError
 
+from .training_modes import ENV_MODES, clip_norm, wrap_for_training
+
 __all__ = ["VoroflockVecEnv", "make_vec_env", "VEC_MODES", "clip_norm"]
 
-VEC_MODES = ("none", "filter", "residual")
-
-
-def clip_norm(a: np.ndarray) -> np.ndarray:
-    """Rows of ``a`` with norm above 1 scaled back to norm 1 (the env's own action clipping)."""
-    a = np.asarray(a, dtype=np.float64)
-    norm = np.linalg.norm(a, axis=-1, keepdims=True)
-    return np.where(norm > 1.0, a / np.maximum(norm, 1e-300), a)
+VEC_MODES = ENV_MODES
 
 
 class _Copy:
     """One env copy seen as N sub-envs: the per-vehicle bookkeeping (auto-reset, black death,
-    filter penalty, residual action).  Runs in the main process or in a worker."""
+    the mode's wrapper).  Runs in the main process or in a worker."""
 
     def __init__(self, env, mode: str, filter_penalty: float, filter_mode: str, t0: float) -> None:
         if callable(env) and not hasattr(env, "possible_agents"):
             env = env()
-        if mode == "filter":
-            from voroflock_env.safety import SafetyFilter
-
-            env = SafetyFilter(env, mode=filter_mode)
+        env = wrap_for_training(env, mode, filter_penalty, filter_mode)
         self.env = env
         self.base = env.unwrapped
         self.mode = mode
-        self.penalty = float(filter_penalty)
         self.agents = list(self.base.possible_agents)
         self.n = len(self.agents)
         self.obs_space = self.base.observation_space(self.agents[0])
         self.act_space = self.base.action_space(self.agents[0])
         self.dim = int(np.prod(self.obs_space.shape))
         self.pending_seed: int | None = None
-        self.voronoi = None
-        if mode == "residual":
-            from .policies import VoronoiPolicy
-
-            self.voronoi = VoronoiPolicy()
         self.t0 = t0
         self.alive = np.zeros(self.n, dtype=bool)
         self.ep_return = np.zeros(self.n)
@@ -122,8 +108,6 @@ class _Copy:
     def reset(self):
         seed, self.pending_seed = self.pending_seed, None
         obs, infos = self.env.reset(seed=seed)
-        if self.voronoi is not None:
-            self.voronoi.reset(self.env, seed=seed)
         self.alive[:] = True
         self.ep_return[:] = 0.0
         self.ep_length[:] = 0
@@ -134,15 +118,9 @@ class _Copy:
         env = self.env
         live = list(env.agents)
         acts = np.asarray(actions, dtype=np.float64).reshape(self.n, 2)
-        if self.voronoi is not None:
-            base = self.voronoi.predict({a: self.last_obs[a] for a in live})
-            idx = {a: i for i, a in enumerate(self.agents)}
-            act_dict = {a: clip_norm(acts[idx[a]] + np.asarray(base[a], dtype=np.float64)) for a in live}
-        else:
-            act_dict = {a: acts[i] for i, a in enumerate(self.agents) if a in live}
+        act_dict = {a: acts[i] for i, a in enumerate(self.agents) if a in live}
         obs, rew, term, trunc, infos = env.step(act_dict)
         self.last_obs = obs
-        u_max = self.base.controller_params.u_max
         obs_arr = self._obs_array(obs)
         rewards = np.zeros(self.n, dtype=np.float32)
         dones = np.zeros(self.n, dtype=bool)
@@ -152,9 +130,7 @@ class _Copy:
             if not self.alive[i]:
                 continue  # black death: zero obs, zero reward, not done (until the copy resets)
             info = dict(infos.get(a, {}))
-            r = float(rew.get(a, 0.0))
-            if self.mode == "filter":
-                r -= self.penalty * float(info.get("filter_correction", 0.0)) / u_max
+            r = float(rew.get(a, 0.0))  # the filter penalty is in it already (FilterPenalty)
             rewards[i] = r
             self.ep_return[i] += r
             self.ep_length[i] += 1

@@ -45,8 +45,6 @@ whole flock) and the Voronoi controller dominate their steps.  Worker processes 
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -57,16 +55,14 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 
 import numpy as np
 
-from voroflock_env.errors import ConfigError, VoroflockError
+from voroflock_env.errors import ConfigError
 from voroflock_env.io import atomic_write, write_json_atomic, write_text_atomic
 
-__all__ = ["TrainConfig", "load_config", "train", "main", "TRAIN_MODES", "EVAL_SEED_OFFSET", "TRAIN_SEED_LIMIT"]
+from baselines.train_common import (EVAL_SEED_OFFSET, TRAIN_MODES, TRAIN_SEED_LIMIT, CommonTrainConfig,
+                                    TrainingInterrupted, check_int, check_known, check_number, eval_envs,
+                                    evaluate_policy, learning_curve, read_config_file)
 
-TRAIN_MODES = ("none", "filter_eval", "filter", "residual")
-#: Training env seeds are below this (the benchmark adds it to its seeds).
-TRAIN_SEED_LIMIT = 1_000_000
-#: Evaluation episode ``e`` is played from env seed ``EVAL_SEED_OFFSET + e``.
-EVAL_SEED_OFFSET = 2_000_000
+__all__ = ["TrainConfig", "load_config", "train", "main", "TRAIN_MODES", "EVAL_SEED_OFFSET", "TRAIN_SEED_LIMIT"]
 
 #: SB3 PPO arguments a config may set, and their defaults.
 PPO_DEFAULTS = {
@@ -91,25 +87,14 @@ ACTIVATIONS = ("tanh", "relu")
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """Everything a training run depends on (the YAML file's keys, all optional)."""
+class TrainConfig(CommonTrainConfig):
+    """A stable-baselines3 training run: the keys of :class:`~baselines.train_common.CommonTrainConfig`
+    (``backend: sb3``, the default) and these (the YAML file's keys, all optional)."""
 
-    scenario: str = "random"
-    """Training scenario: a built-in name or a YAML path."""
-    overrides: dict = field(default_factory=dict)
-    """Scenario overrides, nested (``{episode: {max_steps: 200}}``) or dotted keys."""
     copies: int = 2
     """Env copies stepped together; sub-envs = copies × vehicles."""
     subprocess: bool = False
     """Step each copy in a worker process (see the module docstring of sb3_vec_env)."""
-    total_timesteps: int = 1_000_000
-    """Training length in agent-transitions (vehicle-steps, SB3's ``num_timesteps``)."""
-    seed: int = 0
-    """Seed of SB3 (torch, numpy) and of the env copies (copy c: env seed seed + c)."""
-    mode: str = "none"
-    """``none`` | ``filter_eval`` | ``filter`` | ``residual`` (module docstring)."""
-    filter_penalty: float = 1.0
-    """``filter`` mode: reward penalty per unit of filter correction / u_max (per step)."""
     bc_demos: str | None = None
     """Path of a ``voroflock demos`` npz: behaviour-cloning warm start of the policy mean; null: none."""
     bc_epochs: int = 10
@@ -119,96 +104,36 @@ class TrainConfig:
     ppo: dict = field(default_factory=dict)
     """SB3 PPO arguments (``PPO_DEFAULTS`` lists them; ``policy_kwargs``: net_arch, log_std_init,
     ortho_init, activation_fn 'tanh' | 'relu'); ``n_steps`` is per sub-env."""
-    eval_every: int = 100_000
-    """Evaluate every this many agent-transitions (and at the end); 0: only at the end."""
-    eval_episodes: int = 5
-    """Episodes per evaluation scenario (env seeds 2 000 000 + e)."""
-    eval_scenarios: list | None = None
-    """Evaluation scenarios (same observation layout); null: the training scenario with its overrides."""
-    eval_max_steps: int | None = None
-    """Step limit of evaluation episodes; null: the scenario's ``episode.max_steps``."""
-    torch_threads: int = 1
-    """``torch.set_num_threads`` (one thread was faster than two on the 2-core machine)."""
-    checkpoint_every: int = 0
-    """Save ``checkpoints/model_<steps>.zip`` every this many agent-transitions; 0: never."""
 
-    # ---------------------------------------------------------------- loading
-    @classmethod
-    def from_dict(cls, data: dict, source: str = "config") -> "TrainConfig":
-        if data is None:
-            data = {}
-        if not isinstance(data, dict):
-            raise ConfigError(f"{source}: expected a mapping of config keys, got {type(data).__name__}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
-        cfg = cls(**data)
-        cfg.validate(source)
-        return cfg
+    BACKEND = "sb3"
+
+    @property
+    def env_copies(self) -> int:
+        return self.copies
 
     def validate(self, source: str = "config") -> None:
-        def fail(key, expected, value):
-            raise ConfigError(f"{source}: {key}: expected {expected}, got {value!r}")
-
-        def integer(key, lo, value=None):
-            v = getattr(self, key) if value is None else value
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                fail(key, f"an integer >= {lo}", v)
-
-        if not isinstance(self.scenario, str) or not self.scenario:
-            fail("scenario", "a scenario name or YAML path", self.scenario)
-        if not isinstance(self.overrides, dict):
-            fail("overrides", "a mapping of scenario fields", self.overrides)
-        integer("copies", 1)
-        integer("total_timesteps", 1)
-        integer("seed", 0)
-        integer("bc_epochs", 0)
-        integer("eval_every", 0)
-        integer("eval_episodes", 0)
-        integer("torch_threads", 1)
-        integer("checkpoint_every", 0)
-        if self.eval_max_steps is not None:
-            integer("eval_max_steps", 1)
+        check_int(source, "copies", self.copies, 1)
+        super().validate(source)
+        check_int(source, "bc_epochs", self.bc_epochs, 0)
         if not isinstance(self.subprocess, bool):
-            fail("subprocess", "true or false", self.subprocess)
-        if self.seed + self.copies > TRAIN_SEED_LIMIT:
-            fail("seed", f"seed + copies <= {TRAIN_SEED_LIMIT} (training env seeds stay below the benchmark's)", self.seed)
-        if self.mode not in TRAIN_MODES:
-            fail("mode", f"one of {', '.join(TRAIN_MODES)}", self.mode)
-        for key in ("filter_penalty", "bc_learning_rate"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                fail(key, "a finite number >= 0", v)
+            raise ConfigError(f"{source}: subprocess: expected true or false, got {self.subprocess!r}")
+        check_number(source, "bc_learning_rate", self.bc_learning_rate)
         if self.bc_demos is not None:
             if not isinstance(self.bc_demos, str):
-                fail("bc_demos", "a path to a demos .npz or null", self.bc_demos)
+                raise ConfigError(f"{source}: bc_demos: expected a path to a demos .npz or null, got {self.bc_demos!r}")
             if self.mode == "residual":
-                fail("bc_demos", "null in residual mode (the demos are Voronoi actions: the residual target is 0)",
-                     self.bc_demos)
-        if self.eval_scenarios is not None and (
-            not isinstance(self.eval_scenarios, list) or not all(isinstance(s, str) for s in self.eval_scenarios)
-        ):
-            fail("eval_scenarios", "a list of scenario names or paths, or null", self.eval_scenarios)
-        if not isinstance(self.ppo, dict):
-            fail("ppo", "a mapping of SB3 PPO arguments", self.ppo)
-        unknown = sorted(set(self.ppo) - set(PPO_DEFAULTS))
-        if unknown:
-            raise ConfigError(f"{source}: ppo: unknown key(s) {', '.join(unknown)} (known: {', '.join(PPO_DEFAULTS)})")
+                raise ConfigError(f"{source}: bc_demos: expected null in residual mode (the demos are Voronoi "
+                                  f"actions: the residual target is 0), got {self.bc_demos!r}")
+        check_known(source, "ppo", self.ppo, list(PPO_DEFAULTS))
         for key in ("n_steps", "batch_size", "n_epochs"):
             if key in self.ppo:
-                integer(f"ppo.{key}", 1, self.ppo[key])
+                check_int(source, f"ppo.{key}", self.ppo[key], 1)
         pk = self.ppo.get("policy_kwargs", {})
-        if not isinstance(pk, dict):
-            fail("ppo.policy_kwargs", "a mapping", pk)
-        unknown = sorted(set(pk) - set(POLICY_KWARGS))
-        if unknown:
-            raise ConfigError(f"{source}: ppo.policy_kwargs: unknown key(s) {', '.join(unknown)} "
-                              f"(known: {', '.join(POLICY_KWARGS)})")
+        check_known(source, "ppo.policy_kwargs", pk, POLICY_KWARGS)
         if "activation_fn" in pk and pk["activation_fn"] not in ACTIVATIONS:
-            fail("ppo.policy_kwargs.activation_fn", f"one of {', '.join(ACTIVATIONS)}", pk["activation_fn"])
+            raise ConfigError(f"{source}: ppo.policy_kwargs.activation_fn: expected one of {', '.join(ACTIVATIONS)}, "
+                              f"got {pk['activation_fn']!r}")
 
-    # ---------------------------------------------------------------- derived
     @property
     def ppo_args(self) -> dict:
         """``PPO_DEFAULTS`` updated with the config's ``ppo`` (policy_kwargs merged too)."""
@@ -216,41 +141,15 @@ class TrainConfig:
         out["policy_kwargs"] = {**PPO_DEFAULTS["policy_kwargs"], **self.ppo.get("policy_kwargs", {})}
         return out
 
-    @property
-    def env_mode(self) -> str:
-        """The VecEnv mode used in training."""
-        return {"none": "none", "filter_eval": "none", "filter": "filter", "residual": "residual"}[self.mode]
-
-    @property
-    def eval_filter(self) -> bool:
-        return self.mode in ("filter", "filter_eval")
-
     def resolved(self) -> dict:
-        """The config with every default filled in (what ``config.yaml`` holds)."""
-        d = dataclasses.asdict(self)
+        d = super().resolved()
         d["ppo"] = self.ppo_args
-        d["eval_scenarios"] = list(self.eval_scenarios) if self.eval_scenarios is not None else [self.scenario]
         return d
-
-    def replace(self, **changes) -> "TrainConfig":
-        cfg = dataclasses.replace(self, **changes)
-        cfg.validate("config")
-        return cfg
 
 
 def load_config(path) -> TrainConfig:
     """A :class:`TrainConfig` from a YAML file; unknown keys are errors naming them."""
-    import yaml
-
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such config file")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: malformed YAML ({str(exc).splitlines()[0]})") from exc
-    return TrainConfig.from_dict(data, source=str(path))
+    return TrainConfig.from_dict(read_config_file(path), source=str(path))
 
 
 # ====================================================================================== pieces
@@ -268,54 +167,11 @@ def _sb3_ppo_kwargs(cfg: TrainConfig) -> dict:
     return {**args, "policy_kwargs": pk}
 
 
-def _eval_envs(cfg: TrainConfig, layout):
-    """(name, env) per evaluation scenario, wrapped in the filter where the mode says so."""
-    import voroflock_env
-    from voroflock_env.scenario import load_scenario
-
-    specs = cfg.eval_scenarios if cfg.eval_scenarios is not None else [cfg.scenario]
-    out = []
-    for spec in specs:
-        if spec == cfg.scenario:
-            env = voroflock_env.parallel_env(spec, **cfg.overrides)
-        else:
-            env = voroflock_env.parallel_env(load_scenario(spec))
-        if env.layout != layout:
-            raise ConfigError(f"eval_scenarios: {spec!r} has another observation layout than the training "
-                              "scenario (neighbours, rays or dynamics differ)")
-        if cfg.eval_filter:
-            env = voroflock_env.SafetyFilter(env, mode="safe")
-        out.append((env.unwrapped.scenario.name, env))
-    return out
-
-
 def evaluate(model, cfg: TrainConfig, envs) -> dict:
     """Mean metrics of ``eval_episodes`` deterministic episodes per evaluation scenario."""
-    from baselines.evaluation import run_episode
     from baselines.learned import PPOPolicy
 
-    policy = PPOPolicy(model, deterministic=True, residual=cfg.mode == "residual")
-    per = {}
-    allm = []
-    for name, env in envs:
-        ms = []
-        for e in range(cfg.eval_episodes):
-            res = run_episode(env, policy, EVAL_SEED_OFFSET + e, max_steps=cfg.eval_max_steps)
-            ms.append(res.metrics(env))
-        per[name] = _means(ms)
-        allm.extend(ms)
-    out = _means(allm)
-    if len(envs) > 1:
-        out["scenarios"] = per
-    return out
-
-
-def _means(ms: list) -> dict:
-    keys = {"success": "gathered", "return_mean": "return_mean", "collisions": "collisions",
-            "goal_fraction": "goal_fraction", "steps": "steps", "interventions": "interventions"}
-    if not ms:
-        return {k: float("nan") for k in keys}
-    return {k: float(np.mean([float(m[src]) for m in ms])) for k, src in keys.items()}
+    return evaluate_policy(PPOPolicy(model, deterministic=True, residual=cfg.mode == "residual"), cfg, envs)
 
 
 def behaviour_clone(model, cfg: TrainConfig) -> dict:
@@ -410,29 +266,6 @@ def _make_callback(cfg: TrainConfig, out_dir: Path, eval_envs, history: list, ti
     return TrainCallback()
 
 
-def _learning_curve(path: Path, history: list, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.4))
-    t = [h["timesteps"] for h in history]
-    ax1.plot(t, [h["return_mean"] for h in history], marker="o")
-    ax1.set_xlabel("agent-transitions")
-    ax1.set_ylabel("eval mean return per vehicle")
-    ax2.plot(t, [h["success"] for h in history], marker="o", color="tab:green")
-    ax2.set_xlabel("agent-transitions")
-    ax2.set_ylabel("eval success rate (gathered)")
-    ax2.set_ylim(-0.05, 1.05)
-    for ax in (ax1, ax2):
-        ax.grid(alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
-    plt.close(fig)
-
-
 # ====================================================================================== train
 
 
@@ -463,13 +296,13 @@ def train(config: TrainConfig, out_dir) -> Path:
             layout = parallel_env(cfg.scenario, **cfg.overrides).layout
         else:
             layout = venv.copy_envs[0].unwrapped.layout
-        eval_envs = _eval_envs(cfg, layout) if cfg.eval_episodes > 0 else []
+        evaluation_envs = eval_envs(cfg, layout) if cfg.eval_episodes > 0 else []
         model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **_sb3_ppo_kwargs(cfg))
         model.set_logger(configure(str(out_dir), ["csv", "tensorboard"]))
         bc = behaviour_clone(model, cfg) if cfg.bc_demos else None
         history: list = []
         timing = {"eval_s": 0.0}
-        callback = _make_callback(cfg, out_dir, eval_envs, history, timing)
+        callback = _make_callback(cfg, out_dir, evaluation_envs, history, timing)
         interrupted = False
         t0 = time.perf_counter()
         try:
@@ -508,7 +341,7 @@ def train(config: TrainConfig, out_dir) -> Path:
         }
         write_json_atomic(out_dir / "train_summary.json", summary)
         if history:
-            _learning_curve(out_dir / "learning_curve.png", history, f"PPO ({cfg.mode}) on {cfg.scenario}")
+            learning_curve(out_dir / "learning_curve.png", history, f"PPO ({cfg.mode}) on {cfg.scenario}")
         print(f"trained {steps} agent-transitions in {wall:.1f} s: "
               f"{summary['agent_transitions_per_s']:.0f} agent-transitions/s "
               f"({summary['agent_transitions_per_s_excluding_eval']:.0f}/s without evaluation)")
@@ -524,14 +357,6 @@ def train(config: TrainConfig, out_dir) -> Path:
     return out_dir
 
 
-class TrainingInterrupted(KeyboardInterrupt):
-    """Ctrl-C during training; the model so far and the summary were saved in ``out_dir``."""
-
-    def __init__(self, out_dir) -> None:
-        super().__init__(str(out_dir))
-        self.out_dir = out_dir
-
-
 def _versions() -> dict:
     import stable_baselines3
     import torch
@@ -543,28 +368,10 @@ def _versions() -> dict:
 
 
 def main(argv=None) -> int:
-    from voroflock_env.cli import UsageError, _Parser
+    """``python baselines/train_ppo.py CONFIG [--out DIR] [--seed S]`` (an sb3 config)."""
+    from baselines.train_common import main as train_main
 
-    p = _Parser(prog="train_ppo", description="Train one PPO policy shared by all vehicles.")
-    p.add_argument("config", help="training config YAML (configs/train/*.yaml)")
-    p.add_argument("--out", default=None, help="output folder (default runs/ppo/CONFIG-seedS)")
-    p.add_argument("--seed", type=int, default=None, help="override the config's seed")
-    try:
-        args = p.parse_args(argv)
-        cfg = load_config(args.config)
-        if args.seed is not None:
-            if args.seed < 0:
-                raise UsageError(f"--seed: expected a non-negative integer, got {args.seed}")
-            cfg = cfg.replace(seed=args.seed)
-        out = Path(args.out) if args.out else Path("runs") / "ppo" / f"{Path(args.config).stem}-seed{cfg.seed}"
-        train(cfg, out)
-    except TrainingInterrupted as exc:
-        print(f"interrupted: saved the model so far in {exc.out_dir}", file=sys.stderr)
-        return 130
-    except VoroflockError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+    return train_main(argv, prog="train_ppo", backend="sb3")
 
 
 if __name__ == "__main__":

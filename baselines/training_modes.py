@@ -1,0 +1,94 @@
+"""The training modes shared by both training backends (stable-baselines3 and RLlib).
+
+A mode is a ParallelEnv wrapper around a voroflock env, so the SB3 ``VecEnv``
+(:mod:`baselines.sb3_vec_env`) and RLlib's PettingZoo wrapper (:mod:`baselines.train_rllib`)
+see exactly the same environment for the same mode:
+
+* ``"none"``: the env as it is.
+* ``"filter"``: :class:`voroflock_env.SafetyFilter` (``filter_mode``) in the loop, and
+  ``-filter_penalty · info["filter_correction"] / u_max`` added to each vehicle's reward
+  (:class:`FilterPenalty`); ``info`` keeps ``filter_changed`` / ``filter_correction``.
+* ``"residual"``: the executed action is the policy's plus the action of
+  :class:`baselines.policies.VoronoiPolicy`, its norm clipped to 1 (:class:`ResidualOnVoronoi`);
+  observations and rewards are the env's.
+
+:func:`clip_norm` is the env's own action clipping, used wherever two actions are added.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from voroflock_env.errors import ConfigError
+
+__all__ = ["ENV_MODES", "clip_norm", "FilterPenalty", "ResidualOnVoronoi", "wrap_for_training"]
+
+ENV_MODES = ("none", "filter", "residual")
+
+
+def clip_norm(a: np.ndarray) -> np.ndarray:
+    """Rows of ``a`` (shape (..., 2)) with norm above 1 scaled back to norm 1, as float64."""
+    a = np.asarray(a, dtype=np.float64)
+    norm = np.linalg.norm(a, axis=-1, keepdims=True)
+    return np.where(norm > 1.0, a / np.maximum(norm, 1e-300), a)
+
+
+class FilterPenalty(BaseParallelWrapper):
+    """Reward ``r - penalty · filter_correction / u_max`` per vehicle; ``env`` must be (or wrap)
+    a :class:`voroflock_env.SafetyFilter`, which puts ``filter_correction`` (m) in the infos."""
+
+    def __init__(self, env, penalty: float) -> None:
+        super().__init__(env)
+        self.penalty = float(penalty)
+
+    def step(self, actions: dict):
+        obs, rew, term, trunc, infos = self.env.step(actions)
+        u_max = self.env.unwrapped.controller_params.u_max
+        rew = {a: float(r) - self.penalty * float(infos.get(a, {}).get("filter_correction", 0.0)) / u_max
+               for a, r in rew.items()}
+        return obs, rew, term, trunc, infos
+
+
+class ResidualOnVoronoi(BaseParallelWrapper):
+    """Actions are residuals on the Voronoi policy: ``clip_norm(a + a_voronoi)``.
+
+    The Voronoi action of each live vehicle is computed from the observations of the previous
+    reset/step (the policy reads the world through the env's accessors; the observations only
+    say which agents act).
+    """
+
+    def __init__(self, env) -> None:
+        super().__init__(env)
+        from .policies import VoronoiPolicy
+
+        self.voronoi = VoronoiPolicy()
+        self._last_obs: dict = {}
+
+    def reset(self, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self.voronoi.reset(self.env, seed=seed)
+        self._last_obs = obs
+        return obs, infos
+
+    def step(self, actions: dict):
+        live = list(self.env.agents)
+        base = self.voronoi.predict({a: self._last_obs[a] for a in live})
+        combined = {a: clip_norm(np.asarray(actions[a], dtype=np.float64) + np.asarray(base[a], dtype=np.float64))
+                    for a in live if a in actions}
+        obs, rew, term, trunc, infos = self.env.step(combined)
+        self._last_obs = obs
+        return obs, rew, term, trunc, infos
+
+
+def wrap_for_training(env, mode: str, filter_penalty: float = 1.0, filter_mode: str = "safe"):
+    """``env`` wrapped for training ``mode`` (one of :data:`ENV_MODES`)."""
+    if mode not in ENV_MODES:
+        raise ConfigError(f"training env mode: expected one of {', '.join(ENV_MODES)}, got {mode!r}")
+    if mode == "filter":
+        from voroflock_env.safety import SafetyFilter
+
+        return FilterPenalty(SafetyFilter(env, mode=filter_mode), filter_penalty)
+    if mode == "residual":
+        return ResidualOnVoronoi(env)
+    return env
