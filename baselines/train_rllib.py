@@ -86,6 +86,7 @@ MODEL_DEFAULTS = {
     "fcnet_activation": "tanh",
     "vf_share_layers": False,
     "free_log_std": False,
+    "log_std_init": None,
 }
 _ACTIVATIONS = ("tanh", "relu", "linear", "silu", "swish", "elu")
 
@@ -107,7 +108,9 @@ class RLlibTrainConfig(CommonTrainConfig):
     ppo: dict = field(default_factory=dict)
     """RLlib PPO arguments (``RLLIB_PPO_DEFAULTS`` lists them); batch sizes are agent-transitions."""
     model: dict = field(default_factory=dict)
-    """RLModule settings (``MODEL_DEFAULTS``: fcnet_hiddens, fcnet_activation, vf_share_layers, free_log_std)."""
+    """RLModule settings (``MODEL_DEFAULTS``): RLlib's fcnet_hiddens, fcnet_activation, vf_share_layers,
+    free_log_std, and ``log_std_init`` (ours: the initial log standard deviation of the action
+    noise; needs ``free_log_std: true``; null: RLlib's 0)."""
 
     BACKEND = "rllib"
 
@@ -147,6 +150,13 @@ class RLlibTrainConfig(CommonTrainConfig):
         for key in ("vf_share_layers", "free_log_std"):
             if not isinstance(self.model_args[key], bool):
                 raise ConfigError(f"{source}: model.{key}: expected true or false, got {self.model_args[key]!r}")
+        log_std = self.model_args["log_std_init"]
+        if log_std is not None:
+            if isinstance(log_std, bool) or not isinstance(log_std, (int, float)) or not -20 <= log_std <= 2:
+                raise ConfigError(f"{source}: model.log_std_init: expected a number in [-20, 2] or null, got {log_std!r}")
+            if not self.model_args["free_log_std"]:
+                raise ConfigError(f"{source}: model.log_std_init: expected null unless model.free_log_std is true "
+                                  f"(RLlib's state-dependent noise has no initial value to set), got {log_std!r}")
 
     @property
     def ppo_args(self) -> dict:
@@ -229,7 +239,7 @@ def build_algorithm(cfg: RLlibTrainConfig):
         .environment(VoroflockMultiAgentEnv, env_config=_env_config(cfg), disable_env_checking=True)
         .multi_agent(policies={MODULE_ID}, policy_mapping_fn=_to_shared, count_steps_by="agent_steps")
         .rl_module(rl_module_spec=MultiRLModuleSpec(
-            rl_module_specs={MODULE_ID: RLModuleSpec(model_config=dict(cfg.model_args))}))
+            rl_module_specs={MODULE_ID: RLModuleSpec(model_config=_rllib_model_config(cfg))}))
         .env_runners(num_env_runners=cfg.env_runners, num_envs_per_env_runner=cfg.envs_per_env_runner,
                      num_cpus_per_env_runner=1, rollout_fragment_length="auto")
         .learners(num_learners=0)
@@ -237,7 +247,30 @@ def build_algorithm(cfg: RLlibTrainConfig):
         .debugging(seed=cfg.seed, log_level="ERROR")
         .reporting(metrics_num_episodes_for_smoothing=20)
     )
-    return config.build_algo()
+    algo = config.build_algo()
+    if cfg.model_args["log_std_init"] is not None:
+        weights = algo.learner_group.get_weights([MODULE_ID])
+        if "pi.log_std" not in weights[MODULE_ID]:
+            raise ConfigError("model.log_std_init: this RLlib version's PPO module has no free 'pi.log_std'")
+        weights[MODULE_ID]["pi.log_std"][...] = float(cfg.model_args["log_std_init"])
+        algo.learner_group.set_weights(weights)
+        algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group, inference_only=True)
+    return algo
+
+
+def _rllib_model_config(cfg: RLlibTrainConfig) -> dict:
+    return {k: v for k, v in cfg.model_args.items() if k != "log_std_init"}
+
+
+def learner_module(algo):
+    """The shared RLModule with the learner's current weights, in this process.
+
+    ``algo.get_module`` is the local env runner's copy, which is synced only before sampling
+    (one update behind the learner); evaluation and checkpoints must see the learner's weights.
+    """
+    module = algo.get_module(MODULE_ID)
+    module.set_state(algo.learner_group.get_weights([MODULE_ID])[MODULE_ID])
+    return module
 
 
 def _to_shared(agent_id, episode=None, **kwargs):
@@ -352,7 +385,7 @@ def train(config: RLlibTrainConfig, out_dir) -> Path:
 
         def run_eval() -> dict:
             e0 = time.perf_counter()
-            policy = RLlibPolicy(algo.get_module(MODULE_ID), residual=cfg.mode == "residual")
+            policy = RLlibPolicy(learner_module(algo), residual=cfg.mode == "residual")
             m = evaluate_policy(policy, cfg, evaluation_envs)
             timing["eval_s"] += time.perf_counter() - e0
             history.append({"timesteps": steps, **m})

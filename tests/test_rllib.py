@@ -55,6 +55,7 @@ def test_train_configs_dispatch_on_backend():
     ({"backend": "rllib", "model": {"hidden": [3]}}, "model: unknown key(s) hidden"),
     ({"backend": "rllib", "model": {"fcnet_hiddens": []}}, "model.fcnet_hiddens"),
     ({"backend": "rllib", "model": {"fcnet_activation": "sigmoidish"}}, "model.fcnet_activation"),
+    ({"backend": "rllib", "model": {"log_std_init": -1.0}}, "unless model.free_log_std is true"),
     ({"backend": "rllib", "ppo": {"minibatch_size": 512, "train_batch_size_per_learner": 256}}, "minibatch_size"),
     ({"backend": "rllib", "ppo": {"lr": -1}}, "ppo.lr"),
     ({"backend": "rllib", "env_runners": -1}, "env_runners"),
@@ -153,6 +154,8 @@ def test_training_writes_its_outputs(trained):
     assert (trained / "learning_curve.png").stat().st_size > 0
     assert (trained / "checkpoints" / "step_1024").is_dir() and (trained / "checkpoint").is_dir()
     assert not list(trained.rglob(".*.tmp-*"))  # no half-written checkpoint left behind
+    log_std = RLlibPolicy(trained).module.state_dict()["pi.log_std"]
+    assert np.allclose(log_std.numpy(), -1.0, atol=0.05)  # model.log_std_init, then three small updates
 
 
 def test_checkpoint_loads_and_acts(trained):
@@ -219,3 +222,23 @@ def test_ctrl_c_saves_the_checkpoint_so_far(local_ray, tmp_path, monkeypatch, ca
     summary = json.loads((out / "train_summary.json").read_text())
     assert summary["interrupted"] and summary["iterations"] == 1
     RLlibPolicy(out)  # the checkpoint so far loads
+
+
+def test_env_adapter_ends_a_crashed_cars_episode_alone(tmp_path):
+    from conftest import ditch_cars
+
+    path = tmp_path / "ditch.yaml"
+    path.write_text(yaml.safe_dump(ditch_cars(60)))
+    env = VoroflockMultiAgentEnv(EnvContext({"scenario": str(path), "seed": 1}, worker_index=1))
+    obs, _ = env.reset()
+    ended = {}
+    for t in range(60):
+        obs, rew, term, trunc, _ = env.step({a: np.array([1.0, 0.0], np.float32) for a in obs})  # full throttle
+        # a car that ended on an earlier step is gone; on its last step it still reports
+        assert set(obs) == {a for a in ("vehicle_0", "vehicle_1") if a not in ended}
+        for a, done in term.items():
+            if done and a != "__all__":
+                ended.setdefault(a, t)
+        if term["__all__"] or trunc["__all__"]:
+            break
+    assert "vehicle_0" in ended and ended["vehicle_0"] < ended.get("vehicle_1", 60)  # into the ditch first

@@ -35,7 +35,8 @@ model:
   fcnet_hiddens: [64, 64]
   fcnet_activation: tanh
   vf_share_layers: false
-  free_log_std: true           # a state-independent exploration noise, as in SB3
+  free_log_std: true           # a state-independent exploration noise, as in SB3 ...
+  log_std_init: -1.0           # ... starting small around the Voronoi action (std 0.37)
 eval_every: 122880
 eval_episodes: 5               # env seeds 2 000 000 .. 2 000 004 (the SB3 run's evaluation episodes)
 eval_max_steps: 400

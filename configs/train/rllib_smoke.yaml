@@ -18,7 +18,7 @@ ppo:
   train_batch_size_per_learner: 512
   minibatch_size: 256
   num_epochs: 2
-model: {fcnet_hiddens: [32, 32]}
+model: {fcnet_hiddens: [32, 32], free_log_std: true, log_std_init: -1.0}
 eval_every: 1024
 eval_episodes: 1
 eval_max_steps: 40
