@@ -30,10 +30,12 @@ from voroflock_env.errors import ConfigError
 from .policies import Policy, VoronoiPolicy
 
 __all__ = ["LearnedPolicy", "PPOPolicy", "RLlibPolicy", "make_ppo_policy", "make_rllib_policy", "SHIPPED_MODEL",
-           "resolve_model_path", "saved_config"]
+           "SHIPPED_RLLIB", "resolve_model_path", "saved_config"]
 
 #: The shipped model (trained with ``configs/train/ppo_integrator.yaml``).
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "ppo_integrator" / "model.zip"
+#: The shipped RLlib run (trained with ``configs/train/rllib_ppo.yaml``).
+SHIPPED_RLLIB = Path(__file__).resolve().parent / "models" / "rllib_integrator"
 TRAIN_HINT = ("train it with `python baselines/train_ppo.py configs/train/ppo_integrator.yaml "
               "--out baselines/models/ppo_integrator`")
 
@@ -246,8 +248,11 @@ def make_ppo_policy(seed: int | None = None, arg: str | None = None) -> PPOPolic
 
 
 def make_rllib_policy(seed: int | None = None, arg: str | None = None) -> RLlibPolicy:
-    """Registry factory: ``arg`` an RLlib training folder or checkpoint (``rllib:PATH``)."""
+    """Registry factory: ``arg`` an RLlib training folder or checkpoint (``rllib:PATH``); default
+    the shipped one."""
     if arg is None or str(arg).strip() == "":
-        raise ConfigError("policy rllib: expected rllib:PATH, the output folder or a checkpoint of "
-                          "`voroflock train configs/train/rllib_ppo.yaml`")
+        if not SHIPPED_RLLIB.is_dir():
+            raise ConfigError(f"policy rllib: no shipped checkpoint at {SHIPPED_RLLIB}; train one with "
+                              "`voroflock train configs/train/rllib_ppo.yaml --out DIR` and pass it as rllib:DIR")
+        return RLlibPolicy(SHIPPED_RLLIB)
     return RLlibPolicy(arg)

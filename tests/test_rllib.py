@@ -188,8 +188,13 @@ def test_checkpoint_is_a_benchmark_policy_and_the_filter_keeps_it_safe(trained, 
     assert "rllib:" in (tmp_path / "results.md").read_text()
 
 
-def test_policy_errors_are_config_errors(trained, tmp_path):
-    with pytest.raises(ConfigError, match="expected rllib:PATH"):
+def test_policy_errors_are_config_errors(trained, tmp_path, monkeypatch):
+    from baselines import learned
+
+    shipped = make_policy("rllib")  # the shipped checkpoint
+    assert shipped.path.is_relative_to(learned.SHIPPED_RLLIB) and shipped.residual  # its config says residual
+    monkeypatch.setattr(learned, "SHIPPED_RLLIB", tmp_path / "nothing")
+    with pytest.raises(ConfigError, match="train one with"):
         make_policy("rllib")
     with pytest.raises(ConfigError, match="no RLModule 'shared'"):
         make_policy("rllib", arg=str(tmp_path))
@@ -242,3 +247,14 @@ def test_env_adapter_ends_a_crashed_cars_episode_alone(tmp_path):
         if term["__all__"] or trunc["__all__"]:
             break
     assert "vehicle_0" in ended and ended["vehicle_0"] < ended.get("vehicle_1", 60)  # into the ditch first
+
+
+def test_shipped_rllib_policy_with_the_filter_has_zero_collisions():
+    from voroflock_env import SafetyFilter
+
+    policy = make_policy("rllib")
+    env = SafetyFilter(voroflock_env.parallel_env("u-trap", episode={"max_steps": 150}))
+    res = run_episode(env, policy, seed=0)
+    arr = res.arrays()
+    assert arr["collisions_vehicle"].sum() == 0 and arr["collisions_obstacle"].sum() == 0
+    assert arr["f"][-1].mean() < arr["f"][0].mean() - 5.0  # and it makes progress towards the goal
