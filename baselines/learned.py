@@ -227,14 +227,17 @@ class RLlibPolicy(LearnedPolicy):
 
 @contextlib.contextmanager
 def _quiet_rllib():
-    """RLlib's deprecation warnings about its own internals, silenced while a module loads."""
-    logger = logging.getLogger("ray.rllib")
-    level = logger.level
-    logger.setLevel(logging.ERROR)
+    """RLlib's warnings about its own internals (deprecations it triggers itself), silenced
+    while a module loads or an algorithm is built."""
+    loggers = [logging.getLogger(name) for name in ("ray.rllib", "ray._common.deprecation")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.ERROR)
     try:
         yield
     finally:
-        logger.setLevel(level)
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 def make_ppo_policy(seed: int | None = None, arg: str | None = None) -> PPOPolicy:
