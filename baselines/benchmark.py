@@ -246,7 +246,8 @@ def run_benchmark(scenarios, policies, episodes: int, seed: int, out=None, max_s
         Episodes per (policy, scenario); episode ``e`` uses env seed ``SEED_OFFSET + seed + e``.
     out : path, optional
         Output folder: :func:`write_outputs` is called after every (policy, scenario) block
-        (tables only) and at the end (with plots), also after Ctrl-C or an error.
+        (tables only; with the ray backend as each block's last episode finishes) and at the end
+        (with plots), also after Ctrl-C or an error.
     max_steps : int, optional
         Overrides ``episode.max_steps`` of every scenario.
     overrides : dict, optional
@@ -358,38 +359,67 @@ def _add_episode(block, e, m):
 
 
 def _run_benchmark_ray(loaded, specs, seeds, seed, episodes, out, progress, address, num_cpus):
-    """The ``backend="ray"`` branch of :func:`run_benchmark`: one Ray task per episode."""
+    """The ``backend="ray"`` branch of :func:`run_benchmark`: one Ray task per episode.
+
+    A (policy, scenario) block's record is made as soon as its last episode comes back, and with
+    ``out`` the outputs (tables) are rewritten then, so a driver killed mid-sweep leaves the
+    finished blocks on disk.
+    """
     from .ray_backend import RayInterrupted, run_episodes_ray
 
-    keys, jobs = [], []
-    for bi, (label, source, sc) in enumerate(loaded):
-        for pol in specs:
-            for e, s in enumerate(seeds):
-                keys.append((label, pol.label, e, s))
-                jobs.append((sc, pol.label, s, None, None, e == TRAJECTORY_EPISODE))
+    blocks = [(label, source, sc, pol) for label, source, sc in loaded for pol in specs]
+    n = len(seeds)
+    jobs = [(sc, pol.label, s, None, None, e == TRAJECTORY_EPISODE)
+            for _, _, sc, pol in blocks for e, s in enumerate(seeds)]  # job b * n + e: block b, episode e
+    results: list = [None] * len(jobs)
+    left = [n] * len(blocks)
+    done: dict[int, dict] = {}  # block index -> record, filled as blocks finish
+
+    def record(b, interrupted=False):
+        label, source, sc, pol = blocks[b]
+        block = {"metrics": [], "starts": [], "sample": None}
+        failed, missing = [], False
+        for e, s in enumerate(seeds):
+            m = results[b * n + e]
+            if m is None:
+                missing = True
+            elif m.get("failed"):
+                failed.append(dict(m, seed=s, episode=e))
+            else:
+                _add_episode(block, e, dict(m))  # a copy: _add_episode pops the in-memory extras
+        return _record(pol, label, source, sc, seed, episodes, block["metrics"], block["starts"], block["sample"],
+                       interrupted and missing, failed)
+
+    def finished():
+        return [done[b] for b in sorted(done)]
+
+    def on_result(i, m):
+        results[i] = m
+        b = i // n
+        left[b] -= 1
+        if left[b] == 0:
+            done[b] = record(b)
+            if out is not None:
+                write_outputs(finished(), out, plots=False)
+
     interrupted = False
     try:
-        results = run_episodes_ray(jobs, address=address, num_cpus=num_cpus, progress=progress)
-    except RayInterrupted as stop:
-        results, interrupted = stop.results, True
-    by_key = dict(zip(keys, results))
+        run_episodes_ray(jobs, address=address, num_cpus=num_cpus, progress=progress, on_result=on_result)
+    except RayInterrupted:
+        interrupted = True
+    except Exception:
+        if out is not None and done:  # an error is on its way up: write the finished blocks, never mask it
+            try:
+                write_outputs(finished(), out, plots=False)
+            except Exception:  # noqa: BLE001
+                pass
+        raise
     records = []
-    for label, source, sc in loaded:
-        for pol in specs:
-            block = {"metrics": [], "starts": [], "sample": None}
-            failed, missing = [], False
-            for e, s in enumerate(seeds):
-                m = by_key[(label, pol.label, e, s)]
-                if m is None:
-                    missing = True
-                elif m.get("failed"):
-                    failed.append(dict(m, seed=s, episode=e))
-                else:
-                    _add_episode(block, e, m)
-            if interrupted and not block["metrics"] and not failed:
-                continue
-            records.append(_record(pol, label, source, sc, seed, episodes, block["metrics"], block["starts"],
-                                   block["sample"], interrupted and missing, failed))
+    for b in range(len(blocks)):
+        if b in done:
+            records.append(done[b])
+        elif interrupted and any(r is not None for r in results[b * n:(b + 1) * n]):
+            records.append(record(b, interrupted=True))
     if out is not None:
         write_outputs(records, out, plots=True)
     if interrupted:

@@ -1,9 +1,10 @@
 """One evaluation loop for every policy: episodes, their metrics and aggregates.
 
 :func:`run_episode` plays one seeded episode and records what the metrics need;
-:func:`aggregate` turns per-episode metrics into mean, std and a 95 % interval.  The CLI's
-``run`` and ``evaluate`` and the benchmark all go through here, so a number means the same
-everywhere.
+:func:`aggregate` turns per-episode metrics into mean, std and a 95 % interval;
+:func:`evaluate` is ``voroflock evaluate`` (seeded episodes per scenario, locally or as Ray
+tasks).  The CLI's ``run`` and ``evaluate`` and the benchmark all go through here, so a number
+means the same everywhere.
 """
 
 from __future__ import annotations
@@ -11,12 +12,16 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from voroflock_env.errors import ConfigError
+from voroflock_env.io import write_json_atomic
 from voroflock_env.metrics import summarize_episode
 
-__all__ = ["EpisodeResult", "run_episode", "aggregate", "headings_from_trajectory", "load_with_overrides", "format_mean"]
+__all__ = ["EpisodeResult", "EvaluationInterrupted", "run_episode", "evaluate", "aggregate",
+           "headings_from_trajectory", "load_with_overrides", "format_mean"]
 
 
 @dataclass
@@ -162,6 +167,166 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
     except KeyboardInterrupt:
         res.interrupted = True
     return res
+
+
+class EvaluationInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`evaluate`; ``report`` holds the finished episodes (the scenarios
+    left unfinished are marked ``"interrupted": true``).  ``metrics.json`` was written."""
+
+    def __init__(self, report):
+        super().__init__("evaluation interrupted")
+        self.report = report
+
+
+def evaluate(scenarios, policy: str, episodes: int, seed: int, overrides: dict | None = None, out=None,
+             progress=None, backend: str = "local", address: str | None = None,
+             num_cpus: int | None = None) -> dict:
+    """``episodes`` seeded episodes of ``policy`` on every scenario: the report of ``voroflock evaluate``.
+
+    Episode ``e`` of every scenario is :func:`baselines.benchmark.run_one` from env seed
+    ``seed + e`` with a policy made with that seed, so both backends give the same per-episode
+    metrics (timings aside).  An episode cut by Ctrl-C is dropped; the finished ones are kept.
+
+    Parameters
+    ----------
+    scenarios : sequence of str, path or Scenario
+        Built-in names or YAML paths; a repeated name is labelled ``NAME-2``, ``NAME-3``...
+    policy : str
+        ``NAME[:ARG][+filter]`` (:func:`baselines.benchmark.parse_policy`).
+    episodes, seed : int
+        Episodes per scenario (> 0) and the first env seed (>= 0).
+    overrides : dict, optional
+        Dotted scenario overrides (``{"episode.max_steps": "8"}``).
+    out : path, optional
+        Folder of ``metrics.json`` (the report), written after every scenario whose episodes have
+        all finished, at the end, and after Ctrl-C or an error.
+    progress : callable, optional
+        ``progress()`` after every finished episode (with ``ray``, failed ones too).
+    backend : {"local", "ray"}
+        ``"ray"``: every episode is a Ray task (:func:`baselines.ray_backend.run_episodes_ray`;
+        needs the ``distributed`` extra).  An episode whose task fails twice is left out of the
+        metrics and listed in the scenario's ``failed_episodes``.
+    address, num_cpus : optional
+        Ray cluster to join, or the CPUs of a local Ray.
+
+    Returns
+    -------
+    dict
+        ``{"policy", "seed", "episodes" (requested per scenario), "backend", "scenarios"}``;
+        ``scenarios`` maps each label, in the given order, to ``{"source", "episodes"`` (the
+        per-episode metrics, each with its ``seed``), ``"aggregate"`` (:func:`aggregate`),
+        ``"failed_episodes"`` (``{"failed", "error", "seed", "episode"}``), ``"interrupted"}``.
+
+    Raises
+    ------
+    ConfigError
+        A bad scenario, policy, seed, episode count or backend, before any episode runs.
+    EvaluationInterrupted
+        On Ctrl-C, after writing the finished episodes.
+    """
+    from voroflock_env.environment import parallel_env
+
+    from .benchmark import _load_scenarios, parse_policy, run_one, safety_filter
+
+    if backend not in ("local", "ray"):
+        raise ConfigError(f"backend: expected 'local' or 'ray', got {backend!r}")
+    if isinstance(episodes, bool) or int(episodes) != episodes or episodes <= 0:
+        raise ConfigError(f"episodes: expected a positive integer, got {episodes!r}")
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise ConfigError(f"seed: expected a non-negative integer, got {seed!r}")
+    episodes, seed = int(episodes), int(seed)
+    spec = parse_policy(policy)
+    wrapper = safety_filter() if spec.filtered else None
+    loaded = _load_scenarios(scenarios, None, overrides)
+    if not loaded:
+        raise ConfigError("scenarios: expected at least one scenario")
+    spec.make(seed=seed)  # a bad policy argument (a learned policy's file) fails here, before any episode
+    tick = progress if progress is not None else (lambda: None)
+    report = {"policy": spec.label, "seed": seed, "episodes": episodes, "backend": backend, "scenarios": {}}
+    entries: dict[int, dict] = {}  # scenario index -> report entry, as scenarios finish
+
+    def entry(k, metrics, failed, interrupted):
+        return {"source": loaded[k][1], "episodes": metrics, "aggregate": aggregate(metrics),
+                "failed_episodes": failed, "interrupted": bool(interrupted)}
+
+    def write():
+        report["scenarios"] = {loaded[k][0]: entries[k] for k in sorted(entries)}
+        if out is not None:
+            write_json_atomic(Path(out) / "metrics.json", report)
+
+    def write_quietly():  # an error is on its way up: keep what finished, never mask the error
+        if not entries:  # nothing finished (e.g. the cluster could not be joined): leave out alone
+            return
+        try:
+            write()
+        except Exception:  # noqa: BLE001
+            pass
+
+    if backend == "ray":
+        from .ray_backend import RayInterrupted, run_episodes_ray
+
+        jobs = [(sc, spec.label, seed + e, None, None, False) for _, _, sc in loaded for e in range(episodes)]
+        results: list = [None] * len(jobs)  # job k * episodes + e: scenario k, episode e
+        left = [episodes] * len(loaded)
+
+        def ray_entry(k, interrupted=False):
+            metrics, failed = [], []
+            for e, m in enumerate(results[k * episodes:(k + 1) * episodes]):
+                if m is None:
+                    continue
+                if m.get("failed"):
+                    failed.append(dict(m, seed=seed + e, episode=e))
+                else:
+                    metrics.append({key: v for key, v in m.items() if key != "_start"})
+            return entry(k, metrics, failed, interrupted and len(metrics) + len(failed) < episodes)
+
+        def on_result(i, m):
+            results[i] = m
+            k = i // episodes
+            left[k] -= 1
+            if left[k] == 0:
+                entries[k] = ray_entry(k)
+                write()
+
+        try:
+            run_episodes_ray(jobs, address=address, num_cpus=num_cpus, progress=tick, on_result=on_result)
+        except RayInterrupted:
+            for k in range(len(loaded)):
+                if k not in entries and any(r is not None for r in results[k * episodes:(k + 1) * episodes]):
+                    entries[k] = ray_entry(k, interrupted=True)
+            write()
+            raise EvaluationInterrupted(report) from None
+        except Exception:
+            write_quietly()
+            raise
+        write()
+        return report
+
+    current: tuple[int, list] | None = None  # the scenario in progress and its finished episodes
+    try:
+        for k, (_, _, sc) in enumerate(loaded):
+            env = parallel_env(sc)
+            if wrapper is not None:
+                env = wrapper(env, mode="safe")
+            current = (k, [])
+            for e in range(episodes):
+                m = run_one(sc, spec.label, seed + e, env=env)
+                m.pop("_start")
+                current[1].append(m)
+                tick()
+            entries[k] = entry(k, current[1], [], False)
+            current = None
+            write()
+    except KeyboardInterrupt:
+        if current is not None and current[1]:
+            entries[current[0]] = entry(current[0], current[1], [], True)
+        write()
+        raise EvaluationInterrupted(report) from None
+    except Exception:
+        write_quietly()
+        raise
+    write()
+    return report
 
 
 def load_with_overrides(spec, overrides=None, max_steps: int | None = None):

@@ -325,22 +325,11 @@ def _versions() -> dict:
 
 
 def init_ray(cfg: RLlibTrainConfig) -> bool:
-    """Start or join Ray as ``cfg`` says; True if this call started it (and must shut it down)."""
-    from baselines.ray_backend import import_ray
+    """Start or join Ray as ``cfg`` says (:func:`baselines.ray_backend.init_ray`: a cluster gets
+    this checkout's code); True if this call did it (and must shut it down)."""
+    from baselines.ray_backend import init_ray as start_or_join
 
-    ray = import_ray()
-    if ray.is_initialized():  # a notebook or a test fixture: use it, leave it running
-        return False
-    if cfg.address:
-        import baselines
-        import voroflock_env
-
-        # ship this checkout's code, so the cluster runs what the driver runs
-        modules = [str(Path(m.__file__).parent) for m in (voroflock_env, baselines)]
-        ray.init(address=cfg.address, runtime_env={"py_modules": modules}, log_to_driver=False)
-    else:
-        ray.init(num_cpus=int(cfg.num_cpus or os.cpu_count() or 1), include_dashboard=False, log_to_driver=False)
-    return True
+    return start_or_join(address=cfg.address, num_cpus=cfg.num_cpus)
 
 
 # ====================================================================================== train

@@ -129,43 +129,50 @@ def _summary_line(m) -> str:
 
 
 def cmd_evaluate(args) -> int:
-    from baselines.evaluation import aggregate, run_episode
-    from baselines.benchmark import parse_policy
+    from baselines.benchmark import parse_policy, safety_filter
+    from baselines.evaluation import EvaluationInterrupted, evaluate
 
     if args.episodes <= 0:
         raise UsageError(f"--episodes: expected a positive integer, got {args.episodes}")
-    spec = parse_policy(args.policy)
+    if args.seed < 0:
+        raise UsageError(f"--seed: expected a non-negative integer, got {args.seed}")
+    spec = parse_policy(args.policy)  # an unknown name fails here, before any episode
+    if spec.filtered:
+        safety_filter()
+    if args.address and args.backend != "ray":
+        raise UsageError("--address: only with --backend ray")
+    if args.backend == "ray":
+        from baselines.ray_backend import import_ray
+
+        import_ray()  # without ray: exit 2 with the install hint, before any episode
     sets = _parse_sets(args.set)
-    envs = [(_make_env(s, sets, filtered=spec.filtered), s) for s in args.scenarios]  # validate first
+    _check_scenarios(args.scenarios, sets)
     out = Path(args.out) if args.out else None
-    report = {"policy": args.policy, "seed": args.seed, "episodes": args.episodes, "scenarios": {}}
-    rows = []
-    interrupted = False
-    for env, source in envs:
-        name = env.unwrapped.scenario.name
-        episodes = []
-        bar = _progress(args.episodes, f"{name} / {args.policy}", not args.quiet)
-        for e in range(args.episodes):
-            policy = spec.make(seed=args.seed + e)
-            res = run_episode(env, policy, args.seed + e)
-            m = res.metrics(env)
-            episodes.append(m)
-            bar.update(1)
-            if res.interrupted:
-                interrupted = True
-                break
+    bar = _progress(len(args.scenarios) * args.episodes, f"evaluate {args.policy}", not args.quiet, unit="episode")
+    try:
+        report = evaluate(args.scenarios, args.policy, args.episodes, args.seed, overrides=sets, out=out,
+                          progress=lambda: bar.update(1), backend=args.backend, address=args.address)
+    except EvaluationInterrupted as stop:
         bar.close()
-        agg = aggregate(episodes)
-        report["scenarios"][name] = {"source": str(source), "episodes": episodes, "aggregate": agg}
-        rows.append((name, agg, len(episodes)))
-        if out is not None:
-            write_json_atomic(out / "metrics.json", report)
-        if interrupted:
-            break
-    if out is not None:
-        write_json_atomic(out / "metrics.json", report)
-    print(_markdown_table(args.policy, rows))
-    return 130 if interrupted else 0
+        print(_markdown_table(args.policy, _evaluate_rows(stop.report)))
+        done = sum(len(s["episodes"]) for s in stop.report["scenarios"].values())
+        where = f" (written to {out / 'metrics.json'})" if out is not None else ""
+        print(f"interrupted: kept the {done} finished episodes{where}", file=sys.stderr)
+        return 130
+    finally:
+        bar.close()
+    print(_markdown_table(args.policy, _evaluate_rows(report)))
+    failed = [(name, f) for name, s in report["scenarios"].items() for f in s["failed_episodes"]]
+    if failed:
+        seeds = ", ".join(f"{name} seed {f['seed']}" for name, f in failed)
+        where = " (failed_episodes in metrics.json)" if out is not None else ""
+        print(f"warning: {len(failed)} episode(s) failed twice and are left out{where}: {seeds}; "
+              f"first error: {failed[0][1]['error']}", file=sys.stderr)
+    return 0
+
+
+def _evaluate_rows(report) -> list:
+    return [(name, s["aggregate"], len(s["episodes"])) for name, s in report["scenarios"].items()]
 
 
 def _fmt(stat, digits=2):
@@ -296,7 +303,7 @@ def cmd_demos(args) -> int:
 
 
 def cmd_train(args) -> int:
-    from baselines.train_ppo import main as train_main
+    from baselines.train_common import main as train_main
 
     argv = [args.config] + (["--out", args.out] if args.out else []) + (["--seed", str(args.seed)] if args.seed is not None else [])
     return int(train_main(argv))
@@ -346,6 +353,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, help="folder for metrics.json")
     e.add_argument("--set", action="append", metavar="KEY=VALUE")
     e.add_argument("--quiet", action="store_true")
+    e.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local (default) or ray: one Ray task per episode (needs the distributed extra)")
+    e.add_argument("--address", default=None, metavar="ADDR",
+                   help="Ray cluster address for --backend ray (default: start a local Ray)")
     e.set_defaults(func=cmd_evaluate)
 
     g = sub.add_parser("gap", help="the same scenarios and seeds on integrators and on cars: the guarantee gap")
@@ -383,9 +394,9 @@ def build_parser() -> argparse.ArgumentParser:
     dm.add_argument("--quiet", action="store_true", help="no progress bar")
     dm.set_defaults(func=cmd_demos)
 
-    t = sub.add_parser("train", help="train a PPO policy shared by all vehicles (stable-baselines3)")
-    t.add_argument("config", help="training config YAML, e.g. configs/train/ppo_integrator.yaml")
-    t.add_argument("--out", default=None, help="output folder (default runs/ppo/CONFIG-seedS)")
+    t = sub.add_parser("train", help="train a PPO policy shared by all vehicles (backend: sb3 or rllib, from the config)")
+    t.add_argument("config", help="training config YAML, e.g. configs/train/ppo_integrator.yaml or rllib_ppo.yaml")
+    t.add_argument("--out", default=None, help="output folder (default runs/ppo|rllib/CONFIG-seedS)")
     t.add_argument("--seed", type=int, default=None, help="override the config's seed")
     t.set_defaults(func=cmd_train)
 
