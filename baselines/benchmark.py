@@ -231,6 +231,19 @@ def _record(pol: PolicySpec, label, source, sc, seed, requested, metrics, starts
     return rec
 
 
+def check_run_arguments(backend, episodes, seed, max_steps=None) -> None:
+    """ConfigError (one line, naming the argument) for a bad backend, episode count, seed or step
+    limit; shared by :func:`run_benchmark` and :func:`baselines.evaluation.evaluate`."""
+    if backend not in ("local", "ray"):
+        raise ConfigError(f"backend: expected 'local' or 'ray', got {backend!r}")
+    if isinstance(episodes, bool) or int(episodes) != episodes or episodes <= 0:
+        raise ConfigError(f"episodes: expected a positive integer, got {episodes!r}")
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise ConfigError(f"seed: expected a non-negative integer, got {seed!r}")
+    if max_steps is not None and (isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps <= 0):
+        raise ConfigError(f"max_steps: expected a positive integer, got {max_steps!r}")
+
+
 def run_benchmark(scenarios, policies, episodes: int, seed: int, out=None, max_steps: int | None = None,
                   overrides: dict | None = None, progress=None, backend: str = "local",
                   address: str | None = None, num_cpus: int | None = None) -> list[dict]:
@@ -277,14 +290,7 @@ def run_benchmark(scenarios, policies, episodes: int, seed: int, out=None, max_s
     BenchmarkInterrupted
         On Ctrl-C, after writing the finished episodes.
     """
-    if backend not in ("local", "ray"):
-        raise ConfigError(f"backend: expected 'local' or 'ray', got {backend!r}")
-    if isinstance(episodes, bool) or int(episodes) != episodes or episodes <= 0:
-        raise ConfigError(f"episodes: expected a positive integer, got {episodes!r}")
-    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
-        raise ConfigError(f"seed: expected a non-negative integer, got {seed!r}")
-    if max_steps is not None and (isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps <= 0):
-        raise ConfigError(f"max_steps: expected a positive integer, got {max_steps!r}")
+    check_run_arguments(backend, episodes, seed, max_steps)
     if isinstance(policies, str):
         policies = [p for p in policies.split(",") if p.strip()]
     specs = [parse_policy(p) for p in policies]

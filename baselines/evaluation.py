@@ -226,14 +226,9 @@ def evaluate(scenarios, policy: str, episodes: int, seed: int, overrides: dict |
     """
     from voroflock_env.environment import parallel_env
 
-    from .benchmark import _load_scenarios, parse_policy, run_one, safety_filter
+    from .benchmark import _load_scenarios, check_run_arguments, parse_policy, run_one, safety_filter
 
-    if backend not in ("local", "ray"):
-        raise ConfigError(f"backend: expected 'local' or 'ray', got {backend!r}")
-    if isinstance(episodes, bool) or int(episodes) != episodes or episodes <= 0:
-        raise ConfigError(f"episodes: expected a positive integer, got {episodes!r}")
-    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
-        raise ConfigError(f"seed: expected a non-negative integer, got {seed!r}")
+    check_run_arguments(backend, episodes, seed)
     episodes, seed = int(episodes), int(seed)
     spec = parse_policy(policy)
     wrapper = safety_filter() if spec.filtered else None

@@ -31,7 +31,7 @@ from voroflock_env.errors import ConfigError, VoroflockError
 from voroflock_env.io import atomic_write
 
 __all__ = ["BACKENDS", "TRAIN_MODES", "TRAIN_SEED_LIMIT", "EVAL_SEED_OFFSET", "CommonTrainConfig",
-           "read_config_file", "load_train_config", "eval_envs", "evaluate_policy", "learning_curve",
+           "read_config_file", "load_train_config", "eval_envs", "evaluate_policy", "learning_curve", "prepare_run",
            "TrainingInterrupted", "main"]
 
 BACKENDS = ("sb3", "rllib")
@@ -280,6 +280,22 @@ def learning_curve(path: Path, history: list, title: str) -> None:
     fig.tight_layout()
     atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
     plt.close(fig)
+
+
+def prepare_run(cfg: CommonTrainConfig, out_dir) -> Path:
+    """Start of a training run: validate ``cfg``, create ``out_dir`` and write the resolved
+    ``config.yaml`` into it first (so every output sits beside its config), set torch's threads."""
+    import torch
+    import yaml
+
+    from voroflock_env.io import write_text_atomic
+
+    cfg.validate("config")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out_dir / "config.yaml", yaml.safe_dump(cfg.resolved(), sort_keys=False))
+    torch.set_num_threads(cfg.torch_threads)
+    return out_dir
 
 
 class TrainingInterrupted(KeyboardInterrupt):

@@ -56,11 +56,11 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 import numpy as np
 
 from voroflock_env.errors import ConfigError
-from voroflock_env.io import atomic_write, write_json_atomic, write_text_atomic
+from voroflock_env.io import atomic_write, write_json_atomic
 
 from baselines.train_common import (EVAL_SEED_OFFSET, TRAIN_MODES, TRAIN_SEED_LIMIT, CommonTrainConfig,
                                     TrainingInterrupted, check_int, check_known, check_number, eval_envs,
-                                    evaluate_policy, learning_curve, read_config_file)
+                                    evaluate_policy, learning_curve, prepare_run, read_config_file)
 
 __all__ = ["TrainConfig", "load_config", "train", "main", "TRAIN_MODES", "EVAL_SEED_OFFSET", "TRAIN_SEED_LIMIT"]
 
@@ -272,18 +272,13 @@ def _make_callback(cfg: TrainConfig, out_dir: Path, eval_envs, history: list, ti
 def train(config: TrainConfig, out_dir) -> Path:
     """Train PPO as ``config`` says; every output goes to ``out_dir`` (returned)."""
     import torch
-    import yaml
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
 
     from baselines.sb3_vec_env import make_vec_env
 
     cfg = config
-    cfg.validate("config")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out_dir / "config.yaml", yaml.safe_dump(cfg.resolved(), sort_keys=False))
-    torch.set_num_threads(cfg.torch_threads)
+    out_dir = prepare_run(cfg, out_dir)
     np.random.seed(cfg.seed)
     torch.manual_seed(cfg.seed)
 

@@ -52,10 +52,10 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from voroflock_env.errors import ConfigError
-from voroflock_env.io import write_json_atomic, write_text_atomic
+from voroflock_env.io import write_json_atomic
 
 from baselines.train_common import (CommonTrainConfig, TrainingInterrupted, check_int, check_known, check_number,
-                                    eval_envs, evaluate_policy, learning_curve)
+                                    eval_envs, evaluate_policy, learning_curve, prepare_run)
 
 __all__ = ["RLlibTrainConfig", "VoroflockMultiAgentEnv", "build_algorithm", "train", "main", "MODULE_ID",
            "RLLIB_PPO_DEFAULTS", "MODEL_DEFAULTS", "module_checkpoint_path"]
@@ -340,18 +340,12 @@ _CSV_FIELDS = ("iteration", "timesteps", "env_steps", "time_s", "flock_return_me
 
 def train(config: RLlibTrainConfig, out_dir) -> Path:
     """Train with RLlib as ``config`` says; every output goes to ``out_dir`` (returned)."""
-    import torch
-    import yaml
 
     from baselines.learned import RLlibPolicy, _quiet_rllib
     from voroflock_env.environment import parallel_env
 
     cfg = config
-    cfg.validate("config")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out_dir / "config.yaml", yaml.safe_dump(cfg.resolved(), sort_keys=False))
-    torch.set_num_threads(cfg.torch_threads)
+    out_dir = prepare_run(cfg, out_dir)
     layout = parallel_env(cfg.scenario, **cfg.overrides).layout
     evaluation_envs = eval_envs(cfg, layout) if cfg.eval_episodes > 0 else []  # bad scenarios fail before Ray
 
