@@ -31,7 +31,7 @@ from voroflock_env.errors import ConfigError, VoroflockError
 from voroflock_env.io import atomic_write
 
 __all__ = ["BACKENDS", "TRAIN_MODES", "TRAIN_SEED_LIMIT", "EVAL_SEED_OFFSET", "CommonTrainConfig",
-           "read_config_file", "load_train_config", "eval_envs", "evaluate_policy", "learning_curve", "prepare_run",
+           "read_config_file", "load_train_config", "eval_envs", "evaluate_policy", "learning_curve", "prepare_run", "finish_run",
            "TrainingInterrupted", "main"]
 
 BACKENDS = ("sb3", "rllib")
@@ -296,6 +296,22 @@ def prepare_run(cfg: CommonTrainConfig, out_dir) -> Path:
     write_text_atomic(out_dir / "config.yaml", yaml.safe_dump(cfg.resolved(), sort_keys=False))
     torch.set_num_threads(cfg.torch_threads)
     return out_dir
+
+
+def finish_run(out_dir: Path, summary: dict, title: str, headline: str) -> None:
+    """End of a training run: ``train_summary.json`` (atomic), the learning curve of
+    ``summary["eval_history"]``, and the summary lines on stdout."""
+    from voroflock_env.io import write_json_atomic
+
+    history = summary.get("eval_history") or []
+    write_json_atomic(Path(out_dir) / "train_summary.json", summary)
+    if history:
+        learning_curve(Path(out_dir) / "learning_curve.png", history, title)
+    print(headline)
+    if history:
+        h = history[-1]
+        print(f"final eval: success {h['success']:.2f}  return {h['return_mean']:.2f}  "
+              f"collisions {h['collisions']:.1f}  goal fraction {h['goal_fraction']:.2f}")
 
 
 class TrainingInterrupted(KeyboardInterrupt):

@@ -56,11 +56,11 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 import numpy as np
 
 from voroflock_env.errors import ConfigError
-from voroflock_env.io import atomic_write, write_json_atomic
+from voroflock_env.io import atomic_write
 
 from baselines.train_common import (EVAL_SEED_OFFSET, TRAIN_MODES, TRAIN_SEED_LIMIT, CommonTrainConfig,
                                     TrainingInterrupted, check_int, check_known, check_number, eval_envs,
-                                    evaluate_policy, learning_curve, prepare_run, read_config_file)
+                                    evaluate_policy, finish_run, prepare_run, read_config_file)
 
 __all__ = ["TrainConfig", "load_config", "train", "main", "TRAIN_MODES", "EVAL_SEED_OFFSET", "TRAIN_SEED_LIMIT"]
 
@@ -334,16 +334,10 @@ def train(config: TrainConfig, out_dir) -> Path:
             "interrupted": interrupted,
             "versions": _versions(),
         }
-        write_json_atomic(out_dir / "train_summary.json", summary)
-        if history:
-            learning_curve(out_dir / "learning_curve.png", history, f"PPO ({cfg.mode}) on {cfg.scenario}")
-        print(f"trained {steps} agent-transitions in {wall:.1f} s: "
-              f"{summary['agent_transitions_per_s']:.0f} agent-transitions/s "
-              f"({summary['agent_transitions_per_s_excluding_eval']:.0f}/s without evaluation)")
-        if history:
-            h = history[-1]
-            print(f"final eval: success {h['success']:.2f}  return {h['return_mean']:.2f}  "
-                  f"collisions {h['collisions']:.1f}  goal fraction {h['goal_fraction']:.2f}")
+        finish_run(out_dir, summary, f"PPO ({cfg.mode}) on {cfg.scenario}",
+                   f"trained {steps} agent-transitions in {wall:.1f} s: "
+                   f"{summary['agent_transitions_per_s']:.0f} agent-transitions/s "
+                   f"({summary['agent_transitions_per_s_excluding_eval']:.0f}/s without evaluation)")
         print(f"outputs: {out_dir}")
         if interrupted:
             raise TrainingInterrupted(out_dir)

@@ -52,10 +52,9 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from voroflock_env.errors import ConfigError
-from voroflock_env.io import write_json_atomic
 
 from baselines.train_common import (CommonTrainConfig, TrainingInterrupted, check_int, check_known, check_number,
-                                    eval_envs, evaluate_policy, learning_curve, prepare_run)
+                                    eval_envs, evaluate_policy, finish_run, prepare_run)
 
 __all__ = ["RLlibTrainConfig", "VoroflockMultiAgentEnv", "build_algorithm", "train", "main", "MODULE_ID",
            "RLLIB_PPO_DEFAULTS", "MODEL_DEFAULTS", "module_checkpoint_path"]
@@ -434,15 +433,9 @@ def train(config: RLlibTrainConfig, out_dir) -> Path:
             "interrupted": interrupted,
             "versions": _versions(),
         }
-        write_json_atomic(out_dir / "train_summary.json", summary)
-        if history:
-            learning_curve(out_dir / "learning_curve.png", history, f"RLlib PPO ({cfg.mode}) on {cfg.scenario}")
-        print(f"trained {steps} agent-transitions in {it} iterations, {summary['wall_time_s']:.1f} s "
-              f"(build {build_s:.1f} s): {summary['agent_transitions_per_s']:.0f} agent-transitions/s")
-        if history:
-            h = history[-1]
-            print(f"final eval: success {h['success']:.2f}  return {h['return_mean']:.2f}  "
-                  f"collisions {h['collisions']:.1f}  goal fraction {h['goal_fraction']:.2f}")
+        finish_run(out_dir, summary, f"RLlib PPO ({cfg.mode}) on {cfg.scenario}",
+                   f"trained {steps} agent-transitions in {it} iterations, {summary['wall_time_s']:.1f} s "
+                   f"(build {build_s:.1f} s): {summary['agent_transitions_per_s']:.0f} agent-transitions/s")
         print(f"outputs: {out_dir} (policy: rllib:{out_dir})")
     finally:
         if algo is not None:
