@@ -371,14 +371,13 @@ def _run_benchmark_ray(loaded, specs, seeds, seed, episodes, out, progress, addr
     ``out`` the outputs (tables) are rewritten then, so a driver killed mid-sweep leaves the
     finished blocks on disk.
     """
-    from .ray_backend import RayInterrupted, run_episodes_ray
+    from .ray_backend import RayInterrupted, block_collector, run_episodes_ray
 
     blocks = [(label, source, sc, pol) for label, source, sc in loaded for pol in specs]
     n = len(seeds)
     jobs = [(sc, pol.label, s, None, None, e == TRAJECTORY_EPISODE)
             for _, _, sc, pol in blocks for e, s in enumerate(seeds)]  # job b * n + e: block b, episode e
     results: list = [None] * len(jobs)
-    left = [n] * len(blocks)
     done: dict[int, dict] = {}  # block index -> record, filled as blocks finish
 
     def record(b, interrupted=False):
@@ -399,18 +398,15 @@ def _run_benchmark_ray(loaded, specs, seeds, seed, episodes, out, progress, addr
     def finished():
         return [done[b] for b in sorted(done)]
 
-    def on_result(i, m):
-        results[i] = m
-        b = i // n
-        left[b] -= 1
-        if left[b] == 0:
-            done[b] = record(b)
-            if out is not None:
-                write_outputs(finished(), out, plots=False)
+    def on_block(b):
+        done[b] = record(b)
+        if out is not None:
+            write_outputs(finished(), out, plots=False)
 
     interrupted = False
     try:
-        run_episodes_ray(jobs, address=address, num_cpus=num_cpus, progress=progress, on_result=on_result)
+        run_episodes_ray(jobs, address=address, num_cpus=num_cpus, progress=progress,
+                         on_result=block_collector(results, n, on_block))
     except RayInterrupted:
         interrupted = True
     except Exception:

@@ -258,11 +258,10 @@ def evaluate(scenarios, policy: str, episodes: int, seed: int, overrides: dict |
             pass
 
     if backend == "ray":
-        from .ray_backend import RayInterrupted, run_episodes_ray
+        from .ray_backend import RayInterrupted, block_collector, run_episodes_ray
 
         jobs = [(sc, spec.label, seed + e, None, None, False) for _, _, sc in loaded for e in range(episodes)]
         results: list = [None] * len(jobs)  # job k * episodes + e: scenario k, episode e
-        left = [episodes] * len(loaded)
 
         def ray_entry(k, interrupted=False):
             metrics, failed = [], []
@@ -275,16 +274,13 @@ def evaluate(scenarios, policy: str, episodes: int, seed: int, overrides: dict |
                     metrics.append({key: v for key, v in m.items() if key != "_start"})
             return entry(k, metrics, failed, interrupted and len(metrics) + len(failed) < episodes)
 
-        def on_result(i, m):
-            results[i] = m
-            k = i // episodes
-            left[k] -= 1
-            if left[k] == 0:
-                entries[k] = ray_entry(k)
-                write()
+        def on_scenario(k):
+            entries[k] = ray_entry(k)
+            write()
 
         try:
-            run_episodes_ray(jobs, address=address, num_cpus=num_cpus, progress=tick, on_result=on_result)
+            run_episodes_ray(jobs, address=address, num_cpus=num_cpus, progress=tick,
+                             on_result=block_collector(results, episodes, on_scenario))
         except RayInterrupted:
             for k in range(len(loaded)):
                 if k not in entries and any(r is not None for r in results[k * episodes:(k + 1) * episodes]):

@@ -46,7 +46,7 @@ from voroflock_env.errors import ConfigError
 
 __all__ = ["RAY_MISSING", "RayUnavailableError", "RayJoinError", "RayInterrupted", "import_ray", "init_ray",
            "code_runtime_env",
-           "run_episodes_ray"]
+           "block_collector", "run_episodes_ray"]
 
 RAY_MISSING = "install the distributed extra: pip install -e .[distributed]"
 
@@ -179,6 +179,22 @@ def _cancel(ray, refs):
             ray.cancel(ref, force=True)
         except Exception:  # noqa: BLE001  (already finished or gone: nothing to cancel)
             pass
+
+
+def block_collector(results: list, block_size: int, on_block):
+    """An ``on_result`` for :func:`run_episodes_ray` over jobs grouped in consecutive blocks of
+    ``block_size`` (a benchmark block, an evaluated scenario): stores each result in ``results``
+    and calls ``on_block(b)`` once block ``b`` has all its results."""
+    left: dict[int, int] = {}
+
+    def on_result(i, result):
+        results[i] = result
+        b = i // block_size
+        left[b] = left.get(b, block_size) - 1
+        if left[b] == 0:
+            on_block(b)
+
+    return on_result
 
 
 def run_episodes_ray(jobs, address=None, num_cpus=None, progress=None, on_result=None, task=None,

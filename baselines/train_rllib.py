@@ -345,8 +345,8 @@ def train(config: RLlibTrainConfig, out_dir) -> Path:
 
     cfg = config
     out_dir = prepare_run(cfg, out_dir)
-    layout = parallel_env(cfg.scenario, **cfg.overrides).layout
-    evaluation_envs = eval_envs(cfg, layout) if cfg.eval_episodes > 0 else []  # bad scenarios fail before Ray
+    probe = parallel_env(cfg.scenario, **cfg.overrides)  # the training env's layout and flock size
+    evaluation_envs = eval_envs(cfg, probe.layout) if cfg.eval_episodes > 0 else []  # bad scenarios fail before Ray
 
     started = init_ray(cfg)
     algo = None
@@ -417,7 +417,7 @@ def train(config: RLlibTrainConfig, out_dir) -> Path:
             "seed": cfg.seed,
             "env_runners": cfg.env_runners,
             "envs_per_env_runner": cfg.envs_per_env_runner,
-            "vehicles": len(parallel_env(cfg.scenario, **cfg.overrides).possible_agents),
+            "vehicles": len(probe.possible_agents),
             "iterations": it,
             "timesteps": steps,
             "wall_time_s": time.perf_counter() - t0,

@@ -128,6 +128,17 @@ def _summary_line(m) -> str:
     return line
 
 
+def _check_backend(args) -> None:
+    """``--backend``/``--address`` of evaluate and benchmark, checked before any episode runs:
+    an address only with the ray backend; without ray installed, exit 2 with the install hint."""
+    if args.address and args.backend != "ray":
+        raise UsageError("--address: only with --backend ray")
+    if args.backend == "ray":
+        from baselines.ray_backend import import_ray
+
+        import_ray()
+
+
 def cmd_evaluate(args) -> int:
     from baselines.benchmark import parse_policy, safety_filter
     from baselines.evaluation import EvaluationInterrupted, evaluate
@@ -139,12 +150,7 @@ def cmd_evaluate(args) -> int:
     spec = parse_policy(args.policy)  # an unknown name fails here, before any episode
     if spec.filtered:
         safety_filter()
-    if args.address and args.backend != "ray":
-        raise UsageError("--address: only with --backend ray")
-    if args.backend == "ray":
-        from baselines.ray_backend import import_ray
-
-        import_ray()  # without ray: exit 2 with the install hint, before any episode
+    _check_backend(args)
     sets = _parse_sets(args.set)
     _check_scenarios(args.scenarios, sets)
     out = Path(args.out) if args.out else None
@@ -247,12 +253,7 @@ def cmd_benchmark(args) -> int:
     specs = [parse_policy(p) for p in policies]  # unknown names fail here, before any episode
     if any(spec.filtered for spec in specs):
         safety_filter()
-    if args.address and args.backend != "ray":
-        raise UsageError("--address: only with --backend ray")
-    if args.backend == "ray":
-        from baselines.ray_backend import import_ray
-
-        import_ray()  # without ray: exit 2 with the install hint, before any episode
+    _check_backend(args)
     sets = _parse_sets(args.set)
     _check_scenarios(args.scenarios, sets)
     total = len(args.scenarios) * len(policies) * args.episodes
