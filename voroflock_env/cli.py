@@ -330,6 +330,13 @@ def cmd_check(args) -> int:
     return 0
 
 
+def _add_backend_arguments(parser) -> None:
+    parser.add_argument("--backend", choices=("local", "ray"), default="local",
+                        help="local (default) or ray: one Ray task per episode (needs the distributed extra)")
+    parser.add_argument("--address", default=None, metavar="ADDR",
+                        help="Ray cluster address for --backend ray (default: start a local Ray)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="voroflock", description="Safe multi-vehicle flocking: run, evaluate and check scenarios.")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -354,10 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, help="folder for metrics.json")
     e.add_argument("--set", action="append", metavar="KEY=VALUE")
     e.add_argument("--quiet", action="store_true")
-    e.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local (default) or ray: one Ray task per episode (needs the distributed extra)")
-    e.add_argument("--address", default=None, metavar="ADDR",
-                   help="Ray cluster address for --backend ray (default: start a local Ray)")
+    _add_backend_arguments(e)
     e.set_defaults(func=cmd_evaluate)
 
     g = sub.add_parser("gap", help="the same scenarios and seeds on integrators and on cars: the guarantee gap")
@@ -379,10 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--steps", type=int, default=None, help="step limit per episode (default: the scenario's)")
     b.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario field")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
-    b.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="local (default) or ray: one Ray task per episode (needs the distributed extra)")
-    b.add_argument("--address", default=None, metavar="ADDR",
-                   help="Ray cluster address for --backend ray (default: start a local Ray)")
+    _add_backend_arguments(b)
     b.set_defaults(func=cmd_benchmark)
 
     dm = sub.add_parser("demos", help="Voronoi-policy demonstrations for behaviour cloning (.npz)")
