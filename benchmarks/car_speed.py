@@ -95,7 +95,7 @@ def control_steps(quick: bool) -> None:
     """Env control steps per second in waypoint mode (one step = one control period of
     physics with the low-level tracker), with random waypoints and with the Voronoi policy."""
     import voroflock_env
-    from baselines.gap_report import as_dynamics
+    from baselines.evaluation.gap_report import as_dynamics
     from baselines.policies import RandomPolicy, VoronoiPolicy
 
     cases = [("paper-fig6", voroflock_env.parallel_env("paper-fig6"))]

@@ -22,8 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from voroflock_env.controller import ControllerParams, flock_step  # noqa: E402
-from voroflock_env.mapgen import random_obstacles  # noqa: E402
 from voroflock_env.navigation import NavigationFunction  # noqa: E402
+from voroflock_env.scenario.procedural import random_obstacles  # noqa: E402
 
 
 def lattice(n: int, d: float, origin, rng) -> np.ndarray:

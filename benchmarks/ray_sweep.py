@@ -36,7 +36,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from baselines.benchmark import run_benchmark  # noqa: E402
+from baselines.evaluation.benchmark import run_benchmark  # noqa: E402
 
 #: Speed-up target of row 4 over row 1 on 2 workers.
 TARGET_SPEEDUP = 1.6
@@ -85,7 +85,7 @@ def main(argv=None) -> int:
     except ImportError:
         print("ray is not installed (pip install -e .[distributed]): ray_sweep skipped")
         return 0
-    from baselines.ray_backend import _init_ray
+    from baselines.distributed import _init_ray
 
     sweep = dict(scenarios=[args.scenario], policies=[args.policy], episodes=args.episodes, seed=0,
                  max_steps=args.steps)

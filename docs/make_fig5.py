@@ -28,8 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from voroflock_env.dynamics.car import CarWorld  # noqa: E402
-from voroflock_env.dynamics.car_control import KIND_NAMES, WaypointTracker, plan_manoeuvres  # noqa: E402
 from voroflock_env.dynamics.car_params import CarParams  # noqa: E402
+from voroflock_env.dynamics.car_planner import KIND_NAMES, plan_manoeuvres  # noqa: E402
+from voroflock_env.dynamics.car_tracker import WaypointTracker  # noqa: E402
 from voroflock_env.io import atomic_write  # noqa: E402
 
 CASES = [

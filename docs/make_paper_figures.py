@@ -25,7 +25,6 @@ import shapely  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from voroflock_env.io import atomic_write, write_json_atomic  # noqa: E402
-from voroflock_env.mapgen import u_shape  # noqa: E402
 from voroflock_env.metrics import (  # noqa: E402
     connected_groups,
     min_clearance,
@@ -35,6 +34,7 @@ from voroflock_env.metrics import (  # noqa: E402
 from voroflock_env.metrics import travelling_window  # noqa: E402
 from voroflock_env.navigation import NavigationFunction  # noqa: E402
 from voroflock_env.scenario import load_scenario  # noqa: E402
+from voroflock_env.scenario.procedural import u_shape  # noqa: E402
 from voroflock_env.simulate import simulate  # noqa: E402
 
 # The paper's runs use epsilon at machine precision (1e-16); the scenario files' default is 1e-9.

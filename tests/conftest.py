@@ -11,8 +11,8 @@ import pytest
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-from voroflock_env.mapgen import random_obstacles  # noqa: E402
 from voroflock_env.navigation import NavigationFunction  # noqa: E402
+from voroflock_env.scenario.procedural import random_obstacles  # noqa: E402
 
 
 @functools.lru_cache(maxsize=32)

@@ -11,11 +11,12 @@ import json
 import numpy as np
 import pytest
 
-from baselines import registry
-from baselines.benchmark import SEED_OFFSET, BenchmarkInterrupted, run_benchmark
-from baselines.demos import collect_demos
+from baselines.policies import registry
+from baselines.evaluation.benchmark import BenchmarkInterrupted, run_benchmark
+from baselines.seeds import BENCHMARK_OFFSET as SEED_OFFSET
+from baselines.evaluation.demos import collect_demos
 from baselines.policies import GreedyPolicy, Policy
-from voroflock_env.cli import main
+from baselines.cli import main
 from voroflock_env.environment import parallel_env
 
 HAS_SAFETY = importlib.util.find_spec("voroflock_env.safety") is not None

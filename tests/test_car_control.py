@@ -13,15 +13,10 @@ import shapely
 from shapely.geometry import LineString, Point, Polygon, box
 
 from voroflock_env.dynamics.car import CarWorld
-from voroflock_env.dynamics.car_control import (
-    KIND_CODES,
-    KIND_NAMES,
-    KinematicCars,
-    drive_to_targets,
-    plan_manoeuvres,
-    plan_acceleration,
-)
+from voroflock_env.dynamics.car_kinematic import KinematicCars
 from voroflock_env.dynamics.car_params import CarParams
+from voroflock_env.dynamics.car_planner import KIND_CODES, KIND_NAMES, plan_acceleration, plan_manoeuvres
+from voroflock_env.dynamics.car_tracker import drive_to_targets
 
 BOUNDS = (-10.0, -10.0, 30.0, 30.0)
 REACH = 0.03

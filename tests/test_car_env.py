@@ -10,11 +10,11 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 import voroflock_env
-from baselines.evaluation import run_episode
+from baselines.evaluation.episode import run_episode
 from conftest import ditch_cars
-from baselines.gap_report import as_dynamics
+from baselines.evaluation.gap_report import as_dynamics
 from baselines.policies import VoronoiPolicy
-from voroflock_env.cli import main
+from baselines.cli import main
 
 
 def car_env(action="waypoint", scenario="paper-fig6", **kw):

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from voroflock_env.cli import main
+from baselines.cli import main
 
 
 def test_run_writes_all_outputs(tmp_path, capsys):
@@ -87,7 +87,7 @@ def test_bad_scenario_file_is_one_line(tmp_path, capsys):
 
 
 def test_interrupted_run_keeps_valid_outputs(tmp_path, monkeypatch):
-    import baselines.registry as registry
+    import baselines.policies.registry as registry
     from baselines.policies import VoronoiPolicy
 
     class Interrupting(VoronoiPolicy):
@@ -109,7 +109,7 @@ def test_interrupted_run_keeps_valid_outputs(tmp_path, monkeypatch):
 
 
 def test_console_entry_point_runs():
-    r = subprocess.run([sys.executable, "-m", "voroflock_env.cli", "scenarios"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-m", "baselines.cli", "scenarios"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "paper-fig3" in r.stdout
-    r = subprocess.run([sys.executable, "-m", "voroflock_env.cli", "check", "/no/such.yaml"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-m", "baselines.cli", "check", "/no/such.yaml"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr

@@ -13,7 +13,7 @@ from pettingzoo.test import api_test, max_cycles_test, parallel_api_test
 
 import voroflock_env
 from baselines.policies import GreedyPolicy, RandomPolicy, VoronoiPolicy
-from baselines.evaluation import run_episode
+from baselines.evaluation.episode import run_episode
 from voroflock_env.environment import VoroflockEnv
 from voroflock_env.metrics import min_clearance, min_separation
 

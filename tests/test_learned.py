@@ -8,12 +8,12 @@ import json
 import numpy as np
 
 import voroflock_env
-from baselines.benchmark import parse_policy
-from baselines.evaluation import run_episode
-from baselines.learned import SHIPPED_MODEL
-from baselines.registry import make_policy
+from baselines.policies.registry import parse_policy
+from baselines.evaluation.episode import run_episode
+from baselines.policies.learned import SHIPPED_MODEL
+from baselines.policies.registry import make_policy
 from voroflock_env import SafetyFilter
-from voroflock_env.cli import main
+from baselines.cli import main
 
 
 def test_train_command_runs_the_smoke_config(tmp_path):

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import voroflock_env
-from baselines.evaluation import run_episode
-from baselines.olfati_saber import (
+from baselines.evaluation.episode import run_episode
+from baselines.policies.olfati_saber import (
     OlfatiSaberPolicy,
     bump,
     phi_alpha,
@@ -15,7 +15,7 @@ from baselines.olfati_saber import (
     sigma_norm,
     sigma_norm_scalar,
 )
-from baselines.registry import make_policy
+from baselines.policies.registry import make_policy
 from voroflock_env.metrics import connected_groups, nearest_neighbour_distances, travelling_window
 
 

@@ -1,17 +1,17 @@
-"""The Ray backend (baselines.ray_backend) of benchmark and evaluate; skipped without ray.
+"""The Ray backend (baselines.distributed) of benchmark and evaluate; skipped without ray.
 
 Ray starts once per module (the ``ray_cluster`` fixture, 2 CPUs) and is shut down at the end;
-``run_episodes_ray`` reuses an initialised Ray and leaves it running.  The cluster tests start
+``run_tasks`` reuses an initialised Ray and leaves it running.  The cluster tests start
 their own head node (``ray_head``, ``ray start --head`` in a subprocess with its own temp dir)
 and talk to it from driver *subprocesses*, so the two never meet in one process.
 
 Failure injection:
 
-* a policy registered in the driver's registry only (``monkeypatch`` on ``baselines.registry``)
+* a policy registered in the driver's registry only (``monkeypatch`` on ``baselines.policies.registry``)
   passes the driver-side checks of ``run_benchmark`` but is unknown in the Ray workers (fresh
   processes that import the stock registry), so its task raises ConfigError there, is retried
   once, fails again and must come back as a failed episode, not an error;
-* ``_flaky`` (a ``task=`` for ``run_episodes_ray``) kills its worker with ``os._exit`` or raises,
+* ``_flaky`` (a task for ``run_tasks``) kills its worker with ``os._exit`` or raises,
   on the first attempt or always, counting its attempts in a marker file.  This module is
   registered for pickling by value, so the workers get the function without importing it.
 """
@@ -38,12 +38,13 @@ import pytest
 ray = pytest.importorskip("ray", reason="needs the distributed extra (pip install -e .[distributed])")
 from ray import cloudpickle  # noqa: E402
 
-from baselines import registry  # noqa: E402
-from baselines.benchmark import run_benchmark, run_one  # noqa: E402
+from baselines.policies import registry  # noqa: E402
+from baselines.evaluation.benchmark import run_benchmark  # noqa: E402
+from baselines.evaluation.episode import EpisodeRecord, run_one  # noqa: E402
 from baselines.policies import VoronoiPolicy  # noqa: E402
-from baselines.ray_backend import run_episodes_ray  # noqa: E402
-from voroflock_env import cli  # noqa: E402
-from voroflock_env.cli import main  # noqa: E402
+from baselines.distributed import TaskFailure, run_tasks  # noqa: E402
+from baselines import cli  # noqa: E402
+from baselines.cli import main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TIMING = {"wall_ms_per_step", "compute_ms_per_step"}
@@ -91,11 +92,9 @@ def _attempts(marker) -> int:
 
 def _assert_same_episode(got, want):
     """Two run_one results: equal metrics (timings aside) and start positions."""
-    assert not got.get("failed"), got
-    assert np.array_equal(got["_start"], want["_start"])
-    a = {k: v for k, v in got.items() if k not in TIMING | {"_start"}}
-    b = {k: v for k, v in want.items() if k not in TIMING | {"_start"}}
-    assert a == pytest.approx(b, nan_ok=True)
+    assert isinstance(got, EpisodeRecord), got
+    assert np.array_equal(got.start, want.start)
+    assert _without_timing(got.metrics) == pytest.approx(_without_timing(want.metrics), nan_ok=True)
 
 
 def _without_timing(stats: dict) -> dict:
@@ -189,8 +188,7 @@ def test_benchmark_writes_blocks_as_they_finish_and_on_error(ray_cluster, tmp_pa
 def test_worker_crash_is_retried_and_matches_local(ray_cluster, tmp_path):
     job = ("random", "voronoi", 1_000_005, 6)
     seen = []
-    [got] = run_episodes_ray([(str(tmp_path / "m"), "exit-once", *job)], task=_flaky,
-                             on_result=lambda i, r: seen.append(i))
+    [got] = run_tasks(_flaky, [(str(tmp_path / "m"), "exit-once", *job)], on_result=lambda i, r: seen.append(i))
     assert _attempts(tmp_path / "m") == 2  # the crashed attempt and the retry
     assert seen == [0]
     _assert_same_episode(got, run_one(*job))
@@ -200,10 +198,9 @@ def test_always_crashing_task_fails_the_others_finish(ray_cluster, tmp_path):
     jobs = [(str(tmp_path / f"m{k}"), "exit-always" if k == 1 else "none", "random", "voronoi", 1_000_000 + k, 4)
             for k in range(3)]
     ticks, seen = [], []
-    results = run_episodes_ray(jobs, task=_flaky, progress=lambda: ticks.append(1),
-                               on_result=lambda i, r: seen.append(i))
+    results = run_tasks(_flaky, jobs, progress=lambda: ticks.append(1), on_result=lambda i, r: seen.append(i))
     assert len(ticks) == 3 and sorted(seen) == [0, 1, 2]
-    assert results[1]["failed"] is True and "Worker" in results[1]["error"], results[1]
+    assert isinstance(results[1], TaskFailure) and "Worker" in results[1].error, results[1]
     assert _attempts(tmp_path / "m1") == 2  # retried once, then given up
     for k in (0, 2):
         _assert_same_episode(results[k], run_one(*jobs[k][2:]))
@@ -211,7 +208,7 @@ def test_always_crashing_task_fails_the_others_finish(ray_cluster, tmp_path):
 
 def test_exception_on_first_attempt_is_retried(ray_cluster, tmp_path):
     job = ("paper-fig4", "greedy", 1_000_002, 5)
-    [got] = run_episodes_ray([(str(tmp_path / "m"), "raise-once", *job)], task=_flaky)
+    [got] = run_tasks(_flaky, [(str(tmp_path / "m"), "raise-once", *job)])
     assert _attempts(tmp_path / "m") == 2
     _assert_same_episode(got, run_one(*job))
 
@@ -356,7 +353,7 @@ def test_cli_evaluate_joins_cluster(ray_head, tmp_path):
     driver.mkdir()
     # from an empty folder, the package found through PYTHONPATH: the cluster's workers get
     # neither (only the driver's cwd), so they run the shipped copy or the nodes' installed one
-    r = subprocess.run([sys.executable, "-m", "voroflock_env.cli", *EVAL, "--backend", "ray", "--address", address,
+    r = subprocess.run([sys.executable, "-m", "baselines.cli", *EVAL, "--backend", "ray", "--address", address,
                         "--out", str(tmp_path / "ray")],
                        cwd=driver, env=dict(env, PYTHONPATH=_pythonpath(ROOT)), capture_output=True, text=True,
                        timeout=240)
@@ -380,14 +377,14 @@ def test_rllib_training_joins_cluster(ray_head, tmp_path):
     path.write_text(yaml.safe_dump(cfg))
     driver = tmp_path / "driver"
     driver.mkdir()
-    r = subprocess.run([sys.executable, "-m", "voroflock_env.cli", "train", str(path), "--out", str(tmp_path / "run")],
+    r = subprocess.run([sys.executable, "-m", "baselines.cli", "train", str(path), "--out", str(tmp_path / "run")],
                        cwd=driver, env=dict(env, PYTHONPATH=_pythonpath(ROOT)), capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads((tmp_path / "run" / "train_summary.json").read_text())
     assert summary["ray_address"] == address and summary["timesteps"] >= 1024 and not summary["interrupted"]
     import voroflock_env
-    from baselines.registry import make_policy
+    from baselines.policies.registry import make_policy
 
     policy = make_policy("rllib", arg=str(tmp_path / "run"))
     env_ = voroflock_env.parallel_env("random", procedural={"size": 10.0, "obstacles": 2}, vehicles={"count": 4})
@@ -401,7 +398,7 @@ def test_cli_cannot_join_is_one_line(ray_head, tmp_path):
     address, env, _ = ray_head
     bad = {k: v for k, v in env.items() if not k.startswith("RAY_AUTH")}
     bad["RAY_gcs_server_port_wait_time_s"] = "1"  # one connection attempt, not Ray's ~20 s of retries
-    r = subprocess.run([sys.executable, "-m", "voroflock_env.cli", *EVAL, "--backend", "ray", "--address", address,
+    r = subprocess.run([sys.executable, "-m", "baselines.cli", *EVAL, "--backend", "ray", "--address", address,
                         "--out", str(tmp_path / "o")],
                        cwd=tmp_path, env=dict(bad, PYTHONPATH=_pythonpath(ROOT)), capture_output=True, text=True,
                        timeout=120)
@@ -415,7 +412,7 @@ def test_cli_cannot_join_is_one_line(ray_head, tmp_path):
 _WHERE_DRIVER = """
 import json, sys
 import voroflock_env
-from baselines.ray_backend import run_episodes_ray
+from baselines.distributed import run_tasks
 
 def where():  # runs on a worker (defined in __main__: pickled by value)
     import baselines, voroflock_env
@@ -423,7 +420,7 @@ def where():  # runs on a worker (defined in __main__: pickled by value)
 
 out = {"driver": voroflock_env.__file__}
 for ship in (True, False):
-    out[str(ship)] = run_episodes_ray([()], address=sys.argv[1], task=where, ship_code=ship)[0]
+    out[str(ship)] = run_tasks(where, [()], address=sys.argv[1], ship_code=ship)[0]
 print(json.dumps(out))
 """
 
@@ -475,7 +472,7 @@ _PROBE_DRIVER = """
 import sys
 sys.path.insert(0, sys.argv[1])  # what benchmarks/*.py do: the checkout put on sys.path at run time
 import voroflock_env
-from baselines.ray_backend import _local_workers_import_driver_code
+from baselines.distributed import _local_workers_import_driver_code
 print(voroflock_env.__file__)
 print(_local_workers_import_driver_code())
 """

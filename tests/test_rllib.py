@@ -1,4 +1,4 @@
-"""The RLlib training backend (baselines.train_rllib) and the rllib:PATH policy.
+"""The RLlib training backend (baselines.training.rllib) and the rllib:PATH policy.
 
 Config checks and the env adapter run without Ray workers; the training tests share one local
 Ray of 2 CPUs (module fixture) and run a few PPO iterations of the smoke config.  Skipped, with
@@ -21,16 +21,16 @@ import yaml  # noqa: E402
 from ray.rllib.env.env_context import EnvContext  # noqa: E402
 
 import voroflock_env  # noqa: E402
-from baselines import train_rllib  # noqa: E402
-from baselines.benchmark import run_benchmark  # noqa: E402
-from baselines.evaluation import run_episode  # noqa: E402
-from baselines.learned import RLlibPolicy  # noqa: E402
+from baselines.training import rllib as train_rllib  # noqa: E402
+from baselines.evaluation.benchmark import run_benchmark  # noqa: E402
+from baselines.evaluation.episode import run_episode  # noqa: E402
+from baselines.policies.learned import RLlibPolicy  # noqa: E402
 from baselines.policies import VoronoiPolicy  # noqa: E402
-from baselines.registry import make_policy  # noqa: E402
-from baselines.train_common import load_train_config  # noqa: E402
-from baselines.train_ppo import TrainConfig  # noqa: E402
-from baselines.train_rllib import RLlibTrainConfig, VoroflockMultiAgentEnv  # noqa: E402
-from voroflock_env.cli import main as cli  # noqa: E402
+from baselines.policies.registry import make_policy  # noqa: E402
+from baselines.training.launch import load_train_config  # noqa: E402
+from baselines.training.sb3 import TrainConfig  # noqa: E402
+from baselines.training.rllib import RLlibTrainConfig, VoroflockMultiAgentEnv  # noqa: E402
+from baselines.cli import main as cli  # noqa: E402
 from voroflock_env.errors import ConfigError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,15 +72,15 @@ def test_bad_rllib_configs_name_the_field(tmp_path, data, message):
     assert str(path) in str(err.value) and message in str(err.value)
 
 
-def test_backend_scripts_refuse_the_other_backend(tmp_path, capsys):
-    from baselines.train_ppo import main as sb3_main
-    from baselines.train_rllib import main as rllib_main
+def test_backend_configs_refuse_the_other_backend(tmp_path):
+    from baselines.training.sb3 import load_config as load_sb3_config
 
-    assert sb3_main([str(SMOKE), "--out", str(tmp_path / "a")]) == 2
-    assert "this script trains with 'sb3'" in capsys.readouterr().err
-    assert rllib_main([str(ROOT / "configs" / "train" / "ppo_smoke.yaml"), "--out", str(tmp_path / "b")]) == 2
-    assert "this script trains with 'rllib'" in capsys.readouterr().err
-    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    path = tmp_path / "rllib.yaml"
+    path.write_text("backend: rllib\n")
+    with pytest.raises(ConfigError, match="backend: expected 'sb3'"):
+        load_sb3_config(path)
+    with pytest.raises(ConfigError, match="backend: expected 'rllib'"):
+        RLlibTrainConfig.from_dict({"backend": "sb3"}, source="x.yaml")
 
 
 # ============================================================================ env adapter
@@ -189,7 +189,7 @@ def test_checkpoint_is_a_benchmark_policy_and_the_filter_keeps_it_safe(trained, 
 
 
 def test_policy_errors_are_config_errors(trained, tmp_path, monkeypatch):
-    from baselines import learned
+    from baselines.policies import learned
 
     shipped = make_policy("rllib")  # the shipped checkpoint
     assert shipped.path.is_relative_to(learned.SHIPPED_RLLIB) and shipped.residual  # its config says residual

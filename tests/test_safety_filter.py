@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import voroflock_env
-from baselines.evaluation import run_episode
+from baselines.evaluation.episode import run_episode
 from baselines.policies import Policy, RandomPolicy, VoronoiPolicy
 from voroflock_env import SafetyFilter
 from voroflock_env.errors import ConfigError

@@ -12,13 +12,14 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import voroflock_env  # noqa: E402
-from baselines import learned  # noqa: E402
-from baselines.evaluation import run_episode  # noqa: E402
+from baselines.policies import learned  # noqa: E402
+from baselines.evaluation.episode import run_episode  # noqa: E402
 from conftest import ditch_cars  # noqa: E402
-from baselines.learned import PPOPolicy, make_ppo_policy  # noqa: E402
+from baselines.policies.learned import PPOPolicy, make_ppo_policy  # noqa: E402
 from baselines.policies import VoronoiPolicy  # noqa: E402
-from baselines.sb3_vec_env import VoroflockVecEnv, make_vec_env  # noqa: E402
-from baselines.train_ppo import TrainConfig, load_config, main, train  # noqa: E402
+from baselines.training.sb3_vec_env import VoroflockVecEnv, make_vec_env  # noqa: E402
+from baselines.cli import main as cli  # noqa: E402
+from baselines.training.sb3 import TrainConfig, load_config, train  # noqa: E402
 from voroflock_env.errors import ConfigError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -280,8 +281,8 @@ def test_config_rejects_unknown_keys(tmp_path):
     p.write_text("seed: 999999\ncopies: 2\n")
     with pytest.raises(ConfigError, match="seed"):
         load_config(p)
-    assert main([str(p)]) == 2
-    assert main([str(tmp_path / "missing.yaml")]) == 2
+    assert cli(["train", str(p)]) == 2
+    assert cli(["train", str(tmp_path / "missing.yaml")]) == 2
 
 
 def test_smoke_training_saves_a_model_that_acts(tmp_path):
@@ -358,7 +359,7 @@ def test_residual_and_filter_modes_train_and_bc_warm_start(tmp_path):
 
 def test_make_ppo_policy_without_a_shipped_model_says_how_to_train(monkeypatch, tmp_path):
     monkeypatch.setattr(learned, "SHIPPED_MODEL", tmp_path / "models" / "ppo_integrator" / "model.zip")
-    with pytest.raises(ConfigError, match="train_ppo.py configs/train/ppo_integrator.yaml"):
+    with pytest.raises(ConfigError, match="voroflock train configs/train/ppo_integrator.yaml"):
         make_ppo_policy()
     with pytest.raises(ConfigError, match="no such file"):
         make_ppo_policy(arg=str(tmp_path / "nothing.zip"))

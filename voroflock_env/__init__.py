@@ -12,36 +12,107 @@ The algorithm is a library of pure functions on arrays:
 
 The environment: :func:`parallel_env` (PettingZoo ParallelEnv, registered as ``voroflock_v0``)
 and :func:`env` (its AEC form), over scenario files (:mod:`voroflock_env.scenario`).
+
+The names below are imported on first use, so ``import voroflock_env.geometry`` (or
+navigation, controller) loads numpy, scipy and shapely only: no PettingZoo, pymunk, YAML or
+matplotlib.
 """
 
-from .environment import VoroflockEnv, env, parallel_env, raw_env, register_with_pettingzoo
-from .controller import ControllerParams, FlockStep, SafeSets, VoronoiController, compute_safe_sets, flock_step
-from .errors import ConfigError, ConfigurationError, GoalError, VoroflockError
-from .navigation import NavigationFunction
-from .safety import SafetyFilter
-from .simulate import Rollout, simulate
+from __future__ import annotations
+
+import functools
+import importlib
+import importlib.abc
+import importlib.util
+import sys
 
 __version__ = "0.1.0"
 
-register_with_pettingzoo()
+# public name -> the submodule that defines it
+_EXPORTS = {
+    "VoroflockEnv": "environment",
+    "env": "environment",
+    "parallel_env": "environment",
+    "raw_env": "environment",
+    "ControllerParams": "controller",
+    "FlockStep": "controller",
+    "SafeSets": "controller",
+    "VoronoiController": "controller",
+    "compute_safe_sets": "controller",
+    "flock_step": "controller",
+    "ConfigError": "errors",
+    "ConfigurationError": "errors",
+    "GoalError": "errors",
+    "VoroflockError": "errors",
+    "NavigationFunction": "navigation",
+    "SafetyFilter": "safety",
+    "Rollout": "simulate",
+    "simulate": "simulate",
+}
 
-__all__ = [
-    "ConfigError",
-    "ConfigurationError",
-    "ControllerParams",
-    "FlockStep",
-    "GoalError",
-    "NavigationFunction",
-    "Rollout",
-    "SafeSets",
-    "VoronoiController",
-    "VoroflockError",
-    "compute_safe_sets",
-    "flock_step",
-    "simulate",
-    "SafetyFilter",
-    "VoroflockEnv",
-    "env",
-    "parallel_env",
-    "raw_env",
-]
+__all__ = sorted(_EXPORTS) + ["register_with_pettingzoo"]
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'voroflock_env' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # later lookups skip __getattr__
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+@functools.lru_cache(maxsize=None)
+def register_with_pettingzoo() -> bool:
+    """Register ``voroflock_v0`` (parallel and AEC) in PettingZoo's registry (PettingZoo >= 1.26).
+
+    Done for you when PettingZoo is imported; the entry points are strings, so this does not
+    import the env.
+    """
+    try:
+        from pettingzoo import register
+    except ImportError:  # older PettingZoo without a registry
+        return False
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        register("parallel", "voroflock_v0", entry_point="voroflock_env.environment:parallel_env")
+        register("aec", "voroflock_v0", entry_point="voroflock_env.environment:env")
+    return True
+
+
+class _RegisterWhenPettingZooLoads(importlib.abc.MetaPathFinder):
+    """Registers ``voroflock_v0`` with PettingZoo as soon as PettingZoo itself is imported.
+
+    Why a hook: ``pettingzoo.make("parallel", "voroflock_v0")`` after a plain
+    ``import voroflock_env`` must work, yet importing PettingZoo here would load it for users of
+    the pure core too.  The hook only wraps the loading of the top-level ``pettingzoo`` module
+    and removes itself after.
+    """
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname != "pettingzoo":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(fullname)
+        if spec is None or spec.loader is None:
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_then_register(module):
+            exec_module(module)
+            register_with_pettingzoo()
+
+        spec.loader.exec_module = exec_then_register
+        return spec
+
+
+if "pettingzoo" in sys.modules:
+    register_with_pettingzoo()
+elif not any(isinstance(f, _RegisterWhenPettingZooLoads) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterWhenPettingZooLoads())

@@ -80,7 +80,6 @@ Version history
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -88,6 +87,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from scipy.spatial import cKDTree
 
+from .actions import clip_to_unit_disc
 from .controller import ControllerParams
 from .dynamics.integrator import Walls, resolve_moves
 from .errors import ConfigError
@@ -267,8 +267,7 @@ class VoroflockEnv(ParallelEnv):
         u_max = w.params.u_max
         old_positions = self._positions
         if w.car is None:
-            norm = np.linalg.norm(a, axis=1, keepdims=True)
-            a = np.where(norm > 1.0, a / np.maximum(norm, 1e-300), a)
+            a = clip_to_unit_disc(a)
             moves, hit_obstacle, hit_vehicle = resolve_moves(old_positions, u_max * a, w.radius, w.walls)
             self._positions = old_positions + moves
             car_info = None
@@ -531,19 +530,3 @@ def env(scenario="paper-fig3", render_mode=None, **overrides):
     from pettingzoo.utils import wrappers
 
     return wrappers.OrderEnforcingWrapper(raw_env(scenario, render_mode, **overrides))
-
-
-@functools.lru_cache(maxsize=None)
-def register_with_pettingzoo() -> bool:
-    """Register ``voroflock_v0`` in PettingZoo's registry where it has one (>= 1.26)."""
-    try:
-        from pettingzoo import register
-    except ImportError:  # older PettingZoo without a registry
-        return False
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        register("parallel", "voroflock_v0", entry_point="voroflock_env.environment:parallel_env")
-        register("aec", "voroflock_v0", entry_point="voroflock_env.environment:env")
-    return True

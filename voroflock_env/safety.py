@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from .actions import clip_to_unit_disc
 from .controller import compute_safe_sets, nearest_safe_points
 from .errors import ConfigError
 
@@ -78,8 +79,7 @@ class SafetyFilter(BaseParallelWrapper):
             v = np.asarray(act, dtype=float).reshape(2)
             a[index[agent]] = np.where(np.isfinite(v), v, 0.0)
             given[index[agent]] = True
-        norm = np.linalg.norm(a, axis=1, keepdims=True)
-        a = np.where(norm > 1.0, a / np.maximum(norm, 1e-300), a)  # the env's own clipping
+        a = clip_to_unit_disc(a)  # the env's own clipping
         proposals = p + params.u_max * a
         safe = compute_safe_sets(p, base.navigation_function, params)
         q, changed, _ = nearest_safe_points(

@@ -4,7 +4,7 @@
 # observation is the env's).  Evaluated the same way; `ppo:PATH+filter` in the benchmark adds
 # the safety filter on top (zero collisions by construction).
 #
-#   python baselines/train_ppo.py configs/train/ppo_integrator.yaml --out baselines/models/ppo_integrator
+#   voroflock train configs/train/ppo_integrator.yaml --out baselines/models/ppo_integrator
 #
 # Throughput on the 2-core development machine (one torch thread; other jobs running, +-20 %):
 # residual, 2 copies in one process: ~800 agent-transitions/s (the Voronoi controller is ~90 %

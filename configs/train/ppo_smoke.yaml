@@ -1,5 +1,5 @@
-# CI smoke run of baselines/train_ppo.py: a few thousand agent-transitions on a small random map.
-# python baselines/train_ppo.py configs/train/ppo_smoke.yaml --out runs/ppo/smoke
+# CI smoke run of the SB3 trainer (baselines/training/sb3.py): a few thousand agent-transitions on a small random map.
+#   voroflock train configs/train/ppo_smoke.yaml --out runs/ppo/smoke
 scenario: random
 overrides:
   procedural: {size: 10.0, obstacles: 2}

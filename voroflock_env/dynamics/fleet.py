@@ -5,7 +5,8 @@ one of two action modes, with the paper's control hierarchy for waypoints.
   clipped to 1) — the same meaning as the integrator action, so the Voronoi policy works
   unchanged.  Every control period all cars plan at the same instant (the paper synchronises
   them by GPS time): the safe sets W_i are computed from the current positions, and the
-  low-level controller (:mod:`voroflock_env.dynamics.car_control`) plans and tracks a manoeuvre
+  low-level controller (:mod:`~voroflock_env.dynamics.car_planner`,
+  :mod:`~voroflock_env.dynamics.car_tracker`) plans and tracks a manoeuvre
   that ends at the target without the car's centre leaving W_i, or brakes when none fits.
   W_i is built with the vehicle radius (>= the car's footprint circumradius), so "centre in
   W_i" keeps the whole body inside the unshrunk safe region.
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..actions import clip_to_unit_disc
 from ..controller import compute_safe_sets, ray_extent
 from .car import CarWorld
 
@@ -87,12 +89,12 @@ class CarFleet:
         out: dict = {}
         if self.action == "waypoint":
             w = self.world_spec
-            norm = np.linalg.norm(a, axis=1, keepdims=True)
-            a = np.where(norm > 1.0, a / np.maximum(norm, 1e-300), a)
+            a = clip_to_unit_disc(a)
             p = self.sim.positions
             targets = p + w.params.u_max * a
             safe = compute_safe_sets(p, w.nav, w.params)
-            from .car_control import KIND_NAMES, drive_to_targets
+            from .car_planner import KIND_NAMES
+            from .car_tracker import drive_to_targets
 
             res = drive_to_targets(self.sim, targets, safe_set_oracle(safe, w.nav, w.params), self.car)
             kinds = np.asarray(res["kind"])

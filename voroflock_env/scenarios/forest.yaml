@@ -1,6 +1,7 @@
 # A forest of 12 irregular, non-convex obstacles (stars, U and L shapes), generated once with
-# voroflock_env.mapgen.random_obstacles(default_rng(7), (0, 0, 30, 30), 12, size_range=(1.2, 2.8),
-# keep_clear=[Point(27, 27), box(1, 1, 7, 7)], clear_radius=1.5, min_gap=1.2, max_tries=2000)
+# voroflock_env.scenario.procedural.random_obstacles(default_rng(7), (0, 0, 30, 30), 12,
+# size_range=(1.2, 2.8), keep_clear=[Point(27, 27), box(1, 1, 7, 7)], clear_radius=1.5,
+# min_gap=1.2, max_tries=2000)
 # and rounded to 2 decimals.
 name: forest
 description: "12 irregular non-convex obstacles; start lower left, goal upper right"

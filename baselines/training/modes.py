@@ -1,7 +1,7 @@
 """The training modes shared by both training backends (stable-baselines3 and RLlib).
 
 A mode is a ParallelEnv wrapper around a voroflock env, so the SB3 ``VecEnv``
-(:mod:`baselines.sb3_vec_env`) and RLlib's PettingZoo wrapper (:mod:`baselines.train_rllib`)
+(:mod:`baselines.training.sb3_vec_env`) and RLlib's PettingZoo wrapper (:mod:`baselines.training.rllib`)
 see exactly the same environment for the same mode:
 
 * ``"none"``: the env as it is.
@@ -9,10 +9,9 @@ see exactly the same environment for the same mode:
   ``-filter_penalty · info["filter_correction"] / u_max`` added to each vehicle's reward
   (:class:`FilterPenalty`); ``info`` keeps ``filter_changed`` / ``filter_correction``.
 * ``"residual"``: the executed action is the policy's plus the action of
-  :class:`baselines.policies.VoronoiPolicy`, its norm clipped to 1 (:class:`ResidualOnVoronoi`);
-  observations and rewards are the env's.
-
-:func:`clip_norm` is the env's own action clipping, used wherever two actions are added.
+  :class:`baselines.policies.VoronoiPolicy`, its norm clipped to 1 (:class:`ResidualOnVoronoi`,
+  with the env's own clipping, :func:`voroflock_env.actions.clip_to_unit_disc`); observations
+  and rewards are the env's.
 """
 
 from __future__ import annotations
@@ -20,18 +19,15 @@ from __future__ import annotations
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from voroflock_env.actions import clip_to_unit_disc
 from voroflock_env.errors import ConfigError
+from voroflock_env.safety import SafetyFilter
 
-__all__ = ["ENV_MODES", "clip_norm", "FilterPenalty", "ResidualOnVoronoi", "wrap_for_training"]
+from ..policies.scripted import VoronoiPolicy
+
+__all__ = ["ENV_MODES", "FilterPenalty", "ResidualOnVoronoi", "wrap_for_training"]
 
 ENV_MODES = ("none", "filter", "residual")
-
-
-def clip_norm(a: np.ndarray) -> np.ndarray:
-    """Rows of ``a`` (shape (..., 2)) with norm above 1 scaled back to norm 1, as float64."""
-    a = np.asarray(a, dtype=np.float64)
-    norm = np.linalg.norm(a, axis=-1, keepdims=True)
-    return np.where(norm > 1.0, a / np.maximum(norm, 1e-300), a)
 
 
 class FilterPenalty(BaseParallelWrapper):
@@ -51,7 +47,7 @@ class FilterPenalty(BaseParallelWrapper):
 
 
 class ResidualOnVoronoi(BaseParallelWrapper):
-    """Actions are residuals on the Voronoi policy: ``clip_norm(a + a_voronoi)``.
+    """Actions are residuals on the Voronoi policy: ``clip_to_unit_disc(a + a_voronoi)``.
 
     The Voronoi action of each live vehicle is computed from the observations of the previous
     reset/step (the policy reads the world through the env's accessors; the observations only
@@ -60,8 +56,6 @@ class ResidualOnVoronoi(BaseParallelWrapper):
 
     def __init__(self, env) -> None:
         super().__init__(env)
-        from .policies import VoronoiPolicy
-
         self.voronoi = VoronoiPolicy()
         self._last_obs: dict = {}
 
@@ -74,7 +68,7 @@ class ResidualOnVoronoi(BaseParallelWrapper):
     def step(self, actions: dict):
         live = list(self.env.agents)
         base = self.voronoi.predict({a: self._last_obs[a] for a in live})
-        combined = {a: clip_norm(np.asarray(actions[a], dtype=np.float64) + np.asarray(base[a], dtype=np.float64))
+        combined = {a: clip_to_unit_disc(np.asarray(actions[a], dtype=np.float64) + np.asarray(base[a], dtype=np.float64))
                     for a in live if a in actions}
         obs, rew, term, trunc, infos = self.env.step(combined)
         self._last_obs = obs
@@ -86,8 +80,6 @@ def wrap_for_training(env, mode: str, filter_penalty: float = 1.0, filter_mode: 
     if mode not in ENV_MODES:
         raise ConfigError(f"training env mode: expected one of {', '.join(ENV_MODES)}, got {mode!r}")
     if mode == "filter":
-        from voroflock_env.safety import SafetyFilter
-
         return FilterPenalty(SafetyFilter(env, mode=filter_mode), filter_penalty)
     if mode == "residual":
         return ResidualOnVoronoi(env)

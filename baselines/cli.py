@@ -4,8 +4,10 @@ User errors (a bad scenario file, a bad flag) exit with status 2 and one readabl
 a traceback.  Outputs are written atomically; a run interrupted with Ctrl-C keeps a valid
 ``trajectory.npz`` and ``metrics.json`` of the steps done (and exits with status 130).
 
-The commands drive policies and evaluation loops from ``baselines``, imported lazily inside the
-commands so that the library never depends on them at import time.
+The top floor of the house: it parses, dispatches and prints, over the library
+(``voroflock_env``) and the layers of ``baselines`` (policies < evaluation < training).  Training
+(torch, stable-baselines3) and rendering (matplotlib) are imported only by the commands that
+use them, so the other commands start fast and work without the ``train`` extra.
 """
 
 from __future__ import annotations
@@ -16,10 +18,21 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import VoroflockError
-from .io import write_json_atomic, write_npz_atomic
+from voroflock_env.environment import parallel_env
+from voroflock_env.errors import VoroflockError
+from voroflock_env.io import write_json_atomic, write_npz_atomic, write_text_atomic
+from voroflock_env.scenario import builtin_names, load_scenario
 
-__all__ = ["main"]
+from .distributed import import_ray
+from .evaluation.benchmark import BenchmarkInterrupted, run_benchmark
+from .evaluation.demos import collect_demos
+from .evaluation.episode import headings_from_trajectory, run_episode
+from .evaluation.evaluate import EvaluationInterrupted, evaluate
+from .evaluation.gap_report import gap_report
+from .evaluation.reports import benchmark_table, evaluate_table, gap_table
+from .policies.registry import parse_policy, safety_filter
+
+__all__ = ["main", "build_parser", "UsageError"]
 
 
 class UsageError(VoroflockError):
@@ -46,16 +59,11 @@ def _parse_sets(items) -> dict:
     return out
 
 
-def _make_env(scenario, sets, render_mode=None, filtered=False):
-    from .environment import parallel_env
-    from .safety import SafetyFilter
-    from .scenario import load_scenario
-
+def _make_env(scenario, sets, spec, render_mode=None):
     sc = load_scenario(scenario)
     if sets:
         sc = sc.with_overrides(sets)
-    env = parallel_env(sc, render_mode=render_mode)
-    return SafetyFilter(env) if filtered else env
+    return spec.wrap_env(parallel_env(sc, render_mode=render_mode))
 
 
 def _progress(total, desc, enabled=True, unit="step"):
@@ -68,13 +76,10 @@ def _progress(total, desc, enabled=True, unit="step"):
 
 
 def cmd_run(args) -> int:
-    from baselines.evaluation import headings_from_trajectory, run_episode
-    from baselines.benchmark import parse_policy
-
-    from .render import save_animation, save_snapshots
+    from voroflock_env.render import save_animation, save_snapshots
 
     spec = parse_policy(args.policy)
-    env = _make_env(args.scenario, _parse_sets(args.set), filtered=spec.filtered)
+    env = _make_env(args.scenario, _parse_sets(args.set), spec)
     policy = spec.make(seed=args.seed)
     base = env.unwrapped
     max_steps = args.steps if args.steps is not None else base.scenario.episode.max_steps
@@ -134,15 +139,10 @@ def _check_backend(args) -> None:
     if args.address and args.backend != "ray":
         raise UsageError("--address: only with --backend ray")
     if args.backend == "ray":
-        from baselines.ray_backend import import_ray
-
         import_ray()
 
 
 def cmd_evaluate(args) -> int:
-    from baselines.benchmark import parse_policy, safety_filter
-    from baselines.evaluation import EvaluationInterrupted, evaluate
-
     if args.episodes <= 0:
         raise UsageError(f"--episodes: expected a positive integer, got {args.episodes}")
     if args.seed < 0:
@@ -160,14 +160,14 @@ def cmd_evaluate(args) -> int:
                           progress=lambda: bar.update(1), backend=args.backend, address=args.address)
     except EvaluationInterrupted as stop:
         bar.close()
-        print(_markdown_table(args.policy, _evaluate_rows(stop.report)))
+        print(evaluate_table(stop.report))
         done = sum(len(s["episodes"]) for s in stop.report["scenarios"].values())
         where = f" (written to {out / 'metrics.json'})" if out is not None else ""
         print(f"interrupted: kept the {done} finished episodes{where}", file=sys.stderr)
         return 130
     finally:
         bar.close()
-    print(_markdown_table(args.policy, _evaluate_rows(report)))
+    print(evaluate_table(report))
     failed = [(name, f) for name, s in report["scenarios"].items() for f in s["failed_episodes"]]
     if failed:
         seeds = ", ".join(f"{name} seed {f['seed']}" for name, f in failed)
@@ -177,34 +177,7 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-def _evaluate_rows(report) -> list:
-    return [(name, s["aggregate"], len(s["episodes"])) for name, s in report["scenarios"].items()]
-
-
-def _fmt(stat, digits=2):
-    if stat is None or stat.get("mean") is None:
-        return "-"
-    lo, hi = stat["ci95"]
-    return f"{stat['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
-
-
-def _markdown_table(policy, rows) -> str:
-    head = "| scenario | policy | episodes | success rate | steps to gather | collisions | min separation (m) | spacing error | stalls |"
-    lines = [head, "|---" * (head.count("|") - 1) + "|"]
-    for name, agg, n in rows:
-        lines.append(
-            f"| {name} | {policy} | {n} | {_fmt(agg.get('gathered'))} | {_fmt(agg.get('steps_to_gather'), 1)} | "
-            f"{_fmt(agg.get('collisions'), 1)} | {_fmt(agg.get('min_separation'), 3)} | {_fmt(agg.get('spacing_error'), 3)} | "
-            f"{_fmt(agg.get('stalls'), 1)} |"
-        )
-    return "\n".join(lines)
-
-
 def cmd_gap(args) -> int:
-    from baselines.gap_report import gap_report, markdown_table
-
-    from .io import write_json_atomic, write_text_atomic
-
     if args.episodes <= 0:
         raise UsageError(f"--episodes: expected a positive integer, got {args.episodes}")
     total = 2 * args.episodes * len(args.scenarios)
@@ -213,7 +186,7 @@ def cmd_gap(args) -> int:
         records = gap_report(args.scenarios, args.episodes, args.seed, args.steps, progress=lambda: bar.update(1))
     finally:
         bar.close()
-    table = markdown_table(records)
+    table = gap_table(records)
     out = Path(args.out)
     write_json_atomic(out / "gap_report.json", records)
     write_text_atomic(
@@ -232,8 +205,6 @@ def _positive(value, flag):
 
 def _check_scenarios(specs, sets) -> None:
     """Load (and override) every scenario once, so that a bad one fails before any progress bar."""
-    from .scenario import load_scenario
-
     for spec in specs:
         sc = load_scenario(spec)
         if sets:
@@ -241,8 +212,6 @@ def _check_scenarios(specs, sets) -> None:
 
 
 def cmd_benchmark(args) -> int:
-    from baselines.benchmark import BenchmarkInterrupted, markdown_table, parse_policy, run_benchmark, safety_filter
-
     _positive(args.episodes, "--episodes")
     _positive(args.steps, "--steps")
     if args.seed < 0:
@@ -265,13 +234,13 @@ def cmd_benchmark(args) -> int:
                                 address=args.address)
     except BenchmarkInterrupted as stop:
         bar.close()
-        print(markdown_table(stop.records))
+        print(benchmark_table(stop.records))
         done = sum(r["episodes"] for r in stop.records)
         print(f"interrupted: wrote the {done} finished episodes to {out}", file=sys.stderr)
         return 130
     finally:
         bar.close()
-    print(markdown_table(records))
+    print(benchmark_table(records))
     failed = sum(len(r.get("failed_episodes", [])) for r in records)
     if failed:
         print(f"warning: {failed} episode(s) failed (see failed_episodes in results.json)", file=sys.stderr)
@@ -280,8 +249,6 @@ def cmd_benchmark(args) -> int:
 
 
 def cmd_demos(args) -> int:
-    from baselines.demos import collect_demos
-
     _positive(args.episodes, "--episodes")
     _positive(args.steps, "--steps")
     if args.seed < 0:
@@ -304,15 +271,23 @@ def cmd_demos(args) -> int:
 
 
 def cmd_train(args) -> int:
-    from baselines.train_common import main as train_main
+    from .training.launch import default_out_dir, load_train_config, train
+    from .training.run import TrainingInterrupted
 
-    argv = [args.config] + (["--out", args.out] if args.out else []) + (["--seed", str(args.seed)] if args.seed is not None else [])
-    return int(train_main(argv))
+    cfg = load_train_config(args.config)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise UsageError(f"--seed: expected a non-negative integer, got {args.seed}")
+        cfg = cfg.replace(seed=args.seed)
+    try:
+        train(cfg, Path(args.out) if args.out else default_out_dir(args.config, cfg))
+    except TrainingInterrupted as exc:
+        print(f"interrupted: saved the model so far in {exc.out_dir}", file=sys.stderr)
+        return 130
+    return 0
 
 
 def cmd_scenarios(args) -> int:
-    from .scenario import builtin_names, load_scenario
-
     for name in builtin_names():
         sc = load_scenario(name)
         kind = "procedural" if sc.procedural is not None else f"{len(sc.map.obstacles)} obstacles"
@@ -321,8 +296,6 @@ def cmd_scenarios(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from .scenario import load_scenario
-
     sc = load_scenario(args.file)
     if sc.procedural is None:
         sc.navigation_function()  # validation builds it too; here it just reports the grid

@@ -28,9 +28,9 @@ Conventions (SB3's, see ``stable_baselines3.common.vec_env.DummyVecEnv``)
   copy's own ``numpy.random.Generator`` continues (a new map and start per episode for
   ``random``), and the whole stream is reproducible from ``s``.  Without ``seed`` the envs seed
   themselves from OS entropy.  Training code should keep ``s + C <= 1_000_000`` (training env
-  seeds stay below the benchmark's, :data:`baselines.benchmark.SEED_OFFSET`).
+  seeds stay below the benchmark's, :data:`baselines.seeds.BENCHMARK_OFFSET`).
 
-Modes (the wrappers of :mod:`baselines.training_modes`, shared with the RLlib path)
+Modes (the wrappers of :mod:`baselines.training.modes`, shared with the RLlib path)
 -----------------------------------------------------------------------------------
 * ``"none"``: the env as it is.
 * ``"filter"``: each copy is wrapped in :class:`voroflock_env.SafetyFilter` (``filter_mode``),
@@ -39,14 +39,14 @@ Modes (the wrappers of :mod:`baselines.training_modes`, shared with the RLlib pa
 * ``"residual"``: the executed action is the sub-env's action plus the action of
   :class:`baselines.policies.VoronoiPolicy` on the copy, its norm clipped to 1; the observation
   is the env's.  (A policy trained this way must add the Voronoi action when it acts:
-  :class:`baselines.learned.PPOPolicy` does it for models whose saved config says ``residual``.)
+  :class:`baselines.policies.learned.PPOPolicy` does it for models whose saved config says ``residual``.)
 
 Processes
 ---------
 By default all copies step in this process.  ``subprocess=True`` runs each copy in a worker
 process (``multiprocessing`` with pipes, the ``forkserver`` start method where available, as
 SB3's ``SubprocVecEnv``); the copies then step concurrently.  On the 2-core development machine
-this was slower or no faster than one process in every mode (table in ``baselines/train_ppo.py``),
+this was slower or no faster than one process in every mode (table in :mod:`baselines.training.sb3`),
 so it is off by default.
 """
 
@@ -62,9 +62,11 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from voroflock_env.errors import ConfigError
 
-from .training_modes import ENV_MODES, clip_norm, wrap_for_training
+from voroflock_env.environment import parallel_env
 
-__all__ = ["VoroflockVecEnv", "make_vec_env", "VEC_MODES", "clip_norm"]
+from .modes import ENV_MODES, wrap_for_training
+
+__all__ = ["VoroflockVecEnv", "make_vec_env", "VEC_MODES"]
 
 VEC_MODES = ENV_MODES
 
@@ -445,7 +447,6 @@ def make_vec_env(
     render_mode: str | None = None,
 ) -> VoroflockVecEnv:
     """``copies`` fresh ``voroflock_env.parallel_env(scenario, **overrides)`` as one VecEnv."""
-    from voroflock_env.environment import parallel_env
 
     if isinstance(copies, bool) or int(copies) != copies or copies < 1:
         raise ConfigError(f"copies: expected a positive integer, got {copies!r}")

@@ -1,7 +1,6 @@
 """Train one PPO policy shared by all vehicles with RLlib, on a local Ray or an existing cluster.
 
     voroflock train configs/train/rllib_ppo.yaml [--out DIR] [--seed S]
-    python baselines/train_rllib.py configs/train/rllib_ppo.yaml
 
 Needs the ``distributed`` extra (``pip install -c constraints.txt -e ".[distributed,train]"``).
 
@@ -9,7 +8,7 @@ How it maps onto RLlib (2.60, the new API stack)
 ------------------------------------------------
 * The env: :class:`VoroflockMultiAgentEnv`, RLlib's PettingZoo wrapper
   (``ray.rllib.env.wrappers.pettingzoo_env.ParallelPettingZooEnv``) around the voroflock
-  ParallelEnv wrapped for the training mode (:func:`baselines.training_modes.wrap_for_training`,
+  ParallelEnv wrapped for the training mode (:func:`baselines.training.modes.wrap_for_training`,
   the same wrappers as the SB3 path): the same observations, rewards and filter modes.
 * One policy shared by all vehicles: one RLModule ``"shared"`` and a mapping of every agent to
   it (``multi_agent(policies={"shared"}, ...)``); steps are counted by agent
@@ -40,6 +39,7 @@ Ctrl-C saves the checkpoint so far (exit status 130).
 from __future__ import annotations
 
 import csv
+import io
 import itertools
 import os
 import shutil
@@ -48,19 +48,21 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-if __package__ in (None, ""):  # run as a script: make the repository importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
+from voroflock_env.environment import parallel_env
 from voroflock_env.errors import ConfigError
+from voroflock_env.io import write_text_atomic
 
-from baselines.train_common import (CommonTrainConfig, TrainingInterrupted, check_int, check_known, check_number,
-                                    eval_envs, evaluate_policy, finish_run, prepare_run)
+from ..distributed import init_ray as start_or_join
+from ..policies.learned import RLLIB_MODULE_ID, RLlibPolicy, quiet_rllib
+from .config import CommonTrainConfig, check_int, check_known, check_number
+from .modes import wrap_for_training
+from .run import TrainingInterrupted, eval_envs, evaluate_policy, finish_run, prepare_run
 
-__all__ = ["RLlibTrainConfig", "VoroflockMultiAgentEnv", "build_algorithm", "train", "main", "MODULE_ID",
-           "RLLIB_PPO_DEFAULTS", "MODEL_DEFAULTS", "module_checkpoint_path"]
+__all__ = ["RLlibTrainConfig", "VoroflockMultiAgentEnv", "build_algorithm", "train", "MODULE_ID",
+           "RLLIB_PPO_DEFAULTS", "MODEL_DEFAULTS"]
 
 #: The id of the RLModule shared by all vehicles.
-MODULE_ID = "shared"
+MODULE_ID = RLLIB_MODULE_ID
 
 #: RLlib ``PPOConfig.training`` arguments a config may set (``ppo:``), and their defaults.
 RLLIB_PPO_DEFAULTS = {
@@ -92,7 +94,7 @@ _ACTIVATIONS = ("tanh", "relu", "linear", "silu", "swish", "elu")
 
 @dataclass(frozen=True)
 class RLlibTrainConfig(CommonTrainConfig):
-    """An RLlib training run: the keys of :class:`~baselines.train_common.CommonTrainConfig` with
+    """An RLlib training run: the keys of :class:`~baselines.training.config.CommonTrainConfig` with
     ``backend: rllib``, and these (all optional)."""
 
     backend: str = "rllib"
@@ -193,10 +195,6 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
     """
 
     def __init__(self, config=None) -> None:
-        from voroflock_env.environment import parallel_env
-
-        from baselines.training_modes import wrap_for_training
-
         worker = int(getattr(config, "worker_index", 0) or 0)  # EnvContext on env runners; 0 in the driver
         config = dict(config or {})
         env = parallel_env(config.get("scenario", "random"), **dict(config.get("overrides") or {}))
@@ -276,19 +274,6 @@ def _to_shared(agent_id, episode=None, **kwargs):
     return MODULE_ID
 
 
-def module_checkpoint_path(path) -> Path:
-    """The folder of the shared RLModule inside an algorithm checkpoint, a training output folder
-    (its ``checkpoint/``) or the module folder itself; ConfigError when there is none."""
-    p = Path(path)
-    for candidate in (p, p / "checkpoint"):
-        for sub in (Path("learner_group") / "learner" / "rl_module" / MODULE_ID, Path(".")):
-            folder = candidate / sub
-            if (folder / "module_state.pkl").is_file() or (folder / "module_state.pt").is_file():
-                return folder
-    raise ConfigError(f"RLlib checkpoint: no RLModule {MODULE_ID!r} under {p} (expected a training output folder, "
-                      "an algorithm checkpoint or an RLModule folder)")
-
-
 def _save_checkpoint(algo, path: Path) -> Path:
     """``algo.save_to_path`` into a temporary sibling, then renamed over ``path`` (never half a checkpoint)."""
     path = Path(path)
@@ -324,10 +309,8 @@ def _versions() -> dict:
 
 
 def init_ray(cfg: RLlibTrainConfig) -> bool:
-    """Start or join Ray as ``cfg`` says (:func:`baselines.ray_backend.init_ray`: a cluster gets
+    """Start or join Ray as ``cfg`` says (:func:`baselines.distributed.init_ray`: a cluster gets
     this checkout's code); True if this call did it (and must shut it down)."""
-    from baselines.ray_backend import init_ray as start_or_join
-
     return start_or_join(address=cfg.address, num_cpus=cfg.num_cpus)
 
 
@@ -339,9 +322,6 @@ _CSV_FIELDS = ("iteration", "timesteps", "env_steps", "time_s", "flock_return_me
 
 def train(config: RLlibTrainConfig, out_dir) -> Path:
     """Train with RLlib as ``config`` says; every output goes to ``out_dir`` (returned)."""
-
-    from baselines.learned import RLlibPolicy, _quiet_rllib
-    from voroflock_env.environment import parallel_env
 
     cfg = config
     out_dir = prepare_run(cfg, out_dir)
@@ -356,7 +336,7 @@ def train(config: RLlibTrainConfig, out_dir) -> Path:
     interrupted = False
     t0 = time.perf_counter()
     try:
-        with _quiet_rllib():
+        with quiet_rllib():
             algo = build_algorithm(cfg)
         build_s = time.perf_counter() - t0
         writer = _tensorboard(out_dir)
@@ -457,15 +437,11 @@ def _progress(cfg):
 
 
 def _write_progress(path: Path, rows: list) -> None:
-    import io
-
-    from voroflock_env.io import write_text_atomic as write
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=_CSV_FIELDS, extrasaction="ignore")
     w.writeheader()
     w.writerows(rows)
-    write(path, buf.getvalue())
+    write_text_atomic(path, buf.getvalue())
 
 
 def _tensorboard(out_dir: Path):
@@ -484,17 +460,3 @@ def _log_tensorboard(writer, row: dict) -> None:
             prefix = "eval/" if key.startswith("eval_") else "rollout/"
             writer.add_scalar(prefix + key.removeprefix("eval_"), value, row["timesteps"])
     writer.flush()
-
-
-# ====================================================================================== CLI
-
-
-def main(argv=None) -> int:
-    """``python baselines/train_rllib.py CONFIG [--out DIR] [--seed S]`` (an rllib config)."""
-    from baselines.train_common import main as train_main
-
-    return train_main(argv, prog="train_rllib", backend="rllib")
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,8 @@
-"""Ray backend of ``voroflock benchmark`` and ``voroflock evaluate``: every episode is a Ray task.
+"""Ray: start or join a cluster and run a function over many jobs as tasks.
+
+A leaf of the house: it knows nothing of episodes, policies or outputs.  The evaluation layer
+hands it its episode function (``voroflock benchmark`` / ``evaluate --backend ray``: every
+episode a task), the RLlib trainer uses :func:`init_ray`.
 
 Needs the ``distributed`` extra (``pip install -e .[distributed]``); ray is imported lazily, so
 the rest of the package works without it.
@@ -27,8 +31,8 @@ Starting or joining Ray
 Tasks and results
 -----------------
 * Each task is retried once (``max_retries=1``, ``retry_exceptions=True``: worker crashes and
-  Python exceptions).  A task that fails twice becomes ``{"failed": True, "error": "..."}`` in
-  the results; the other episodes are kept.
+  Python exceptions).  A task that fails twice becomes a :class:`TaskFailure` in the results;
+  the other jobs are kept.
 * Results are gathered with ``ray.wait`` in completion order (``on_result(index, result)`` then
   ``progress()`` after each, so callers can write partial outputs) and returned in job order.
   Ctrl-C cancels the outstanding tasks and raises :class:`RayInterrupted`, whose ``results`` hold
@@ -40,13 +44,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from voroflock_env.errors import ConfigError
 
-__all__ = ["RAY_MISSING", "RayUnavailableError", "RayJoinError", "RayInterrupted", "import_ray", "init_ray",
-           "code_runtime_env",
-           "block_collector", "run_episodes_ray"]
+__all__ = ["RAY_MISSING", "RayUnavailableError", "RayJoinError", "RayInterrupted", "TaskFailure", "import_ray",
+           "init_ray", "code_runtime_env", "run_tasks"]
 
 RAY_MISSING = "install the distributed extra: pip install -e .[distributed]"
 
@@ -71,6 +75,13 @@ class RayInterrupted(KeyboardInterrupt):
     def __init__(self, results):
         super().__init__("ray run interrupted")
         self.results = results
+
+
+@dataclass(frozen=True)
+class TaskFailure:
+    """A job whose task failed twice (a worker crash or an exception): ``"Type: message"``."""
+
+    error: str
 
 
 def import_ray():
@@ -181,32 +192,16 @@ def _cancel(ray, refs):
             pass
 
 
-def block_collector(results: list, block_size: int, on_block):
-    """An ``on_result`` for :func:`run_episodes_ray` over jobs grouped in consecutive blocks of
-    ``block_size`` (a benchmark block, an evaluated scenario): stores each result in ``results``
-    and calls ``on_block(b)`` once block ``b`` has all its results."""
-    left: dict[int, int] = {}
-
-    def on_result(i, result):
-        results[i] = result
-        b = i // block_size
-        left[b] = left.get(b, block_size) - 1
-        if left[b] == 0:
-            on_block(b)
-
-    return on_result
-
-
-def run_episodes_ray(jobs, address=None, num_cpus=None, progress=None, on_result=None, task=None,
-                     ship_code=True) -> list:
+def run_tasks(task, jobs, address=None, num_cpus=None, progress=None, on_result=None, ship_code=True) -> list:
     """Run ``task(*job)`` for every job as a Ray task; the results in job order.
 
     Parameters
     ----------
+    task : callable
+        A module-level function run on the workers; it must be importable there or registered
+        for pickling by value (tests inject failures this way).
     jobs : iterable of tuple
-        The positional arguments of ``task``; for the default task
-        :func:`baselines.benchmark.run_one`, ``(scenario, policy_spec, env_seed, max_steps,
-        overrides, sample)``.
+        The positional arguments of ``task``.
     address : str, optional
         Join this Ray cluster (default ``RAY_ADDRESS``, else start a local Ray).
     num_cpus : int, optional
@@ -216,9 +211,6 @@ def run_episodes_ray(jobs, address=None, num_cpus=None, progress=None, on_result
     on_result : callable, optional
         ``on_result(index, result)`` as each task finishes, before ``progress``: ``index`` into
         ``jobs``, ``result`` the task's return value or the failure dict.
-    task : callable, optional
-        A module-level function run on the workers (default ``run_one``); it must be importable
-        there or registered for pickling by value (tests inject failures this way).
     ship_code : bool
         Ship the driver's ``voroflock_env`` and ``baselines`` to the workers (see the module
         docstring); ignored when Ray is already initialised.
@@ -226,8 +218,8 @@ def run_episodes_ray(jobs, address=None, num_cpus=None, progress=None, on_result
     Returns
     -------
     list
-        One entry per job: the task's result, or ``{"failed": True, "error": "Type: message"}``
-        for a task that failed twice.
+        One entry per job: the task's result, or a :class:`TaskFailure` for a task that failed
+        twice.
 
     Raises
     ------
@@ -240,9 +232,6 @@ def run_episodes_ray(jobs, address=None, num_cpus=None, progress=None, on_result
         outstanding tasks.
     """
     ray = import_ray()
-    if task is None:
-        from .benchmark import run_one as task
-
     jobs = list(jobs)
     started = init_ray(address, num_cpus, ship_code)
     results: list = [None] * len(jobs)
@@ -262,7 +251,7 @@ def run_episodes_ray(jobs, address=None, num_cpus=None, progress=None, on_result
                 except KeyboardInterrupt:
                     raise
                 except Exception as exc:  # noqa: BLE001  (failed twice: keep the others)
-                    results[i] = {"failed": True, "error": _error_text(exc)}
+                    results[i] = TaskFailure(_error_text(exc))
                 if on_result is not None:
                     on_result(i, results[i])
                 if progress is not None:

@@ -2,7 +2,7 @@
 observation layout.
 
 :func:`collect_demos` plays ``episodes`` episodes of ``make_policy("voronoi")`` on each scenario
-(env seeds ``seed + e``, below the benchmark's :data:`baselines.benchmark.SEED_OFFSET`, so
+(env seeds ``seed + e``, below the benchmark's :data:`baselines.seeds.BENCHMARK_OFFSET`, so
 demonstrations never use a benchmark episode) and flattens them to one row per
 vehicle-transition, ordered episode by episode (scenario by scenario), then time, then agent
 index.  A row is (observation before the step, the action the policy chose, the reward of
@@ -39,8 +39,9 @@ import numpy as np
 from voroflock_env.environment import parallel_env
 from voroflock_env.errors import ConfigError
 
-from .evaluation import load_with_overrides
-from .registry import make_policy
+from ..policies.registry import make_policy
+from ..seeds import check_below_benchmark
+from .episode import load_with_overrides
 
 __all__ = ["collect_demos", "layout_json", "DEMO_KEYS"]
 
@@ -77,15 +78,11 @@ def collect_demos(scenarios, episodes: int, seed: int = 0, max_steps: int | None
     progress : callable, optional
         Called with no argument after every episode.
     """
-    from .benchmark import SEED_OFFSET
-
     if isinstance(episodes, bool) or int(episodes) != episodes or episodes <= 0:
         raise ConfigError(f"episodes: expected a positive integer, got {episodes!r}")
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
         raise ConfigError(f"seed: expected a non-negative integer, got {seed!r}")
-    if seed + episodes > SEED_OFFSET:
-        raise ConfigError(f"seed: demonstration seeds must stay below {SEED_OFFSET} (the benchmark's), "
-                          f"got {seed}..{seed + episodes - 1}")
+    check_below_benchmark("seed", int(seed), int(episodes))
     if max_steps is not None and (isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps <= 0):
         raise ConfigError(f"max_steps: expected a positive integer, got {max_steps!r}")
     envs = []

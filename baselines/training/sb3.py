@@ -1,8 +1,8 @@
 """Train one PPO policy shared by all vehicles (stable-baselines3), CleanRL-style in one file.
 
-    python baselines/train_ppo.py configs/train/ppo_integrator.yaml [--out DIR] [--seed S]
+    voroflock train configs/train/ppo_integrator.yaml [--out DIR] [--seed S]
 
-Every vehicle of every env copy is one sub-env of :class:`baselines.sb3_vec_env.VoroflockVecEnv`,
+Every vehicle of every env copy is one sub-env of :class:`baselines.training.sb3_vec_env.VoroflockVecEnv`,
 so SB3's single ``MlpPolicy`` is shared by all vehicles and ``timesteps`` are agent-transitions.
 
 Modes (``mode`` in the config)
@@ -12,7 +12,7 @@ Modes (``mode`` in the config)
 * ``filter``: the filter in the loop (each copy wrapped in the filter, reward penalty
   ``filter_penalty · filter_correction / u_max``); evaluated with the filter.
 * ``residual``: the policy's action is added to the Voronoi policy's (norm clipped to 1);
-  evaluated the same way (:class:`baselines.learned.PPOPolicy` reads the saved config).
+  evaluated the same way (:class:`baselines.policies.learned.PPOPolicy` reads the saved config).
 
 Seeds: SB3 ``seed=`` (torch, numpy, random, the action space) and env copy ``c`` starts from env
 seed ``seed + c`` and then continues its own generator: training env seeds stay below 1 000 000
@@ -50,19 +50,18 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-if __package__ in (None, ""):  # run as a script: make the repository importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 import numpy as np
 
+from voroflock_env.environment import parallel_env
 from voroflock_env.errors import ConfigError
 from voroflock_env.io import atomic_write
 
-from baselines.train_common import (EVAL_SEED_OFFSET, TRAIN_MODES, TRAIN_SEED_LIMIT, CommonTrainConfig,
-                                    TrainingInterrupted, check_int, check_known, check_number, eval_envs,
-                                    evaluate_policy, finish_run, prepare_run, read_config_file)
+from ..policies.learned import PPOPolicy
+from .config import TRAIN_MODES, CommonTrainConfig, check_int, check_known, check_number, read_config_file
+from .run import TrainingInterrupted, eval_envs, evaluate_policy, finish_run, prepare_run
+from .sb3_vec_env import make_vec_env
 
-__all__ = ["TrainConfig", "load_config", "train", "main", "TRAIN_MODES", "EVAL_SEED_OFFSET", "TRAIN_SEED_LIMIT"]
+__all__ = ["TrainConfig", "load_config", "train", "TRAIN_MODES"]
 
 #: SB3 PPO arguments a config may set, and their defaults.
 PPO_DEFAULTS = {
@@ -88,13 +87,13 @@ ACTIVATIONS = ("tanh", "relu")
 
 @dataclass(frozen=True)
 class TrainConfig(CommonTrainConfig):
-    """A stable-baselines3 training run: the keys of :class:`~baselines.train_common.CommonTrainConfig`
+    """A stable-baselines3 training run: the keys of :class:`~baselines.training.config.CommonTrainConfig`
     (``backend: sb3``, the default) and these (the YAML file's keys, all optional)."""
 
     copies: int = 2
     """Env copies stepped together; sub-envs = copies × vehicles."""
     subprocess: bool = False
-    """Step each copy in a worker process (see the module docstring of sb3_vec_env)."""
+    """Step each copy in a worker process (see :mod:`baselines.training.sb3_vec_env`)."""
     bc_demos: str | None = None
     """Path of a ``voroflock demos`` npz: behaviour-cloning warm start of the policy mean; null: none."""
     bc_epochs: int = 10
@@ -169,8 +168,6 @@ def _sb3_ppo_kwargs(cfg: TrainConfig) -> dict:
 
 def evaluate(model, cfg: TrainConfig, envs) -> dict:
     """Mean metrics of ``eval_episodes`` deterministic episodes per evaluation scenario."""
-    from baselines.learned import PPOPolicy
-
     return evaluate_policy(PPOPolicy(model, deterministic=True, residual=cfg.mode == "residual"), cfg, envs)
 
 
@@ -275,8 +272,6 @@ def train(config: TrainConfig, out_dir) -> Path:
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
 
-    from baselines.sb3_vec_env import make_vec_env
-
     cfg = config
     out_dir = prepare_run(cfg, out_dir)
     np.random.seed(cfg.seed)
@@ -286,8 +281,6 @@ def train(config: TrainConfig, out_dir) -> Path:
                         filter_penalty=cfg.filter_penalty, subprocess=cfg.subprocess)
     try:
         if cfg.subprocess:
-            from voroflock_env.environment import parallel_env
-
             layout = parallel_env(cfg.scenario, **cfg.overrides).layout
         else:
             layout = venv.copy_envs[0].unwrapped.layout
@@ -351,17 +344,3 @@ def _versions() -> dict:
     import torch
 
     return {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__, "numpy": np.__version__}
-
-
-# ====================================================================================== CLI
-
-
-def main(argv=None) -> int:
-    """``python baselines/train_ppo.py CONFIG [--out DIR] [--seed S]`` (an sb3 config)."""
-    from baselines.train_common import main as train_main
-
-    return train_main(argv, prog="train_ppo", backend="sb3")
-
-
-if __name__ == "__main__":
-    sys.exit(main())

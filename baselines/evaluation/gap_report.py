@@ -9,13 +9,15 @@ given.  :func:`gap_report` measures it: collisions (integrators) against crashes
 
 from __future__ import annotations
 
+from voroflock_env.dynamics.car_params import CarParams
 from voroflock_env.environment import parallel_env
 from voroflock_env.scenario import load_scenario
 
-from .evaluation import aggregate, format_mean, run_episode
-from .registry import make_policy
+from ..policies.registry import make_policy
+from .episode import run_episode
+from .stats import aggregate
 
-__all__ = ["gap_report", "as_dynamics", "markdown_table"]
+__all__ = ["gap_report", "as_dynamics"]
 
 
 def as_dynamics(scenario, model: str):
@@ -26,8 +28,6 @@ def as_dynamics(scenario, model: str):
         return sc
     if model == "integrator":
         return sc.with_overrides({"dynamics": {"model": "integrator"}})
-    from voroflock_env.dynamics.car_params import CarParams
-
     over = {"dynamics": {"model": "car", "action": "waypoint"}}
     radius = max(sc.vehicles.radius, round(CarParams().footprint_radius + 0.005, 3))
     if radius != sc.vehicles.radius:
@@ -62,25 +62,3 @@ def gap_report(scenarios, episodes: int = 3, seed: int = 0, max_steps: int | Non
             records.append({"scenario": sc.name, "dynamics": model, "episodes": len(eps),
                             "aggregate": aggregate(eps), "episode_metrics": eps})
     return records
-
-
-def _mean(agg, key, digits=3):
-    return format_mean(agg.get(key), digits)
-
-
-def markdown_table(records) -> str:
-    head = ("| scenario | dynamics | episodes | success rate | collisions / crashes | car contacts | "
-            "min separation (m) | min clearance (m) | steps to gather | f increases | car-steps braked | "
-            "car-steps outside W_i | max excursion (m) |")
-    lines = [head, "|---" * (head.count("|") - 1) + "|"]
-    for r in records:
-        a = r["aggregate"]
-        car = r["dynamics"] == "car"
-        lines.append(
-            f"| {r['scenario']} | {r['dynamics']} | {r['episodes']} | {_mean(a, 'gathered', 2)} | "
-            f"{_mean(a, 'crashes' if car else 'collisions', 1)} | {_mean(a, 'car_contacts', 1) if car else '-'} | "
-            f"{_mean(a, 'min_separation')} | {_mean(a, 'min_clearance')} | {_mean(a, 'steps_to_gather', 1)} | "
-            f"{_mean(a, 'nav_increases', 1)} | {_mean(a, 'braked_fraction', 3) if car else '-'} | "
-            f"{_mean(a, 'left_safe_set_fraction', 4) if car else '-'} | {_mean(a, 'max_excursion', 4) if car else '-'} |"
-        )
-    return "\n".join(lines)

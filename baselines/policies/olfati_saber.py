@@ -120,7 +120,9 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from .policies import Policy
+from voroflock_env.actions import clip_to_unit_disc
+
+from .base import Policy
 
 PAPER_D = 7.0  # the lattice spacing of the paper's simulations, in its length unit
 
@@ -318,8 +320,7 @@ class OlfatiSaberPolicy(Policy):
         self.p = p
         self.last_u = u
         actions = p * (self.dt / self.u_max)
-        norm = np.linalg.norm(actions, axis=1, keepdims=True)
-        actions = np.where(norm > 1.0, actions / np.maximum(norm, 1e-300), actions)
+        actions = clip_to_unit_disc(actions)
         return {agent: actions[self._index[agent]].copy() for agent in observations}
 
     def alpha_term(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -4,7 +4,7 @@
 checkpoint, ``rllib:PATH``) share :class:`LearnedPolicy`: one network for all vehicles, the
 residual and filter options, the observation-size check.
 
-:class:`PPOPolicy` wraps a stable-baselines3 PPO model trained by ``baselines/train_ppo.py``:
+:class:`PPOPolicy` wraps a stable-baselines3 PPO model trained by :mod:`baselines.training.sb3`:
 one network shared by all vehicles, so one ``model.predict`` call acts for the whole flock (all
 agents' observations batched).  Models trained in ``residual`` mode (their saved
 ``config.yaml`` says so) add the Voronoi policy's action, as in training.  ``use_filter=True``
@@ -25,19 +25,24 @@ from pathlib import Path
 
 import numpy as np
 
+from voroflock_env.actions import clip_to_unit_disc
 from voroflock_env.errors import ConfigError
 
-from .policies import Policy, VoronoiPolicy
+from ..distributed import RayUnavailableError
+from .base import Policy
+from .scripted import VoronoiPolicy
 
 __all__ = ["LearnedPolicy", "PPOPolicy", "RLlibPolicy", "make_ppo_policy", "make_rllib_policy", "SHIPPED_MODEL",
-           "SHIPPED_RLLIB", "resolve_model_path", "saved_config"]
+           "SHIPPED_RLLIB", "RLLIB_MODULE_ID", "module_checkpoint_path", "resolve_model_path", "saved_config"]
 
 #: The shipped model (trained with ``configs/train/ppo_integrator.yaml``).
-SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "ppo_integrator" / "model.zip"
+SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "models" / "ppo_integrator" / "model.zip"
 #: The shipped RLlib run (trained with ``configs/train/rllib_ppo.yaml``).
-SHIPPED_RLLIB = Path(__file__).resolve().parent / "models" / "rllib_integrator"
-TRAIN_HINT = ("train it with `python baselines/train_ppo.py configs/train/ppo_integrator.yaml "
+SHIPPED_RLLIB = Path(__file__).resolve().parents[1] / "models" / "rllib_integrator"
+TRAIN_HINT = ("train it with `voroflock train configs/train/ppo_integrator.yaml "
               "--out baselines/models/ppo_integrator`")
+#: The RLModule every vehicle shares in an RLlib run (:mod:`baselines.training.rllib`).
+RLLIB_MODULE_ID = "shared"
 
 
 def resolve_model_path(path) -> Path:
@@ -119,10 +124,8 @@ class LearnedPolicy(Policy):
         batch = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
         act = np.clip(np.asarray(self._act(batch), dtype=np.float64).reshape(len(agents), 2), -1.0, 1.0)
         if self._voronoi is not None:
-            from .training_modes import clip_norm
-
             base = self._voronoi.predict(observations)
-            act = clip_norm(act + np.stack([np.asarray(base[a], dtype=np.float64) for a in agents]))
+            act = clip_to_unit_disc(act + np.stack([np.asarray(base[a], dtype=np.float64) for a in agents]))
         actions = {a: act[k] for k, a in enumerate(agents)}
         if self._filter is not None:
             actions, changed, _ = self._filter.filter_actions(actions)
@@ -173,7 +176,7 @@ class PPOPolicy(LearnedPolicy):
 
 
 class RLlibPolicy(LearnedPolicy):
-    """The shared RLModule of an RLlib training run (``baselines/train_rllib.py``) as a policy.
+    """The shared RLModule of an RLlib training run (:mod:`baselines.training.rllib`) as a policy.
 
     Parameters
     ----------
@@ -194,16 +197,12 @@ class RLlibPolicy(LearnedPolicy):
             try:
                 from ray.rllib.core.rl_module.rl_module import RLModule
             except ImportError:
-                from .ray_backend import RayUnavailableError
-
                 raise RayUnavailableError("policy rllib:PATH needs ray[rllib]: install the distributed extra "
                                           "(pip install -c constraints.txt -e .[distributed])") from None
-            from .train_rllib import module_checkpoint_path
-
             given = Path(path)
             self.path = module_checkpoint_path(given)
             try:
-                with _quiet_rllib():
+                with quiet_rllib():
                     self.module = RLModule.from_checkpoint(str(self.path.resolve()))
             except Exception as exc:  # noqa: BLE001  (a folder that is not an RLModule checkpoint)
                 raise ConfigError(f"RLlib checkpoint {self.path}: cannot load ({type(exc).__name__}: {exc})") from exc
@@ -225,8 +224,21 @@ class RLlibPolicy(LearnedPolicy):
             return dist.sample().cpu().numpy()
 
 
+def module_checkpoint_path(path) -> Path:
+    """The folder of the shared RLModule inside an algorithm checkpoint, a training output folder
+    (its ``checkpoint/``) or the module folder itself; ConfigError when there is none."""
+    p = Path(path)
+    for candidate in (p, p / "checkpoint"):
+        for sub in (Path("learner_group") / "learner" / "rl_module" / RLLIB_MODULE_ID, Path(".")):
+            folder = candidate / sub
+            if (folder / "module_state.pkl").is_file() or (folder / "module_state.pt").is_file():
+                return folder
+    raise ConfigError(f"RLlib checkpoint: no RLModule {RLLIB_MODULE_ID!r} under {p} (expected a training output "
+                      "folder, an algorithm checkpoint or an RLModule folder)")
+
+
 @contextlib.contextmanager
-def _quiet_rllib():
+def quiet_rllib():
     """RLlib's warnings about its own internals (deprecations it triggers itself), silenced
     while a module loads or an algorithm is built."""
     loggers = [logging.getLogger(name) for name in ("ray.rllib", "ray._common.deprecation")]

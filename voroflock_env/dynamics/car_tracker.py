@@ -1,0 +1,287 @@
+"""Low-level car controller, tracking: drive the planned manoeuvres with the physics.
+
+The plans come from :func:`~voroflock_env.dynamics.car_planner.plan_manoeuvres`.
+
+Tracking
+--------
+:class:`WaypointTracker` follows the planned path with pure pursuit, batched over cars:
+forward segments steer the *centre* onto the circle through the lookahead point (exact for the
+kinematic bicycle: ``tan δ = 2·L·y / (d² + L·x)`` for the lookahead point (x, y) at distance d in
+the car frame), reverse segments use the rear-axle geometry (``tan δ = 2·L·y_r / d_r²`` on the
+rear-axle path).  The lookahead (0.08–0.14 m, growing with speed) runs past the end of a
+segment along its end tangent.  Speed reference ``v_ref = ±min(max_speed, sqrt(2·a·remaining))``
+on the current direction segment; ``throttle = clip(gain·(v_ref − v), −1, 1)``.  At a cusp the car
+stops, sets the next segment's steering at standstill, then goes on; at the end it holds the
+brake.
+
+:func:`drive_to_targets` is the env's waypoint step: plan, track for one control period, and
+report the outcome (see there for what ``excursion`` measures); it drives a
+:class:`~voroflock_env.dynamics.car.CarWorld` or a
+:class:`~voroflock_env.dynamics.car_kinematic.KinematicCars`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .car_params import CarParams
+from .car_planner import Plans, plan_acceleration, plan_manoeuvres
+
+__all__ = ["WaypointTracker", "drive_to_targets"]
+
+
+class WaypointTracker:
+    """Batched pure-pursuit path tracker with a stopping speed profile (a world controller).
+
+    ``tracker(world) -> (throttle (N,), steer (N,))`` in [−1, 1]; ``world`` has ``positions``,
+    ``headings``, ``speeds`` (signed, m/s) and ``steering`` (rad).  Per car state: the current
+    direction segment, the progress index on it, whether the segment's steering was set at
+    standstill, and whether the car is done (holding the brake at the target).
+
+    Parameters
+    ----------
+    plans : Plans
+    params : CarParams
+    gain : float
+        Throttle per m/s of speed error.
+    lookahead : (float, float)
+        Pure-pursuit lookahead range (m); ``clip(0.07 + 0.05·|v|, *lookahead)``.  Shorter than the
+        textbook 0.15–0.25 m: a long lookahead cuts the corner where a max-curvature arc meets a
+        straight (measured: 3 cm off the plan with 0.15–0.25 m, 1.5 cm with these).
+    tolerance : float
+        :meth:`status` reports ``reached`` within this distance of the target (m).
+    lateral_accel : float
+        Cornering speed limit ``sqrt(lateral_accel / κ)`` (m/s²) over the path up to the lookahead
+        point: keeps the tyre slip, hence the deviation from the kinematic plan, small.
+    """
+
+    window = 12  # samples searched ahead for the projection
+    la_window = 40  # samples searched ahead for the lookahead point
+    cusp_tol = 0.015  # m of remaining segment length at which a stopped car switches segments
+    end_tol = 0.004  # m of remaining length at which a stopped car is done at the target
+    stop_speed = 0.05  # m/s counted as stopped
+    steer_tol = 0.06  # rad: steering error allowed before driving off from standstill
+
+    def __init__(self, plans: Plans, params: CarParams, *, gain: float = 4.0, lookahead=(0.08, 0.14),
+                 tolerance: float = 0.03, lateral_accel: float = 3.0) -> None:
+        self.plans = plans
+        self.params = params
+        self.gain = float(gain)
+        self.lookahead = (float(lookahead[0]), float(lookahead[1]))
+        self.tolerance = float(tolerance)
+        self.lateral_accel = float(lateral_accel)
+        self.a_brake = plan_acceleration(params)
+        N, P = plans.heading.shape
+        self.N, self.P = N, P
+        b = 0.5 * params.wheelbase
+        self.b = b
+        th = plans.heading
+        self.centre = plans.path
+        self.rear = plans.path - b * np.stack([np.cos(th), np.sin(th)], axis=-1)
+        n = plans.n_points
+        self.last = n - 1
+        self.sid = plans.segment_id
+        self.sdir = plans.segment_dir.astype(float)
+        # cumulative arc length on each tracked path
+        self.s_c = self._cumlen(self.centre)
+        self.s_r = self._cumlen(self.rear)
+        # end index of every sample's segment
+        ar = np.arange(P)
+        is_end = np.zeros((N, P), dtype=bool)
+        is_end[:, :-1] = self.sid[:, 1:] != self.sid[:, :-1]
+        is_end[np.arange(N), self.last] = True
+        is_end &= ar[None, :] <= self.last[:, None]
+        # next end at or after each index
+        nxt = np.where(is_end, ar[None, :], P)
+        self.seg_end_of = np.minimum.accumulate(nxt[:, ::-1], axis=1)[:, ::-1]
+        self.seg_end_of = np.minimum(self.seg_end_of, self.last[:, None])
+        # unit tangents of both paths per sample, pointing forward along the car (exact: the rear
+        # axle moves along the heading, the centre at heading + atan(b·κ)); travel = d_seg·t
+        phi = th + np.arctan(b * plans.kappa)
+        self.t_c = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+        self.t_r = np.stack([np.cos(th), np.sin(th)], axis=-1)
+        # state
+        self.start = np.zeros(N, dtype=np.intp)
+        self.end = self.seg_end_of[:, 0].copy()
+        self.idx = np.zeros(N, dtype=np.intp)
+        self.launched = np.zeros(N, dtype=bool)
+        self.done = (n <= 1) | ~plans.feasible
+        self._rows = np.arange(N)
+
+    @staticmethod
+    def _cumlen(p):
+        d = np.linalg.norm(np.diff(p, axis=1), axis=2)
+        return np.concatenate([np.zeros((len(p), 1)), np.cumsum(d, axis=1)], axis=1)
+
+    def _gather(self, arr, idx):
+        if arr.ndim == 3:
+            return np.take_along_axis(arr, idx[..., None], axis=1)
+        return np.take_along_axis(arr, idx, axis=1)
+
+    def __call__(self, world):
+        pos = np.asarray(world.positions, float)
+        th = np.asarray(world.headings, float)
+        v = np.asarray(world.speeds, float)
+        delta_now = np.asarray(world.steering, float)
+        prm = self.params
+        rows = self._rows
+        e = np.stack([np.cos(th), np.sin(th)], axis=1)
+        rear = pos - self.b * e
+
+        # segment switching at cusps / end
+        for _ in range(2):
+            d_seg = self.sdir[rows, self.end]
+            fwd = d_seg > 0
+            p_tr = np.where(fwd[:, None], pos, rear)
+            path = np.where(fwd[:, None, None], self.centre, self.rear)
+            s_arr = np.where(fwd[:, None], self.s_c, self.s_r)
+            t_arr = np.where(fwd[:, None, None], self.t_c, self.t_r)
+            # projection in a window ahead of the current index, within the segment
+            w = self.idx[:, None] + np.arange(self.window)[None, :]
+            w = np.minimum(w, self.end[:, None])
+            pw = self._gather(path, w)
+            dist = np.sum((pw - p_tr[:, None, :]) ** 2, axis=2)
+            j = w[rows, np.argmin(dist, axis=1)]
+            self.idx = np.maximum(self.idx, j)
+            pj = path[rows, self.idx]
+            tj = t_arr[rows, self.idx]
+            s_proj = s_arr[rows, self.idx] + d_seg * np.sum((p_tr - pj) * tj, axis=1)
+            rem = s_arr[rows, self.end] - s_proj
+            stopped = np.abs(v) < self.stop_speed
+            final = self.end >= self.last
+            at_end = (np.abs(rem) < np.where(final, self.end_tol, self.cusp_tol)) & stopped & ~self.done
+            newly_done = at_end & final
+            self.done |= newly_done
+            switch = at_end & ~final
+            if not switch.any():
+                break
+            self.start = np.where(switch, self.end, self.start)
+            self.idx = np.where(switch, self.end, self.idx)
+            self.end = np.where(switch, self.seg_end_of[rows, np.minimum(self.end + 1, self.last)], self.end)
+            self.launched &= ~switch
+
+        # lookahead point: at s_proj + ld on the tracked path, extended along the end tangent
+        ld = np.clip(0.07 + 0.05 * np.abs(v), *self.lookahead)
+        s_target = s_proj + ld
+        w = self.idx[:, None] + np.arange(self.la_window)[None, :]
+        w = np.minimum(w, self.end[:, None])
+        sw = self._gather(s_arr, w)
+        beyond = sw >= s_target[:, None]
+        has = beyond.any(axis=1)
+        k = np.argmax(beyond, axis=1)
+        j1 = w[rows, k]
+        j0 = np.maximum(j1 - 1, self.idx)
+        s0, s1 = s_arr[rows, j0], s_arr[rows, j1]
+        frac = np.where(s1 > s0, np.clip((s_target - s0) / np.maximum(s1 - s0, 1e-12), 0.0, 1.0), 1.0)
+        look = path[rows, j0] + frac[:, None] * (path[rows, j1] - path[rows, j0])
+        endp = path[rows, self.end]
+        ext = endp + (d_seg * np.maximum(s_target - s_arr[rows, self.end], 0.0))[:, None] * t_arr[rows, self.end]
+        look = np.where(has[:, None], look, ext)
+
+        rel = look - p_tr
+        lx = rel[:, 0] * e[:, 0] + rel[:, 1] * e[:, 1]
+        ly = -rel[:, 0] * e[:, 1] + rel[:, 1] * e[:, 0]
+        d2 = lx * lx + ly * ly
+        wb = prm.wheelbase
+        den_f = np.maximum(d2 + wb * lx, 0.3 * d2)
+        tan_f = 2.0 * wb * ly / np.maximum(den_f, 1e-9)
+        tan_r = 2.0 * wb * ly / np.maximum(d2, 1e-9)
+        delta = np.arctan(np.where(fwd, tan_f, tan_r))
+        steer = np.clip(delta / prm.max_steer, -1.0, 1.0)
+
+        # speed reference on the current segment
+        # (the remaining length one physics step ahead; on the braking branch a feedforward of the
+        # planned deceleration, so the P term does not lag behind the curve)
+        rem_ahead = rem - d_seg * v * prm.physics_dt
+        v_stop = np.sqrt(2.0 * self.a_brake * np.abs(rem_ahead))
+        v_mag = np.minimum(prm.max_speed, v_stop)
+        # cornering: |v| ≤ sqrt(lateral_accel / κ_centre) over the samples up to the lookahead point
+        kw = np.abs(self._gather(self.plans.kappa, w))
+        kw = np.where(w <= j1[:, None], kw, 0.0).max(axis=1)
+        kc = kw / np.sqrt(1.0 + (self.b * kw) ** 2)
+        v_mag = np.minimum(v_mag, np.sqrt(self.lateral_accel / np.maximum(kc, 1e-9)))
+        v_ref = d_seg * np.sign(rem_ahead) * v_mag
+        braking = (v_stop <= v_mag) & (v_stop < prm.max_speed) & (v * v_ref > 0) & (np.abs(v) > self.stop_speed)
+        ff = np.where(braking, -np.sign(v_ref) * self.a_brake * prm.mass / prm.engine_force, 0.0)
+        thr = np.clip(self.gain * (v_ref - v) + ff, -1.0, 1.0)
+        # set the steering at standstill before driving off
+        steer_err = np.abs(np.clip(delta, -prm.max_steer, prm.max_steer) - delta_now)
+        self.launched |= (steer_err < self.steer_tol) | ~stopped
+        wait = ~self.launched
+        hold = self.done | wait
+        thr = np.where(hold, np.clip(-self.gain * v, -1.0, 1.0), thr)
+        steer = np.where(self.done, 0.0, steer)
+        return thr, steer
+
+    def status(self, world) -> dict:
+        """Per car: ``reached`` (within ``tolerance`` of the target), ``error`` (m), ``done``."""
+        err = np.linalg.norm(np.asarray(world.positions, float) - self.plans.targets, axis=1)
+        return {"reached": err <= self.tolerance, "error": err, "done": self.done.copy()}
+
+
+# ----------------------------------------------------------------------------- env step
+
+
+def drive_to_targets(world, targets, inside, params: CarParams, *, margin: float = 0.03, tracker_kwargs=None,
+                     **plan_kwargs) -> dict:
+    """Plan and drive all cars of ``world`` to ``targets`` for one control period.
+
+    ``world`` is a :class:`~voroflock_env.dynamics.car.CarWorld` (or
+    :class:`~voroflock_env.dynamics.car_kinematic.KinematicCars`);
+    it advances ``params.physics_steps_per_control`` physics steps.
+
+    Returns
+    -------
+    dict with per-car arrays:
+        ``feasible`` (bool), ``kind`` (int codes, :data:`KIND_NAMES`), ``error`` (final distance to
+        the target, m), ``reached`` (error ≤ tracker tolerance), ``steps_outside`` (physics steps
+        whose recorded centre the oracle puts outside W), ``excursion`` (m, 0 if always inside:
+        for recorded centres outside W, the distance to the nearest recorded centre inside W —
+        an upper bound of the true distance outside W), ``length`` and ``duration`` (planned),
+        and ``plans``, ``trajectory`` ((T+1, N, 2) centres at every physics step),
+        ``plan_time`` (s of wall time spent planning).
+    """
+    import time
+
+    N = world.positions.shape[0]
+    poses = np.concatenate([world.positions, world.headings[:, None]], axis=1)
+    t0 = time.perf_counter()
+    plans = plan_manoeuvres(poses, world.speeds, targets, inside, params, margin=margin,
+                            steering=world.steering, **plan_kwargs)
+    plan_time = time.perf_counter() - t0
+    tracker = WaypointTracker(plans, params, **(tracker_kwargs or {}))
+    traj = []
+
+    def ctrl(w):
+        traj.append(np.asarray(w.positions, float))
+        return tracker(w)
+
+    world.step(None, None, n_physics_steps=params.physics_steps_per_control, controller=ctrl)
+    traj.append(np.asarray(world.positions, float))
+    traj = np.asarray(traj)  # (T+1, N, 2)
+    pts = np.ascontiguousarray(traj.transpose(1, 0, 2))  # (N, T+1, 2)
+    ins = np.asarray(inside(np.arange(N), pts), dtype=bool)
+    steps_outside = (~ins).sum(axis=1)
+    excursion = np.zeros(N)
+    for i in np.flatnonzero(steps_outside):
+        out_p = pts[i][~ins[i]]
+        in_p = pts[i][ins[i]]
+        if len(in_p) == 0:
+            excursion[i] = np.inf
+            continue
+        d = np.linalg.norm(out_p[:, None, :] - in_p[None, :, :], axis=2).min(axis=1)
+        excursion[i] = d.max()
+    st = tracker.status(world)
+    return {
+        "feasible": plans.feasible.copy(),
+        "kind": plans.kind.copy(),
+        "error": st["error"],
+        "reached": st["reached"],
+        "steps_outside": steps_outside,
+        "excursion": excursion,
+        "length": plans.length.copy(),
+        "duration": plans.duration.copy(),
+        "plans": plans,
+        "trajectory": traj,
+        "plan_time": plan_time,
+    }
