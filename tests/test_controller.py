@@ -152,7 +152,8 @@ def _ray_lengths_in_polygon(poly, origin, directions, limit):
 def test_local_cell_equals_global_cell_inside_half_R(seed, open_nav):
     rng = np.random.default_rng(seed)
     p = rng.uniform(5, 20, size=(60, 2))
-    params = ControllerParams(d=1.0, R=3.0, radius=0.0, mirror_neighbours=False, n_rays=32)
+    # no safety margin: the exact bisectors (the margin moves them by 1e-6 m, tested elsewhere)
+    params = ControllerParams(d=1.0, R=3.0, radius=0.0, mirror_neighbours=False, n_rays=32, safety_margin=0.0)
     safe = compute_safe_sets(p, open_nav, params)
     cells = shapely.voronoi_polygons(shapely.MultiPoint(p), extend_to=shapely.box(-50, -50, 80, 80), ordered=True)
     worst = 0.0
@@ -218,13 +219,14 @@ def test_mirrors_rebuild_the_hexagon(open_nav):
     centre = np.array([20.0, 20.0])
     ang = np.arange(4) * math.pi / 3
     p = np.vstack([centre, centre + d * np.stack([np.cos(ang), np.sin(ang)], 1)])
-    safe = compute_safe_sets(p, open_nav, ControllerParams(d=d, R=3.0, radius=0.0))
+    exact = ControllerParams(d=d, R=3.0, radius=0.0, safety_margin=0.0)  # the bisectors themselves
+    safe = compute_safe_sets(p, open_nav, exact)
     assert safe.mirrored[0]
     assert abs(safe.area[0] - 2 * SQ3) < 1e-9
     # full hexagon: no mirrors, same cell
     ang = np.arange(6) * math.pi / 3
     p = np.vstack([centre, centre + d * np.stack([np.cos(ang), np.sin(ang)], 1)])
-    safe = compute_safe_sets(p, open_nav, ControllerParams(d=d, R=3.0, radius=0.0))
+    safe = compute_safe_sets(p, open_nav, exact)
     assert not safe.mirrored[0]
     assert abs(safe.area[0] - 2 * SQ3) < 1e-9
     # no neighbour: the whole disc (inscribed polygon of the rays)

@@ -79,6 +79,35 @@ def test_filter_gives_zero_collisions_for_any_policy_on_random_maps(seed, policy
         assert np.all(np.diff(arr["f"], axis=0)[moved] < 0)
 
 
+def _narrow_gap_env(rng, mode):
+    """two-gaps' 16-vehicle start (7 m wide) before a wall with ONE gap far narrower than the
+    flock, of random width and place: the flock must squeeze through single file."""
+    width = float(rng.uniform(0.5, 1.4))
+    x0 = float(rng.uniform(3.0, 30.0 - 3.0 - width))
+    wall = [[[0.0, 12.0], [x0, 12.0], [x0, 13.0], [0.0, 13.0]],
+            [[x0 + width, 12.0], [30.0, 12.0], [30.0, 13.0], [x0 + width, 13.0]]]
+    env = voroflock_env.parallel_env("two-gaps", map={"obstacles": wall}, episode={"max_steps": 300})
+    return SafetyFilter(env, mode=mode)
+
+
+@pytest.mark.parametrize("mode", ["safe", "safe+progress"])
+@pytest.mark.parametrize("policy", POLICIES)
+def test_filter_gives_zero_collision_events_through_a_narrow_gap(policy, mode):
+    """300 steps of every adversary, both modes: not one collision *event* (a move the env had
+    to cut or cancel), not only no overlap.  Before the margin fix, vehicles slid along a shared
+    bisector to 2r + 1e-14 m and every later move was cancelled by the env's contact rule."""
+    seed = POLICIES.index(policy) * 2 + (mode == "safe+progress")
+    env = _narrow_gap_env(np.random.default_rng([seed, 12]), mode)
+    res, arr, collisions = _episode(env, _policy(policy, seed), seed)
+    assert res.steps == 300 or not env.agents
+    assert collisions == 0
+    base = env.unwrapped
+    r = base.scenario.vehicles.radius
+    for x in arr["positions"]:
+        assert min_separation(x) >= 2 * r
+        assert min_clearance(x, base.obstacles, base.scenario.map.bounds).min() >= r
+
+
 @pytest.mark.parametrize("policy", ["neighbour", "centre", "wall"])
 def test_without_the_filter_the_adversaries_do_collide(policy):
     # the control experiment: the same adversaries, unfiltered, are stopped by the env's contacts

@@ -118,8 +118,10 @@ class ControllerParams:
     quadrature : {"deg1", "deg2", "deg5"}
         Triangle rule of the centroid quadrature.
     safety_margin : float
-        Extra distance (m) kept inside W_i's boundary, so that two vehicles never pick the same
-        point of a shared bisector when r = 0.
+        Extra distance (m) kept inside W_i's boundary: the real neighbours' bisectors are moved by
+        r + safety_margin, and steps end this far inside the disc and the visible set along
+        their ray, so that no two moves ever end closer than 2r (a contact for the env) however
+        they slide along a shared bisector.
     mirror_neighbours : bool
         Step 2 of the algorithm; switch off only to study what the mirrors buy (Remark 3.4).
     """
@@ -412,8 +414,9 @@ def cell_halfplanes(positions: np.ndarray, params: ControllerParams):
         Unit normals n of ``n·(q - p_i) <= b``: the real neighbours' bisectors, then the mirror
         neighbours' (``C = 2M``).
     offsets : (N, C) float array
-        ``b`` (m): half the distance to the (mirror) neighbour minus the vehicle radius;
-        ``inf`` for padding and for mirrors that are not created.
+        ``b`` (m): half the distance to the (mirror) neighbour minus the vehicle radius and the
+        safety margin (0 when that is negative but the vehicles are not in contact, negative in
+        contact); ``inf`` for padding and for mirrors that are not created.
     neighbours : (N, M) int array
     count : (N,) int array
     mirrored : (N,) bool array
@@ -427,9 +430,16 @@ def cell_halfplanes(positions: np.ndarray, params: ControllerParams):
     dist = np.linalg.norm(rel, axis=2)
     with np.errstate(divide="ignore", invalid="ignore"):
         unit = np.where(mask[..., None], rel / dist[..., None], 0.0)
-    real_off = np.where(mask, 0.5 * dist - params.radius, np.inf)
+    # Moved by r + the safety margin: safe sets stay 2 (r + margin) apart, so moves ending
+    # anywhere inside them (not only a margin inside along their ray) never touch.  Closer than
+    # that but not in contact: b = 0, the vehicle may move away or along, never closer; in
+    # contact (< 2r, cars): b < 0, no safe set at all.
+    half = 0.5 * dist - params.radius
+    real_off = np.where(half >= 0.0, np.maximum(half - params.safety_margin, 0.0), half - params.safety_margin)
+    real_off = np.where(mask, real_off, np.inf)
     mirror_mask = mask & mirrored[:, None]
-    mirror_off = np.where(mirror_mask, 0.5 * params.d - params.radius, np.inf)
+    # mirrors too, so that a lattice's cells (real and mirrored bisectors) shrink alike
+    mirror_off = np.where(mirror_mask, 0.5 * params.d - params.radius - params.safety_margin, np.inf)
     normals = np.concatenate([unit, -unit], axis=1)
     offsets = np.concatenate([real_off, mirror_off], axis=1)
     return normals, offsets, nbr, count, mirrored
@@ -586,10 +596,9 @@ def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
     if rows.size:
         vis = _obstacle_extent(positions, directions, disc, nav, rows)
         extent[rows] = np.minimum(extent[rows], vis)
-    # A vehicle closer than 2r to a neighbour (cars in contact) or outside the admissible region
-    # has no safe set: it stands still until the others make room.
-    overlapping = (offsets <= 0.0).any(axis=1)
-    extent = np.where(overlapping[:, None], 0.0, np.maximum(extent, 0.0))
+    # A vehicle closer than 2r to a neighbour (cars in contact) has no safe set: it stands still
+    # until the others make room.
+    extent = np.where(_in_contact(offsets)[:, None], 0.0, np.maximum(extent, 0.0))
     return SafeSets(
         positions=positions,
         angles=angles,
@@ -602,6 +611,11 @@ def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
         offsets=offsets,
         visible_limited=near,
     )
+
+
+def _in_contact(offsets: np.ndarray) -> np.ndarray:
+    """(N,) whether a vehicle is closer than 2r to a neighbour (a negative half-plane offset)."""
+    return (offsets < 0.0).any(axis=1)
 
 
 def ray_extent(safe: SafeSets, rows: np.ndarray, directions: np.ndarray, nav, params) -> np.ndarray:
@@ -625,6 +639,7 @@ def ray_extent(safe: SafeSets, rows: np.ndarray, directions: np.ndarray, nav, pa
         sub = np.flatnonzero(near)
         vis = _obstacle_extent(safe.positions[rows], directions, params.disc_radius, nav, sub)
         ext[sub] = np.minimum(ext[sub], vis)
+    ext = np.where(_in_contact(safe.offsets[rows])[:, None], 0.0, ext)
     return np.maximum(ext, 0.0)
 
 

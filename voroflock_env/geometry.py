@@ -85,7 +85,8 @@ def halfplane_extent(
     normals : (N, M, 2) float array
         Unit outward normals ``n`` of the half-planes ``n·q <= b`` (q relative to the vehicle).
     offsets : (N, M) float array
-        Distances ``b > 0`` (m) from the vehicle to each boundary line; ``inf`` for padding.
+        Distances ``b`` (m) from the vehicle to each boundary line; ``inf`` for padding.  A line
+        with ``b <= 0`` (the vehicle on or beyond it) blocks every ray with ``n·u > 0`` at once.
     with_index : bool
         Also return which constraint binds.
 
@@ -103,7 +104,10 @@ def halfplane_extent(
     # Ray k meets line m at t = b_m / (n_m·u_k) when n_m·u_k > 0: the nearest line has the
     # largest (n_m·u_k) / b_m, which needs no division per element and no masking
     # (padding has 1/b = 0, lines behind the ray give ratios <= 0).
-    scaled = normals / offsets[:, :, None]
+    # b <= 0: an inverse so large that any ray with n·u > 0 stops at once
+    with np.errstate(divide="ignore"):
+        inverse = np.where(offsets > 0.0, 1.0 / offsets, 1e300)
+    scaled = normals * inverse[:, :, None]
     ratio = directions[:, :, None, 0] * scaled[:, None, :, 0]
     ratio += directions[:, :, None, 1] * scaled[:, None, :, 1]
     if with_index:
