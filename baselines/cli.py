@@ -4,6 +4,18 @@ User errors (a bad scenario file, a bad flag) exit with status 2 and one readabl
 a traceback.  Outputs are written atomically; a run interrupted with Ctrl-C keeps a valid
 ``trajectory.npz`` and ``metrics.json`` of the steps done (and exits with status 130).
 
+Signals: SIGTERM ends a command like Ctrl-C (what was finished is written) with exit status
+143 (128 + 15; Ctrl-C: 130 = 128 + 2).  The small outputs that matter (``scenario.yaml``,
+``trajectory.npz``, ``metrics.json``, ``results.json``/``.csv``/``.md``, ``gap_report.*``,
+demos) are written with SIGINT/SIGTERM deferred (:func:`voroflock_env.io.deferred_signals`):
+a second Ctrl-C while they are written takes effect once they are complete.  Figures
+(``snapshots.png``, ``animation.gif``, benchmark plots) come after and may be abandoned: an
+interrupted figure leaves the previous complete file (if any) and no temporary file.
+
+Output paths: the default folder of ``run`` is ``runs/<scenario>-<policy>-seed<S>`` with the
+scenario name and policy spec made into one safe path component
+(:func:`voroflock_env.io.safe_component`); an ``--out`` given by the user is used as given.
+
 The top floor of the house: it parses, dispatches and prints, over the library
 (``voroflock_env``) and the layers of ``baselines`` (policies < evaluation < training).  Training
 (torch, stable-baselines3) and rendering (matplotlib) are imported only by the commands that
@@ -20,7 +32,15 @@ import numpy as np
 
 from voroflock_env.environment import parallel_env
 from voroflock_env.errors import VoroflockError
-from voroflock_env.io import write_json_atomic, write_npz_atomic, write_text_atomic
+from voroflock_env.io import (
+    deferred_signals,
+    interrupt_status,
+    safe_component,
+    sigterm_as_interrupt,
+    write_json_atomic,
+    write_npz_atomic,
+    write_text_atomic,
+)
 from voroflock_env.scenario import builtin_names, load_scenario
 
 from .distributed import import_ray
@@ -72,6 +92,16 @@ def _progress(total, desc, enabled=True, unit="step"):
     return tqdm(total=total, desc=desc, unit=unit, disable=not enabled, leave=False, file=sys.stderr)
 
 
+#: Printed when a Ctrl-C/SIGTERM arrives while the critical outputs are being written.
+_FINISHING = "voroflock: finishing writing the outputs, then stopping"
+
+
+def default_run_dir(scenario_name, policy, seed) -> Path:
+    """``runs/<scenario>-<policy>-seed<seed>``: one folder right under ``runs/``, whatever the
+    scenario's ``name:`` or the policy spec hold (separators, ``..``: :func:`safe_component`)."""
+    return Path("runs") / safe_component(f"{safe_component(scenario_name)}-{safe_component(policy)}-seed{int(seed)}")
+
+
 # ------------------------------------------------------------------------------ commands
 
 
@@ -85,48 +115,67 @@ def cmd_run(args) -> int:
     max_steps = args.steps if args.steps is not None else base.scenario.episode.max_steps
     if max_steps <= 0:
         raise UsageError(f"--steps: expected a positive integer, got {max_steps}")
-    out = Path(args.out) if args.out else Path("runs") / f"{base.scenario.name}-{args.policy}-seed{args.seed}"
+    out = Path(args.out) if args.out else default_run_dir(base.scenario.name, args.policy, args.seed)
     out.mkdir(parents=True, exist_ok=True)
     bar = _progress(max_steps, f"{base.scenario.name} / {args.policy}", not args.quiet)
     try:
         res = run_episode(env, policy, args.seed, max_steps=max_steps, on_step=lambda k, info: bar.update(1))
     finally:
         bar.close()
-    # everything the run made is written, also after Ctrl-C
-    base.scenario.save(out / "scenario.yaml")
-    arrays = res.arrays()
-    metrics = res.metrics(env)
-    metrics.update({"scenario": base.scenario.name, "policy": args.policy})
-    write_npz_atomic(
-        out / "trajectory.npz",
-        positions=arrays["positions"],
-        headings=np.asarray(res.headings) if res.headings else headings_from_trajectory(arrays["positions"]),
-        goal=np.asarray(base.scenario.map.goal, float),
-        vehicle_radius=np.float64(base.scenario.vehicles.radius),
-        dt=np.float64(base.dt),
-        f=arrays["f"],
-    )
-    write_json_atomic(out / "metrics.json", metrics)
+    # everything the run made is written, also after Ctrl-C/SIGTERM; a further Ctrl-C/SIGTERM
+    # while these small files are written waits until they are complete
+    with deferred_signals(message=_FINISHING):
+        base.scenario.save(out / "scenario.yaml")
+        arrays = res.arrays()
+        metrics = res.metrics(env)
+        metrics.update({"scenario": base.scenario.name, "policy": args.policy})
+        write_npz_atomic(
+            out / "trajectory.npz",
+            positions=arrays["positions"],
+            headings=np.asarray(res.headings) if res.headings else headings_from_trajectory(arrays["positions"]),
+            goal=np.asarray(base.scenario.map.goal, float),
+            vehicle_radius=np.float64(base.scenario.vehicles.radius),
+            dt=np.float64(base.dt),
+            f=arrays["f"],
+        )
+        write_json_atomic(out / "metrics.json", metrics)
+    figures_cut = False
     if not res.interrupted:
-        view = base.world_view()
-        save_snapshots(out / "snapshots.png", arrays["positions"], view, title=f"{base.scenario.name}: {args.policy}")
-        if args.render == "gif":
-            save_animation(out / "animation.gif", arrays["positions"], view, fps=base.metadata["render_fps"],
-                           headings=np.asarray(res.headings) if res.headings else None)
+        # the figures may be abandoned: an interrupted one leaves no temporary file
+        try:
+            view = base.world_view()
+            save_snapshots(out / "snapshots.png", arrays["positions"], view,
+                           title=f"{base.scenario.name}: {args.policy}")
+            if args.render == "gif":
+                save_animation(out / "animation.gif", arrays["positions"], view, fps=base.metadata["render_fps"],
+                               headings=np.asarray(res.headings) if res.headings else None)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM (Terminated)
+            figures_cut = True
     print(_summary_line(metrics))
     print(f"outputs: {out}")
     if res.interrupted:
         print("interrupted: wrote the steps done", file=sys.stderr)
-        return 130
+        return interrupt_status()
+    if figures_cut:
+        print("interrupted: wrote scenario.yaml, trajectory.npz and metrics.json; the figures were cut",
+              file=sys.stderr)
+        return interrupt_status()
     return 0
+
+
+def _metres(value) -> str:
+    """``1.234 m``; ``-`` for a missing or non-finite value (one vehicle has no separation)."""
+    if value is None or not np.isfinite(value):
+        return "-"
+    return f"{value:.3f} m"
 
 
 def _summary_line(m) -> str:
     gather = m["steps_to_gather"] if m["steps_to_gather"] is not None else "-"
     line = (
         f"steps {m['steps']}  gathered {m['gathered']} (at {gather})  goal fraction {m['goal_fraction']:.2f}  "
-        f"collisions {m['collisions']}  min separation {m['min_separation']:.3f} m  "
-        f"min clearance {m['min_clearance']:.3f} m  f increases {m['nav_increases']}"
+        f"collisions {m['collisions']}  min separation {_metres(m['min_separation'])}  "
+        f"min clearance {_metres(m['min_clearance'])}  f increases {m['nav_increases']}"
     )
     if "crashes" in m:
         line += f"  crashes {m['crashes']}  car contacts {m['car_contacts']}"
@@ -164,7 +213,7 @@ def cmd_evaluate(args) -> int:
         done = sum(len(s["episodes"]) for s in stop.report["scenarios"].values())
         where = f" (written to {out / 'metrics.json'})" if out is not None else ""
         print(f"interrupted: kept the {done} finished episodes{where}", file=sys.stderr)
-        return 130
+        return interrupt_status()
     finally:
         bar.close()
     print(evaluate_table(report))
@@ -188,12 +237,13 @@ def cmd_gap(args) -> int:
         bar.close()
     table = gap_table(records)
     out = Path(args.out)
-    write_json_atomic(out / "gap_report.json", records)
-    write_text_atomic(
-        out / "gap_report.md",
-        "# Guarantee gap: integrator vs car dynamics\n\n"
-        f"Voronoi policy, seeds {args.seed}..{args.seed + args.episodes - 1}, means over episodes.\n\n{table}\n",
-    )
+    with deferred_signals(message=_FINISHING):
+        write_json_atomic(out / "gap_report.json", records)
+        write_text_atomic(
+            out / "gap_report.md",
+            "# Guarantee gap: integrator vs car dynamics\n\n"
+            f"Voronoi policy, seeds {args.seed}..{args.seed + args.episodes - 1}, means over episodes.\n\n{table}\n",
+        )
     print(table)
     return 0
 
@@ -237,7 +287,7 @@ def cmd_benchmark(args) -> int:
         print(benchmark_table(stop.records))
         done = sum(r["episodes"] for r in stop.records)
         print(f"interrupted: wrote the {done} finished episodes to {out}", file=sys.stderr)
-        return 130
+        return interrupt_status()
     finally:
         bar.close()
     print(benchmark_table(records))
@@ -263,7 +313,8 @@ def cmd_demos(args) -> int:
                               progress=lambda: bar.update(1))
     finally:
         bar.close()
-    write_npz_atomic(args.out, **demos)
+    with deferred_signals(message=_FINISHING):
+        write_npz_atomic(args.out, **demos)
     n_ep = len(demos["episode_seeds"])
     print(f"{len(demos['actions'])} transitions, {n_ep} episodes, observation size {demos['observations'].shape[1]}: "
           f"{args.out}")
@@ -283,7 +334,7 @@ def cmd_train(args) -> int:
         train(cfg, Path(args.out) if args.out else default_out_dir(args.config, cfg))
     except TrainingInterrupted as exc:
         print(f"interrupted: saved the model so far in {exc.out_dir}", file=sys.stderr)
-        return 130
+        return interrupt_status()
     return 0
 
 
@@ -385,19 +436,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run the command line; returns the exit status (0 ok, 2 user error, 130 Ctrl-C,
+    143 SIGTERM: SIGTERM is handled like Ctrl-C while the command runs)."""
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
-        if not getattr(args, "command", None):
-            parser.print_help()
-            return 2
-        return int(args.func(args) or 0)
+        with sigterm_as_interrupt():
+            args = parser.parse_args(argv)
+            if not getattr(args, "command", None):
+                parser.print_help()
+                return 2
+            return int(args.func(args) or 0)
     except VoroflockError as exc:
         print(f"voroflock: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (voroflock_env.io.Terminated)
         print("voroflock: interrupted", file=sys.stderr)
-        return 130
+        return interrupt_status()
     except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         print(f"voroflock: error: {exc}", file=sys.stderr)
         return 2

@@ -70,11 +70,72 @@ def _polygon_parts(geom):
     return []
 
 
-def _draw_map(ax, view, *, margin_frac=0.02):
-    """Walls, obstacles (grey, holes white), goal marker and dashed goal circle on ``ax``."""
-    from matplotlib.patches import Circle
+def circle_in_box(centre, radius: float, box, spacing: float | None = None) -> list:
+    """The part of the circle (``centre``, ``radius``) inside ``box = (xmin, ymin, xmax, ymax)``,
+    as a list of (K, 2) polylines (m); ``[]`` when none of it is inside (the circle encloses the
+    box, misses it, or its radius is not a positive finite number).
 
+    The arcs are sampled every ``spacing`` m at most (default 1/300 of the box's diagonal, and
+    at most 2000 points per arc), so the cost depends on the box, never on the radius: a goal
+    region of radius 1e9 m is as cheap to draw as one of 1 m (matplotlib's own ``Circle`` patch
+    of such a radius makes Agg rasterize a giant path, which takes minutes).
+    """
+    cx, cy = (float(v) for v in centre)
+    r = float(radius)
+    xmin, ymin, xmax, ymax = (float(v) for v in box)
+    if not (math.isfinite(r) and r > 0 and all(math.isfinite(v) for v in (cx, cy, xmin, ymin, xmax, ymax))):
+        return []
+    diag = math.hypot(xmax - xmin, ymax - ymin)
+    step = float(spacing) if spacing else max(diag, 1e-9) / 300.0
+    corners = ((xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax))
+    far = max(math.hypot(x - cx, y - cy) for x, y in corners)
+    near = math.hypot(cx - min(max(cx, xmin), xmax), cy - min(max(cy, ymin), ymax))
+    if r >= far or r <= near:
+        return []  # the box lies wholly inside the circle, or wholly outside it
+
+    def arc(a0, a1):
+        n = int(min(2000, max(8, math.ceil(r * (a1 - a0) / step) + 1)))
+        a = np.linspace(a0, a1, n)
+        return np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], axis=1)
+
+    if cx - r >= xmin and cx + r <= xmax and cy - r >= ymin and cy + r <= ymax:
+        return [arc(0.0, 2.0 * math.pi)]
+    angles = []
+    for x in (xmin, xmax):  # crossings of the vertical sides
+        h2 = r * r - (x - cx) ** 2
+        if h2 >= 0:
+            for y in (cy - math.sqrt(h2), cy + math.sqrt(h2)):
+                if ymin <= y <= ymax:
+                    angles.append(math.atan2(y - cy, x - cx))
+    for y in (ymin, ymax):  # crossings of the horizontal sides
+        h2 = r * r - (y - cy) ** 2
+        if h2 >= 0:
+            for x in (cx - math.sqrt(h2), cx + math.sqrt(h2)):
+                if xmin <= x <= xmax:
+                    angles.append(math.atan2(y - cy, x - cx))
+    angles = sorted(a % (2.0 * math.pi) for a in angles)
+    if not angles:
+        return []
+    out = []
+    tol = 1e-9 * max(diag, 1.0)
+    for k, a0 in enumerate(angles):
+        a1 = angles[k + 1] if k + 1 < len(angles) else angles[0] + 2.0 * math.pi
+        if a1 - a0 <= 1e-15:
+            continue
+        mid = 0.5 * (a0 + a1)
+        mx, my = cx + r * math.cos(mid), cy + r * math.sin(mid)
+        if xmin - tol <= mx <= xmax + tol and ymin - tol <= my <= ymax + tol:
+            out.append(arc(a0, a1))
+    return out
+
+
+def _draw_map(ax, view, *, margin_frac=0.02):
+    """Walls, obstacles (grey, holes white), goal marker and dashed goal circle on ``ax``.
+
+    The goal circle is drawn clipped to the visible area (:func:`circle_in_box`), so any
+    ``goal_radius`` draws fast."""
     xmin, ymin, xmax, ymax = (float(v) for v in view["bounds"])
+    m = margin_frac * max(xmax - xmin, ymax - ymin)
     for geom in view.get("obstacles") or ():
         for poly in _polygon_parts(geom):
             xs, ys = poly.exterior.xy
@@ -86,9 +147,9 @@ def _draw_map(ax, view, *, margin_frac=0.02):
     goal = np.asarray(view["goal"], dtype=float)
     gr = view.get("goal_radius")
     if gr is not None and float(gr) > 0:
-        ax.add_patch(Circle(goal, float(gr), fill=False, ls="--", lw=1.0, ec="k", zorder=2))
+        for line in circle_in_box(goal, float(gr), (xmin - m, ymin - m, xmax + m, ymax + m)):
+            ax.plot(line[:, 0], line[:, 1], ls="--", lw=1.0, color="k", zorder=2)
     ax.plot(goal[0], goal[1], "kx", ms=9, mew=2, zorder=2)
-    m = margin_frac * max(xmax - xmin, ymax - ymin)
     ax.set_xlim(xmin - m, xmax + m)
     ax.set_ylim(ymin - m, ymax + m)
     ax.set_aspect("equal", adjustable="box")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from voroflock_env.io import write_json_atomic
+from voroflock_env.io import deferred_signals, write_json_atomic
 
 from ..policies.registry import parse_policy, safety_filter
 from .episode import check_run_arguments, load_scenarios
@@ -93,7 +93,8 @@ def evaluate(scenarios, policy: str, episodes: int, seed: int, overrides: dict |
 
     def write(report, final):
         if out is not None:
-            write_json_atomic(Path(out) / "metrics.json", report)
+            with deferred_signals():  # a Ctrl-C/SIGTERM meanwhile waits until the file is complete
+                write_json_atomic(Path(out) / "metrics.json", report)
 
     try:
         return run_sweep(blocks, build, write, backend=backend, address=address, num_cpus=num_cpus,

@@ -11,12 +11,11 @@ from __future__ import annotations
 import csv
 import io
 import math
-import re
 from pathlib import Path
 
 import numpy as np
 
-from voroflock_env.io import atomic_write, write_json_atomic, write_text_atomic
+from voroflock_env.io import atomic_write, deferred_signals, safe_component, write_json_atomic, write_text_atomic
 
 from ..seeds import BENCHMARK_OFFSET
 
@@ -226,7 +225,8 @@ def _bars_png(records, path):
 
 
 def _safe_name(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
+    """A scenario label as one safe file-name part (:func:`voroflock_env.io.safe_component`)."""
+    return safe_component(name)
 
 
 def _trajectories_png(scenario, records, path):
@@ -277,21 +277,33 @@ def write_outputs(records, out, plots: bool = True) -> list[Path]:
     * ``results.csv``: one row per record, the scalar fields above and, per metric,
       ``<metric>_mean``, ``<metric>_ci95_lo``, ``<metric>_ci95_hi``, ``<metric>_n``.
     * ``results.md``: :func:`markdown_table` with a short header.
-    * with ``plots``: ``bars.png`` and one ``trajectories_<scenario>.png`` per scenario.
+    * with ``plots``: ``bars.png`` and one ``trajectories_<scenario>.png`` per scenario (the
+      label as a safe file-name part, :func:`voroflock_env.io.safe_component`).
     """
     out = Path(out)
-    paths = [
-        write_json_atomic(out / "results.json", [_public(r) for r in records]),
-        write_text_atomic(out / "results.csv", _csv_text(records)),
-        write_text_atomic(out / "results.md", _markdown_doc(records)),
-    ]
+    # the tables are small and what matters: a Ctrl-C/SIGTERM meanwhile waits until they are
+    # complete; the plots after them may be abandoned (no temporary file is left)
+    with deferred_signals():
+        paths = [
+            write_json_atomic(out / "results.json", [_public(r) for r in records]),
+            write_text_atomic(out / "results.csv", _csv_text(records)),
+            write_text_atomic(out / "results.md", _markdown_doc(records)),
+        ]
     if plots and records:
         paths.append(out / "bars.png")
         _bars_png(records, out / "bars.png")
+        used: set = set()
         for scen in dict.fromkeys(r["scenario"] for r in records):
             recs = [r for r in records if r["scenario"] == scen]
             if any(r.get("_trajectory") is not None for r in recs):
-                p = out / f"trajectories_{_safe_name(scen)}.png"
+                # labels are unique, their safe names may not be: "a/b" and "a_b" -> "a_b", "a_b-2"
+                stem, k = _safe_name(scen), 1
+                name = stem
+                while name in used:
+                    k += 1
+                    name = f"{stem}-{k}"
+                used.add(name)
+                p = out / f"trajectories_{name}.png"
                 _trajectories_png(scen, recs, p)
                 paths.append(p)
     return paths
