@@ -51,7 +51,16 @@ def test_spaces_are_float32_with_finite_bounds():
         assert space.dtype == np.float32 and np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
         act = env.action_space(a)
         assert act.shape == (2,) and act.dtype == np.float32 and act.low.min() == -1 and act.high.max() == 1
-    assert env.observation_space("vehicle_0") is env.observation_space("vehicle_1")  # built once
+    assert env.observation_space("vehicle_0") is env.observation_space("vehicle_0")  # built once
+    # one object per agent: equal spaces, but seeding one agent's space leaves the others alone
+    a0, a1 = env.action_space("vehicle_0"), env.action_space("vehicle_1")
+    assert a0 == a1 and a0 is not a1
+    assert env.observation_space("vehicle_0") is not env.observation_space("vehicle_1")
+    a1.seed(5)
+    first = a1.sample()
+    a1.seed(5)
+    a0.seed(99)
+    assert np.array_equal(a1.sample(), first)
 
 
 def _rollout(seed, steps=200, scenario="random"):
@@ -118,16 +127,13 @@ def test_positions_accessor_is_a_copy():
     assert env.unwrapped.positions.dtype == np.float64 and env.unwrapped.positions.shape == (20, 2)
 
 
-def test_actions_are_clipped_and_sanitised():
+def test_actions_are_clipped_to_the_unit_disc():
     env = small("paper-fig4")
     env.reset(seed=0)
     before = env.unwrapped.positions
-    acts = {a: np.array([30.0, 40.0]) for a in env.agents}
-    acts["vehicle_0"] = np.array([np.nan, 1.0])
-    env.step(acts)
+    env.step({a: np.array([30.0, 40.0]) for a in env.agents})
     moved = np.linalg.norm(env.unwrapped.positions - before, axis=1)
     assert np.all(moved <= env.unwrapped.controller_params.u_max * (1 + 1e-12))
-    assert moved[0] <= env.unwrapped.controller_params.u_max
 
 
 @pytest.mark.parametrize("policy_cls", [GreedyPolicy, RandomPolicy])
@@ -150,11 +156,12 @@ def test_info_and_reward_terms():
     env.reset(seed=0)
     obs, rew, term, trunc, infos = env.step({a: np.zeros(2) for a in env.agents})
     info = infos["vehicle_0"]
-    assert set(info["reward_terms"]) == {"progress", "formation", "collision", "goal", "effort"}
+    terms = {k.removeprefix("reward_"): v for k, v in info.items() if k.startswith("reward_")}
+    assert set(terms) == {"progress", "formation", "collision", "goal", "effort"}
     for key in ("collisions", "collisions_total", "f", "neighbours"):
         assert key in info
     w = env.unwrapped.scenario.reward
-    expected = sum(getattr(w, k) * v for k, v in info["reward_terms"].items())
+    expected = sum(getattr(w, k) * v for k, v in terms.items())
     assert rew["vehicle_0"] == pytest.approx(expected)
 
 

@@ -456,8 +456,16 @@ def test_huge_goal_radius_draws_fast(tmp_path, goal_radius):
     assert (tmp_path / "s.png").stat().st_size > 0 and (tmp_path / "a.gif").stat().st_size > 0
 
 
-def test_run_with_huge_goal_radius_finishes(tmp_path):
+def test_run_with_huge_goal_radius_finishes(tmp_path, capsys):
+    # the scenario limits refuse a goal radius beyond the map's diagonal at once (one line) ...
     sc = one_vehicle_yaml(tmp_path / "big.yaml", goal_radius=1e9, count=2)
+    t0 = time.monotonic()
+    assert main(["run", str(sc), "--steps", "3", "--out", str(tmp_path / "no"), "--quiet"]) == 2
+    assert time.monotonic() - t0 < 60.0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "goal_radius" in err[0]
+    # ... and the largest one they accept (the whole map) runs and draws
+    sc = one_vehicle_yaml(tmp_path / "whole.yaml", goal_radius=14.0, count=2)
     out = tmp_path / "run"
     t0 = time.monotonic()
     assert main(["run", str(sc), "--steps", "3", "--out", str(out), "--quiet"]) == 0

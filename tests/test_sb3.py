@@ -70,7 +70,7 @@ def test_step_shapes_and_rewards_per_vehicle():
     assert obs.shape == (6, v.observation_space.shape[0]) and obs.dtype == np.float32
     assert rew.shape == (6,) and rew.dtype == np.float32 and np.all(np.isfinite(rew))
     assert dones.shape == (6,) and dones.dtype == bool and not dones.any()
-    assert len(infos) == 6 and all("reward_terms" in i for i in infos)
+    assert len(infos) == 6 and all("reward_goal" in i for i in infos)
     assert all(v.observation_space.contains(o) for o in obs)
     v.close()
 
@@ -106,7 +106,7 @@ def test_termination_is_not_a_truncation():
     _, _, dones, infos = v.step(np.zeros((2, 2), dtype=np.float32))
     assert dones.all()
     assert all(i["TimeLimit.truncated"] is False and "terminal_observation" in i for i in infos)
-    assert all(i["reward_terms"]["goal"] == 1.0 for i in infos)
+    assert all(i["reward_goal"] == 1.0 for i in infos)
     v.close()
 
 

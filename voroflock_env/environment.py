@@ -11,7 +11,13 @@ for the whole episode.
 Action
 ------
 ``Box(-1, 1, (2,), float32)``: the displacement as a fraction of ``controller.u_max`` (its norm
-is clipped to 1).  Integrator dynamics: ``p <- p + u_max * a``.  The env never lets a vehicle
+is clipped to 1, overflow-safe).  Integrator dynamics: ``p <- p + u_max * a``.  ``step(actions)``
+takes a dict with an action for every agent in ``env.agents``; an unknown agent name, a live
+agent without an action (or ``None``), an action that is not 2 floats (ints, bools, complex,
+strings) or that is NaN/inf raise :class:`~voroflock_env.actions.ActionError` naming the agent
+(rules: :mod:`voroflock_env.actions`); actions of agents no longer live are ignored.  In the AEC
+form a done agent's last step takes ``None``.  ``step()`` before ``reset()``, after the episode
+ended or after ``close()`` raises :class:`~voroflock_env.errors.EnvStateError`.  The env never lets a vehicle
 overlap another vehicle or an obstacle: a move into an obstacle or wall is cut at first
 contact, a move into another vehicle is cancelled; either is a *collision event* (counted and
 penalised).  The walls a vehicle's centre meets are those of the navigation grid's admissible
@@ -42,7 +48,7 @@ K and M come from the scenario's ``observation`` section (defaults 6 and 16).
 Reward
 ------
 Per vehicle, the weighted sum of named terms (weights from the scenario's ``reward``
-section); the raw terms are in ``info["reward_terms"]``:
+section); the raw terms are in the infos as ``reward_<term>``:
 
 * ``progress``  : f(p_before) − f(p_after) (m): motion towards the goal along the free path;
 * ``formation`` : −mean over neighbours within R of |distance − d| / d (0 without neighbours);
@@ -57,9 +63,41 @@ All vehicles terminate when the flock has gathered (every vehicle within
 
 Info
 ----
-Per vehicle: ``collisions`` (events this step; split into ``collisions_obstacle`` and
-``collisions_vehicle``), ``collisions_total``, ``f`` (m),
-``neighbours`` (count within R), ``reward_terms`` (dict), ``gathered`` (flock flag).
+Per live vehicle, flat numbers with the same keys at ``reset()`` (zeros) and at every step, so
+that libraries that build specs from the reset infos (TorchRL) read every step:
+
+====================  =====  ================================================================
+key                   type   meaning
+====================  =====  ================================================================
+collisions            int    collision events this step (= obstacle + vehicle)
+collisions_obstacle   int    the move was cut at an obstacle or wall
+collisions_vehicle    int    the move was cancelled because of another vehicle
+collisions_total      int    events so far this episode
+f                     float  navigation function at the vehicle (m)
+neighbours            int    vehicles within R
+gathered              bool   the whole flock is in the goal region
+reward_<term>         float  the raw reward terms: progress, formation, collision, goal, effort
+crashed               bool   cars: the car hit an obstacle or wall (it is frozen, and done)
+car_contacts          int    cars: car-car contacts this step
+manoeuvre             int    cars, waypoint mode: the planned manoeuvre, a code of
+                             ``dynamics.car_planner.KIND_NAMES``: 0 none, 1 stay, 2 arc,
+                             3 turn-straight, 4 straight-turn, 5 reverse
+braked                bool   cars, waypoint mode: no manoeuvre fitted W_i, the car braked
+left_safe_set         bool   cars, waypoint mode: the car left its W_i during the period
+excursion             float  cars, waypoint mode: how far outside W_i (m)
+target_error          float  cars, waypoint mode: final distance to the waypoint (m)
+====================  =====  ================================================================
+
+:class:`~voroflock_env.SafetyFilter` adds ``filter_changed`` (bool) and ``filter_correction``
+(float, m), at reset too.  The key sets are :data:`INFO_KEYS`, :data:`CAR_INFO_KEYS`,
+:data:`WAYPOINT_INFO_KEYS`.
+
+State
+-----
+``state()`` is the whole flock for centralised critics (MAPPO, QMIX-style), a float32 vector in
+``state_space`` (fixed size ``2 + N·F``): the goal, then per vehicle (``possible_agents`` order)
+``state_fields``: position (map-normalised to [-1, 1]), velocity / u_max, f / f_max, alive;
+cars add heading (sin, cos), speed and steering (normalised).
 
 Read-only accessors
 -------------------
@@ -72,10 +110,13 @@ Seeding
 -------
 One ``numpy.random.Generator`` per env, created by ``reset(seed=...)``; the same seed gives the
 same rollout bit for bit.  Procedural scenarios (``random``) draw a new map at every reset.
+Every agent has its own space objects (seeding one agent's action space leaves the others').
+The env pickles and deep-copies at any point; a copy continues the episode like the original.
 
 Version history
 ---------------
-* v0: first release (integrator dynamics).
+* v0: first release (integrator dynamics).  Later in v0: flat infos (``reward_<term>`` instead
+  of the ``reward_terms`` dict, ``manoeuvre`` as an int code), ``state()``, action validation.
 """
 
 from __future__ import annotations
@@ -87,14 +128,32 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from scipy.spatial import cKDTree
 
-from .actions import clip_to_unit_disc
+from .actions import ActionError, actions_to_array, clip_to_unit_disc
 from .controller import ControllerParams
 from .dynamics.integrator import Walls, resolve_moves
-from .errors import ConfigError
+from .errors import ConfigError, EnvStateError
 from .observation import ObservationLayout
 from .scenario import Scenario, load_scenario
 
-__all__ = ["VoroflockEnv", "parallel_env", "env", "raw_env"]
+__all__ = ["VoroflockEnv", "parallel_env", "env", "raw_env", "ActionError", "INFO_KEYS", "CAR_INFO_KEYS",
+           "WAYPOINT_INFO_KEYS", "REWARD_TERMS", "STATE_FIELDS", "CAR_STATE_FIELDS"]
+
+#: The reward terms; each is in the infos as ``reward_<term>``.
+REWARD_TERMS = ("progress", "formation", "collision", "goal", "effort")
+#: Info keys of every scenario, with their types (the same keys at reset and at every step).
+INFO_KEYS = {
+    "collisions": int, "collisions_obstacle": int, "collisions_vehicle": int, "collisions_total": int,
+    "f": float, "neighbours": int, "gathered": bool, **{f"reward_{t}": float for t in REWARD_TERMS},
+}
+#: Info keys added by car dynamics (both action modes).
+CAR_INFO_KEYS = {"crashed": bool, "car_contacts": int}
+#: Info keys added by cars in waypoint mode (``manoeuvre``: a code of
+#: :data:`voroflock_env.dynamics.car_planner.KIND_NAMES`).
+WAYPOINT_INFO_KEYS = {"manoeuvre": int, "braked": bool, "left_safe_set": bool, "excursion": float,
+                      "target_error": float}
+#: Per-vehicle fields of ``state()``, in order (name, size); cars add :data:`CAR_STATE_FIELDS`.
+STATE_FIELDS = (("position", 2), ("velocity", 2), ("nav_value", 1), ("alive", 1))
+CAR_STATE_FIELDS = (("heading", 2), ("speed", 1), ("steering", 1))
 
 
 class VoroflockEnv(ParallelEnv):
@@ -138,10 +197,23 @@ class VoroflockEnv(ParallelEnv):
             rays=int(template.observation.rays),
             extra_fields=car_fields if template.dynamics.model == "car" else (),
         )
-        obs_space = spaces.Box(self.layout.low, self.layout.high, dtype=np.float32)
-        act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
-        self.observation_spaces = {a: obs_space for a in self.possible_agents}
-        self.action_spaces = {a: act_space for a in self.possible_agents}
+        # one space object per agent: seeding one agent's space must not re-seed the others'
+        self.observation_spaces = {a: spaces.Box(self.layout.low, self.layout.high, dtype=np.float32)
+                                   for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Box(-1.0, 1.0, (2,), dtype=np.float32) for a in self.possible_agents}
+        car = template.dynamics.model == "car"
+        self.state_fields = STATE_FIELDS + (CAR_STATE_FIELDS if car else ())
+        per = sum(size for _, size in self.state_fields)
+        low = np.tile(np.concatenate([np.full(size, 0.0 if name in ("nav_value", "alive") else -1.0)
+                                      for name, size in self.state_fields]), n)
+        self.state_space = spaces.Box(np.concatenate([[-1.0, -1.0], low]).astype(np.float32),
+                                      np.ones(2 + per * n, dtype=np.float32), dtype=np.float32)
+        self._info_keys = dict(INFO_KEYS)
+        if car:
+            self._info_keys.update(CAR_INFO_KEYS)
+            if template.dynamics.action == "waypoint":
+                self._info_keys.update(WAYPOINT_INFO_KEYS)
+        self._closed = False
         self._rng: np.random.Generator | None = None
         self._world = None  # built on the first reset
         if template.procedural is None:
@@ -217,10 +289,15 @@ class VoroflockEnv(ParallelEnv):
 
     def _require_reset(self):
         if self._positions is None:
-            raise RuntimeError("call reset() before reading the env's state")
+            raise EnvStateError("call reset() before reading the env's state")
+
+    def _require_open(self, what: str):
+        if self._closed:
+            raise EnvStateError(f"{what} after close(): the env was closed; make a new one")
 
     # ---------------------------------------------------------------- API
     def reset(self, seed: int | None = None, options: dict | None = None):
+        self._require_open("reset()")
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         if self._template.procedural is not None:
@@ -243,8 +320,19 @@ class VoroflockEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         f = w.nav.value(self._positions)
         self._f = f
-        obs = self._observe()
-        infos = {a: {"f": float(f[self._index[a]]), "collisions": 0, "collisions_total": 0} for a in self.agents}
+        tree = cKDTree(self._positions)
+        nbr_count, _ = self._formation_terms(tree)
+        obs = self._observe(tree)
+        zero_i = np.zeros(n, dtype=np.intp)
+        columns = {"collisions": zero_i, "collisions_obstacle": zero_i, "collisions_vehicle": zero_i,
+                   "collisions_total": zero_i, "f": f, "neighbours": nbr_count,
+                   "gathered": np.zeros(n, dtype=bool), **{f"reward_{t}": np.zeros(n) for t in REWARD_TERMS}}
+        if w.car is not None:
+            columns.update(crashed=np.zeros(n, dtype=bool), car_contacts=zero_i)
+            if "manoeuvre" in self._info_keys:
+                columns.update(manoeuvre=zero_i, braked=np.zeros(n, dtype=bool), left_safe_set=np.zeros(n, dtype=bool),
+                               excursion=np.zeros(n), target_error=np.zeros(n))
+        infos = self._infos(columns)
         if self._renderer is not None:
             self._renderer.reset()
         if self.render_mode == "human":
@@ -252,18 +340,14 @@ class VoroflockEnv(ParallelEnv):
         return obs, infos
 
     def step(self, actions: dict):
+        self._require_open("step()")
+        if self._positions is None:
+            raise EnvStateError("step() before reset(): call reset(seed=...) first")
         if not self.agents:
-            raise RuntimeError("step() called on a finished episode: call reset()")
+            raise EnvStateError("step() called on a finished episode: call reset()")
         w = self._world
         n = len(self._positions)
-        live = np.zeros(n, dtype=bool)
-        a = np.zeros((n, 2))
-        for i, agent in enumerate(self.possible_agents):
-            if agent in self.agents:
-                live[i] = True
-                if agent in actions and actions[agent] is not None:
-                    a[i] = np.asarray(actions[agent], dtype=float).reshape(2)
-        a = np.where(np.isfinite(a), a, 0.0)
+        a, live = actions_to_array(actions, self.possible_agents, self._index, self.agents)
         u_max = w.params.u_max
         old_positions = self._positions
         if w.car is None:
@@ -307,30 +391,21 @@ class VoroflockEnv(ParallelEnv):
         reward = sum(getattr(rw, name) * value for name, value in terms.items())
         truncated = self._step >= w.max_steps and not gathered
         obs = self._observe(tree)
-        rewards, terms_out, truncs, infos = {}, {}, {}, {}
-        for agent in self.agents:
-            i = self._index[agent]
-            rewards[agent] = float(reward[i])
-            terms_out[agent] = gathered or bool(crashed[i])
-            truncs[agent] = truncated
-            info = {
-                "collisions": int(collided[i]),
-                "collisions_obstacle": int(hit_obstacle[i]),
-                "collisions_vehicle": int(hit_vehicle[i]),
-                "collisions_total": int(self._collisions_total[i]),
-                "f": float(f[i]),
-                "neighbours": int(nbr_count[i]),
-                "reward_terms": {name: float(v[i]) for name, v in terms.items()},
-                "gathered": gathered,
-            }
-            if car_info is not None:
-                info["crashed"] = bool(crashed[i])
-                info["car_contacts"] = int(hit_vehicle[i])
-                for key in ("manoeuvre", "braked", "left_safe_set", "excursion", "target_error"):
-                    if key in car_info:
-                        value = car_info[key][i]
-                        info[key] = value.item() if hasattr(value, "item") else value
-            infos[agent] = info
+        columns = {"collisions": collided, "collisions_obstacle": hit_obstacle, "collisions_vehicle": hit_vehicle,
+                   "collisions_total": self._collisions_total, "f": f, "neighbours": nbr_count,
+                   "gathered": np.full(n, gathered), **{f"reward_{t}": terms[t] for t in REWARD_TERMS}}
+        if car_info is not None:
+            columns.update(crashed=crashed, car_contacts=hit_vehicle)
+            if "manoeuvre" in car_info:
+                from .dynamics.car_planner import KIND_CODES
+
+                columns["manoeuvre"] = np.array([KIND_CODES[k] for k in car_info["manoeuvre"]], dtype=np.intp)
+                for key in ("braked", "left_safe_set", "excursion", "target_error"):
+                    columns[key] = car_info[key]
+        infos = self._infos(columns)
+        rewards = dict(zip(self.agents, reward[[self._index[a] for a in self.agents]].tolist()))
+        terms_out = {agent: gathered or bool(crashed[self._index[agent]]) for agent in self.agents}
+        truncs = {agent: truncated for agent in self.agents}
         if gathered or truncated:
             self.agents = []
         else:
@@ -338,6 +413,37 @@ class VoroflockEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms_out, truncs, infos
+
+    def _infos(self, columns: dict) -> dict:
+        """Per live agent, the flat info dict of ``self._info_keys`` from (N,) columns."""
+        rows = [self._index[a] for a in self.agents]
+        values = {key: np.asarray(columns[key])[rows].astype(kind).tolist() for key, kind in self._info_keys.items()}
+        return {agent: {key: values[key][k] for key in self._info_keys} for k, agent in enumerate(self.agents)}
+
+    def state(self) -> np.ndarray:
+        """The whole flock as one float32 vector in ``state_space`` (for centralised critics).
+
+        ``[goal_x, goal_y]`` then, per vehicle in ``possible_agents`` order, the fields of
+        ``state_fields``: position, goal and heading normalised to the map (centre 0, edges ±1),
+        velocity / u_max, f / f_max, alive (1 live, 0 crashed); cars add heading (sin, cos),
+        speed / max_speed and steering / max_steer.  Fixed size for the whole episode.
+        """
+        self._require_reset()
+        w = self._world
+        xmin, ymin, xmax, ymax = w.scenario.map.bounds
+        centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
+        half = np.array([(xmax - xmin) / 2, (ymax - ymin) / 2])
+        f = self._f
+        alive = np.ones(len(self._positions)) if self._cars is None else (~self._cars.crashed).astype(float)
+        cols = [np.clip((self._positions - centre) / half, -1, 1), np.clip(self._velocity / w.params.u_max, -1, 1),
+                np.clip(np.where(np.isfinite(f), f, w.f_max) / w.f_max, 0, 1)[:, None], alive[:, None]]
+        if self._cars is not None:
+            c = self._cars
+            cols += [np.stack([np.sin(c.headings), np.cos(c.headings)], axis=1),
+                     np.clip(c.speeds / w.car.max_speed, -1, 1)[:, None],
+                     np.clip(c.steering / w.car.max_steer, -1, 1)[:, None]]
+        goal = np.clip((w.goal - centre) / half, -1, 1)
+        return np.concatenate([goal, np.concatenate(cols, axis=1).ravel()]).astype(np.float32)
 
     # ---------------------------------------------------------------- observation & reward
     def _formation_terms(self, tree):
@@ -449,12 +555,11 @@ class VoroflockEnv(ParallelEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self._closed = True
 
     def __getstate__(self):
         state = self.__dict__.copy()
         state["_renderer"] = None
-        if state.get("_cars") is not None:
-            raise TypeError("a car env cannot be pickled mid-episode (pymunk spaces are rebuilt at reset)")
         return state
 
 
@@ -519,14 +624,38 @@ def parallel_env(scenario="paper-fig3", render_mode=None, **overrides) -> Vorofl
 
 
 def raw_env(scenario="paper-fig3", render_mode=None, **overrides):
-    """The AEC form, without PettingZoo's default wrappers."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+    """The AEC form, without PettingZoo's order-enforcing wrapper: PettingZoo's parallel-to-AEC
+    conversion, with every action checked when it is given (:class:`_CheckedAEC`)."""
+    from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-    return parallel_to_aec(parallel_env(scenario, render_mode, **overrides))
+    return _checked_aec(parallel_to_aec_wrapper(parallel_env(scenario, render_mode, **overrides)))
 
 
 def env(scenario="paper-fig3", render_mode=None, **overrides):
-    """The AEC form of the env, with PettingZoo's order-enforcing wrapper."""
+    """The AEC form of the env, with PettingZoo's order-enforcing wrapper (once)."""
     from pettingzoo.utils import wrappers
 
     return wrappers.OrderEnforcingWrapper(raw_env(scenario, render_mode, **overrides))
+
+
+def _checked_aec(aec):
+    """``aec`` in :class:`_CheckedAEC` (defined lazily: PettingZoo's wrapper base class)."""
+    from pettingzoo.utils.wrappers import BaseWrapper
+
+    class _CheckedAEC(BaseWrapper):
+        """Checks each AEC action as it is given, naming the agent: a live agent's action by
+        the rules of :func:`voroflock_env.actions.actions_to_array`; a done agent's must be
+        ``None`` (its last, vacuous step), instead of PettingZoo's bare ``AssertionError``."""
+
+        def step(self, action):
+            agent = self.agent_selection
+            if self.terminations.get(agent) or self.truncations.get(agent):
+                if action is not None:
+                    raise ActionError(f"step(): {agent} is done (terminated or truncated): its last step takes "
+                                      f"None, got {action!r:.60}")
+            else:
+                base = self.unwrapped
+                actions_to_array({agent: action}, base.possible_agents, base._index, [agent])
+            super().step(action)
+
+    return _CheckedAEC(aec)

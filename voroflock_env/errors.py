@@ -27,3 +27,8 @@ class ConfigurationError(VoroflockError, ValueError):
     """A vehicle configuration is invalid: non-finite positions, two vehicles closer than
     twice the radius, or a vehicle inside an obstacle.  The message names the vehicle index
     and the offending value."""
+
+
+class EnvStateError(VoroflockError, RuntimeError):
+    """The env was used out of order: ``step()`` before ``reset()``, after the episode ended, or
+    after ``close()``."""

@@ -20,7 +20,8 @@ With cars the low-level controller must still track the waypoint; what that cost
 filter and is rejected.
 
 ``info[agent]`` gains ``filter_changed`` (bool) and ``filter_correction`` (m, distance between
-the proposed and the filtered target).  The wrapper keeps the env's spaces, so learning code
+the proposed and the filtered target), at reset (False, 0.0) and at every step.  Actions are
+checked by the env's rules (:mod:`voroflock_env.actions`) before they are filtered.  The wrapper keeps the env's spaces, so learning code
 runs unchanged inside it.
 """
 
@@ -29,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from .actions import clip_to_unit_disc
+from .actions import actions_to_array, clip_to_unit_disc
 from .controller import compute_safe_sets, nearest_safe_points
 from .errors import ConfigError
 
@@ -69,16 +70,10 @@ class SafetyFilter(BaseParallelWrapper):
         base = self.env.unwrapped
         params = base.controller_params
         p = base.positions
-        n = len(p)
-        index = {a: i for i, a in enumerate(base.possible_agents)}
-        a = np.zeros((n, 2))
-        given = np.zeros(n, dtype=bool)
-        for agent, act in actions.items():
-            if act is None or agent not in index:
-                continue
-            v = np.asarray(act, dtype=float).reshape(2)
-            a[index[agent]] = np.where(np.isfinite(v), v, 0.0)
-            given[index[agent]] = True
+        index = base._index
+        # the env's own rules (unknown agents, non-float or non-finite actions raise ActionError);
+        # a live agent left out is the env's to refuse, at its step
+        a, given = actions_to_array(actions, base.possible_agents, index, base.agents, require_all=False)
         a = clip_to_unit_disc(a)  # the env's own clipping
         proposals = p + params.u_max * a
         safe = compute_safe_sets(p, base.navigation_function, params)
@@ -89,18 +84,23 @@ class SafetyFilter(BaseParallelWrapper):
         correction = np.where(changed, np.linalg.norm(q - proposals, axis=1), 0.0)
         out = {}
         for agent, act in actions.items():
-            i = index.get(agent)
-            if i is None:
-                continue
+            i = index[agent]
             # unchanged actions pass through untouched (same object, same dtype)
             out[agent] = (q[i] - p[i]) / params.u_max if changed[i] else act
         return out, changed, correction
+
+    def reset(self, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        for info in infos.values():  # the same info keys at reset as at every step
+            info["filter_changed"] = False
+            info["filter_correction"] = 0.0
+        return obs, infos
 
     def step(self, actions: dict):
         filtered, changed, correction = self.filter_actions(actions)
         self.last_changed, self.last_correction = changed, correction
         obs, rew, term, trunc, infos = self.env.step(filtered)
-        index = {a: i for i, a in enumerate(self.env.unwrapped.possible_agents)}
+        index = self.env.unwrapped._index
         for agent, info in infos.items():
             i = index[agent]
             info["filter_changed"] = bool(changed[i])
