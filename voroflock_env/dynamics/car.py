@@ -60,10 +60,39 @@ the slop apart, so overlaps stay ≤ slop afterwards.
 Performance: the per-substep Python work is a fixed number of numpy operations on (N,)
 arrays, one batched get and one batched set; no per-body Python callbacks (collision
 callbacks run only at begin events).
+
+Pickling
+--------
+A :class:`CarWorld` pickles and deep-copies at any point (after construction, mid-run, with cars
+in contact, after crashes), and a copy continues bit for bit like the original for the same
+commands.  It uses pymunk's own pickling of the space: bodies (with their type, so crashed
+cars stay kinematic), shapes (with their hash ids), the cached arbiters with their accumulated
+impulses, time stamps, and the collision handlers (bound methods of the world, so a pickle of
+the space drags the world along).  The cffi :mod:`pymunk.batch` buffers and the record map are
+not pickled; they are rebuilt on the first read after unpickling.  pymunk re-creates a ``Poly``
+through the convex hull, which starts the vertex ring at another corner than
+``Poly.create_box``: the native order is put back with ``unsafe_set_vertices`` (the order shows
+in the last bits of contact points).
+
+Chipmunk state that pymunk cannot carry over makes a restored space differ from its source in
+the last bits at the next contact (first difference measured 1e-12 m, growing chaotically in a
+crowd of colliding cars): the dynamic spatial index (a bounding-box tree whose shape and pair
+cache depend on the history of the run), the bias velocities the solver leaves on the bodies
+for the next step, and the state of arbiters cached after their shapes separated (pymunk puts
+every restored arbiter in the active list, so a pair that separated less than
+``collision_persistence`` substeps before the pickle and touches again right after it fires no
+second begin event).  Restoring is a fixed point, though: a copy of a restored world continues
+bit for bit like it.  So ``__getstate__`` first *rebases* a world that has stepped since its
+construction (or its last rebase) on its own restored copy (a pickle round trip), and the
+original and all its copies continue alike.  The price: pickling or copying a world that has
+stepped perturbs its future at the next contact compared to a twin that was never pickled
+(and to copies taken before its last step); without contacts, nothing changes.  A world that
+has not stepped since its construction or last rebase restores exactly and is not rebased.
 """
 
 from __future__ import annotations
 
+import pickle
 from typing import Callable, Optional
 
 import numpy as np
@@ -105,6 +134,11 @@ SEGMENT_RADIUS = 0.0
 _F = pb.BodyFields
 _GET_FIELDS = _F.ANGLE | _F.POSITION | _F.VELOCITY | _F.ANGULAR_VELOCITY
 _SET_FIELDS = _F.FORCE | _F.TORQUE
+
+
+#: Attributes derived from the space by :meth:`CarWorld._setup_batch` (cffi batch buffers and
+#: the record map): not pickled, rebuilt on first use after unpickling.
+_DERIVED = ("_get_buf", "_set_buf", "_set_arr", "_n_records", "_rec", "_rec_is_prefix")
 
 
 def _clip(x, lo, hi):
@@ -206,27 +240,13 @@ class CarWorld:
         for k in range(4):
             self._add_segment(sb, corners[k], corners[(k + 1) % 4], WALL)
 
-        space.on_collision(CAR, OBSTACLE, begin=self._on_crash)
-        space.on_collision(CAR, WALL, begin=self._on_crash)
-        space.on_collision(CAR, CAR, begin=self._on_contact)
-
-        # Batch buffers and the record <-> car map.
-        self._get_buf = pb.Buffer()
-        pb.get_space_bodies(space, _F.BODY_ID, self._get_buf)
-        ids = np.frombuffer(self._get_buf.int_buf(), dtype=np.uintp).copy()
-        self._n_records = len(ids)
-        where = {int(bid): k for k, bid in enumerate(ids)}
-        self._rec = np.array([where[b.id] for b in self.bodies], dtype=np.intp)
-        # Cars are usually the first N records in order: then views replace fancy indexing.
-        self._rec_is_prefix = bool(np.array_equal(self._rec, np.arange(n)))
-        self._set_arr = np.zeros((self._n_records, 3))  # fx, fy, torque per record
-        self._set_buf = pb.Buffer()
-        self._set_buf.set_float_buf(self._set_arr)
+        self._register_handlers()
         lay = pb.get_body_layout(_GET_FIELDS)
         self._col = {f: lay[f][0] for f in (_F.ANGLE, _F.POSITION, _F.VELOCITY, _F.ANGULAR_VELOCITY)}
         self._stride = lay.float_stride
         slay = pb.get_body_layout(_SET_FIELDS)
         assert slay[_F.FORCE][0] == 0 and slay[_F.TORQUE][0] == 2 and slay.float_stride == 3
+        self._setup_batch()
 
         self._steer = np.zeros(n)
         self._crashed = np.zeros(n, dtype=bool)
@@ -239,6 +259,8 @@ class CarWorld:
         self.time = 0.0
         self.physics_steps = 0
         self._cache: Optional[np.ndarray] = None
+        #: True while restoring a pickled copy reproduces this world exactly (see __getstate__).
+        self._fresh = True
 
         # Constants of the force model.
         m = params.mass
@@ -247,6 +269,66 @@ class CarWorld:
         self._f_long_max = params.tyre_grip * GRAVITY * m
         self._f_roll = ROLLING_RESISTANCE * m * GRAVITY
         self._dv_step = self.dt / m
+
+    def _setup_batch(self) -> None:
+        """Batch buffers and the record <-> car map (derived from the space; rebuilt on unpickling)."""
+        n = self.n
+        self._get_buf = pb.Buffer()
+        pb.get_space_bodies(self.space, _F.BODY_ID, self._get_buf)
+        ids = np.frombuffer(self._get_buf.int_buf(), dtype=np.uintp).copy()
+        self._n_records = len(ids)
+        where = {int(bid): k for k, bid in enumerate(ids)}
+        self._rec = np.array([where[b.id] for b in self.bodies], dtype=np.intp)
+        # Cars are usually the first N records in order: then views replace fancy indexing.
+        self._rec_is_prefix = bool(np.array_equal(self._rec, np.arange(n)))
+        self._set_arr = np.zeros((self._n_records, 3))  # fx, fy, torque per record
+        self._set_buf = pb.Buffer()
+        self._set_buf.set_float_buf(self._set_arr)
+
+    # ------------------------------------------------------------------ pickling
+    # See "Pickling" in the module docstring.
+    def _register_handlers(self) -> None:
+        space = self.space
+        space.on_collision(CAR, OBSTACLE, begin=self._on_crash)
+        space.on_collision(CAR, WALL, begin=self._on_crash)
+        space.on_collision(CAR, CAR, begin=self._on_contact)
+
+    def _plain_state(self) -> dict:
+        state = {k: v for k, v in self.__dict__.items() if k not in _DERIVED}
+        state["_car_vertices"] = [[tuple(v) for v in s.get_vertices()] for s in self.shapes]
+        return state
+
+    def _rebase(self) -> None:
+        """Replace the space (and bodies, shapes) by a pickled copy of themselves; see above."""
+        self._fresh = True  # the nested __getstate__ returns the plain state
+        try:
+            twin = pickle.loads(pickle.dumps(self, protocol=pickle.HIGHEST_PROTOCOL))
+        except BaseException:
+            self._fresh = False
+            raise
+        self.__dict__.clear()
+        self.__dict__.update(twin.__dict__)
+        self._register_handlers()  # the twin's handlers are bound to the twin
+
+    def __getstate__(self) -> dict:
+        """State for pickle / deepcopy; rebases a world that has stepped (module docstring)."""
+        if not self._fresh:
+            self._rebase()
+        return self._plain_state()
+
+    def __setstate__(self, state: dict) -> None:
+        verts = state.pop("_car_vertices", ())
+        self.__dict__.update(state)
+        # pymunk re-creates a Poly from its vertices through the convex hull, which starts the
+        # ring at another corner than Poly.create_box: put the native vertex order back (the
+        # collision code walks the ring, so the order shows in the last bits of contacts).
+        for shape, v in zip(self.shapes, verts):
+            shape.unsafe_set_vertices(v)
+        # The batch buffers are rebuilt on the first read of the records (_records): when a
+        # pickle starts from the bare space (whose collision handlers are bound methods of
+        # this world), this runs before the space has its bodies back.
+        for k in _DERIVED:
+            self.__dict__[k] = None
 
     def _add_segment(self, body, a, b, ctype) -> None:
         seg = pymunk.Segment(body, (float(a[0]), float(a[1])), (float(b[0]), float(b[1])), SEGMENT_RADIUS)
@@ -289,6 +371,9 @@ class CarWorld:
     def _records(self) -> np.ndarray:
         """(N, stride) native-order records of the cars: angle, x, y, vx, vy, ω (a fresh read)."""
         buf = self._get_buf
+        if buf is None:  # first read after unpickling
+            self._setup_batch()
+            buf = self._get_buf
         buf.clear()
         pb.get_space_bodies(self.space, _GET_FIELDS, buf)
         rec = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, self._stride)
@@ -390,6 +475,7 @@ class CarWorld:
         ``controller(world) -> (throttle, steer)`` is given: it is called before every physics
         step and overrides them.  Crashed cars get zero commands.
         """
+        self._fresh = False
         self._crashed_step[:] = False
         self._contacts_car_step[:] = 0
         self.contacts_step = 0
