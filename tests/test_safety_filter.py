@@ -63,17 +63,22 @@ def _episode(env, policy, seed):
     return res, arr, int(arr["collisions_vehicle"].sum() + arr["collisions_obstacle"].sum())
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 2**31 - 1), policy=st.sampled_from(POLICIES), mode=st.sampled_from(["safe", "safe+progress"]))
-def test_filter_gives_zero_collisions_for_any_policy_on_random_maps(seed, policy, mode):
-    env = SafetyFilter(voroflock_env.parallel_env("random", episode={"max_steps": 40}), mode=mode)
-    res, arr, collisions = _episode(env, _policy(policy, seed), seed)
+def _assert_no_collision(env, arr, collisions):
+    """No collision event, and no overlap with a vehicle or an obstacle at any step."""
     assert collisions == 0
     base = env.unwrapped
     r = base.scenario.vehicles.radius
     for x in arr["positions"]:
         assert min_separation(x) >= 2 * r
         assert min_clearance(x, base.obstacles, base.scenario.map.bounds).min() >= r
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), policy=st.sampled_from(POLICIES), mode=st.sampled_from(["safe", "safe+progress"]))
+def test_filter_gives_zero_collisions_for_any_policy_on_random_maps(seed, policy, mode):
+    env = SafetyFilter(voroflock_env.parallel_env("random", episode={"max_steps": 40}), mode=mode)
+    res, arr, collisions = _episode(env, _policy(policy, seed), seed)
+    _assert_no_collision(env, arr, collisions)
     if mode == "safe+progress":
         moved = np.linalg.norm(np.diff(arr["positions"], axis=0), axis=2) > 0
         assert np.all(np.diff(arr["f"], axis=0)[moved] < 0)
@@ -100,12 +105,7 @@ def test_filter_gives_zero_collision_events_through_a_narrow_gap(policy, mode):
     env = _narrow_gap_env(np.random.default_rng([seed, 12]), mode)
     res, arr, collisions = _episode(env, _policy(policy, seed), seed)
     assert res.steps == 300 or not env.agents
-    assert collisions == 0
-    base = env.unwrapped
-    r = base.scenario.vehicles.radius
-    for x in arr["positions"]:
-        assert min_separation(x) >= 2 * r
-        assert min_clearance(x, base.obstacles, base.scenario.map.bounds).min() >= r
+    _assert_no_collision(env, arr, collisions)
 
 
 @pytest.mark.parametrize("policy", ["neighbour", "centre", "wall"])
