@@ -455,6 +455,10 @@ def main(argv=None) -> int:
     except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         print(f"voroflock: error: {exc}", file=sys.stderr)
         return 2
+    except MemoryError as exc:  # a flock whose safe sets do not fit (e.g. thousands of vehicles within R)
+        print(f"voroflock: error: out of memory ({str(exc).splitlines()[0][:200] if str(exc) else 'MemoryError'}); "
+              "fewer vehicles, a smaller controller.R or n_rays", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

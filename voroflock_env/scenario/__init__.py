@@ -43,8 +43,19 @@ is a *template*: it has no ``map`` section and its ``vehicles.start`` is ``{spac
 from the caller's ``numpy.random.Generator``; the environment calls it at every reset.  For a
 concrete scenario ``realize`` returns ``self``.
 
+Input limits
+------------
+Every number that sizes an allocation or a loop is capped at parse time, before anything is
+allocated (the navigation grid's nodes from ``map.bounds`` and ``controller.grid_resolution``,
+ray, vehicle, obstacle and vertex counts, ``episode.max_steps``, car physics steps per env
+step, the start lattice, and the YAML's size, depth and alias-expanded nodes); the caps are
+:class:`~.limits.ScenarioLimits`, raised with ``VOROFLOCK_LIMITS="grid_nodes=20000000,rays=8192"``
+or ``load_scenario(path, limits=ScenarioLimits(...))``.  ``episode.goal_radius`` may not exceed
+the map diagonal.
+
 Modules (each imports only those above it)
 ------------------------------------------
+* :mod:`.limits`     — :class:`ScenarioLimits`, the input caps, and ``VOROFLOCK_LIMITS``;
 * :mod:`.dialect`    — the YAML dialect (duplicate keys are errors, ``1e-9`` is a float) and the
   field checks behind the one-line error messages;
 * :mod:`.lattice`    — start placement: the hexagonal start lattice, clearance, region sizes;
@@ -71,6 +82,7 @@ from .model import (
     StartSpec,
     VehicleSpec,
 )
+from .limits import LIMITS_ENV, ScenarioLimits
 from .parse import builtin_names, builtin_path, load_scenario, parse_scenario
 from .procedural import generate_random_scenario
 
@@ -87,6 +99,8 @@ __all__ = [
     "ObservationSpec",
     "ProceduralSpec",
     "Scenario",
+    "ScenarioLimits",
+    "LIMITS_ENV",
     "load_scenario",
     "parse_scenario",
     "builtin_names",

@@ -11,6 +11,8 @@ enough for its start region.  Every problem raises
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import shapely
 
@@ -19,6 +21,38 @@ from ..navigation import NavigationFunction
 from .dialect import _Ctx, _fmt, _fmt_box
 from .lattice import _clearance, _default_spacing, _lattice_candidates, _start_region_side
 from .model import Scenario
+
+
+def _grid_nodes(bounds, goal, h: float) -> tuple[float, float]:
+    """``(nx, ny)`` of the navigation grid of ``bounds`` at spacing ``h`` aligned to ``goal``
+    (NavigationFunction's formula), as floats and without allocating anything; ``goal=None``
+    (a procedural map, goal unknown) gives the largest grid any goal can give."""
+    xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+    with np.errstate(over="ignore", invalid="ignore"):
+        wx = np.float64(xmax) - np.float64(xmin)
+        wy = np.float64(ymax) - np.float64(ymin)
+        rough = (float(wx / h) + 2.0, float(wy / h) + 2.0)
+    if goal is None or not all(np.isfinite(rough)) or rough[0] * rough[1] > 1e15:
+        return rough
+    gx, gy = float(goal[0]), float(goal[1])
+    eps = 1e-9
+    nx = math.ceil((xmax - gx) / h - eps) - math.floor((xmin - gx) / h + eps) + 1
+    ny = math.ceil((ymax - gy) / h - eps) - math.floor((ymin - gy) / h + eps) + 1
+    return float(nx), float(ny)
+
+
+def _check_grid(cx: _Ctx, bounds, goal, h: float) -> None:
+    """The navigation grid must have at most ``limits.grid_nodes`` nodes (checked before it exists)."""
+    nx, ny = _grid_nodes(bounds, goal, h)
+    cap = cx.limits.grid_nodes
+    nodes = nx * ny
+    if not nodes <= cap:
+        shape = f" ({int(nx):,} x {int(ny):,})" if nodes < 1e15 else ""
+        count = f"{int(nodes):,}" if nodes < 1e15 else (f"{nodes:.3g}" if math.isfinite(nodes)
+                                                         else "infinitely many")
+        what = "map.bounds" if goal is not None else "procedural.size"
+        cx.over("controller.grid_resolution", f"the navigation grid of {what} {_fmt_box(bounds)} at "
+                f"{h:g} m would have {count} nodes{shape}", cap, "grid_nodes")
 
 
 def _check_geometry(cx: _Ctx, sc: Scenario) -> None:

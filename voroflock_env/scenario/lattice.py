@@ -30,6 +30,18 @@ _MAX_ROTATION = math.pi / 18
 _START_TRIES = 8
 
 
+def _lattice_size(region, spacing: float) -> float:
+    """Points :func:`_hex_lattice` generates for ``region`` before keeping those inside it (a
+    float, computed without allocating: may be astronomical or ``inf``)."""
+    xmin, ymin, xmax, ymax = (float(v) for v in region)
+    half = 0.5 * math.hypot(xmax - xmin, ymax - ymin) + 2 * spacing
+    row = spacing * math.sqrt(3.0) / 2
+    with np.errstate(over="ignore"):
+        nb = np.float64(half) / row + 2.0
+        na = np.float64(half) / spacing + 2.0
+        return float((2.0 * nb + 1.0) * (2.0 * na + 1.0))
+
+
 def _hex_lattice(region, spacing: float, offset, angle: float) -> np.ndarray:
     """Points of a hexagonal lattice (pitch ``spacing``) inside the closed ``region``."""
     xmin, ymin, xmax, ymax = region

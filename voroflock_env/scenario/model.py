@@ -399,7 +399,7 @@ class Scenario:
 
     def validate(self) -> "Scenario":
         """Run the full validation (as when loading); returns the validated scenario."""
-        return _BUILDERS["parse_scenario"](self.to_dict(), self.source)
+        return _BUILDERS["parse_scenario"](self.to_dict(), self.source, limits=self._limits())
 
     def with_overrides(self, mapping: Mapping[str, Any]) -> "Scenario":
         """A new, re-validated scenario with dotted-key overrides.
@@ -425,9 +425,9 @@ class Scenario:
         for key, value in mapping.items():
             if not isinstance(key, str) or not key or any(not part for part in key.split(".")):
                 raise ConfigError(f"{self.source}: overrides: expected dotted keys like "
-                                  f"'episode.max_steps', got {key!r}")
+                                  f"'episode.max_steps', got {_show(key)}")
             if isinstance(value, str):
-                value = _yaml_load(value, f"{self.source}: {key}") if value.strip() else value
+                value = _yaml_load(value, f"{self.source}: {key}", self._limits()) if value.strip() else value
             parts = key.split(".")
             node = data
             for i, part in enumerate(parts[:-1]):
@@ -444,7 +444,12 @@ class Scenario:
                 node[parts[-1]] = value
             shown.append(key)
         source = f"{self.source} (with --set {', '.join(shown)})" if shown else self.source
-        return _BUILDERS["parse_scenario"](data, source)
+        return _BUILDERS["parse_scenario"](data, source, limits=self._limits())
+
+    def _limits(self):
+        """The explicit :class:`~.limits.ScenarioLimits` this scenario was parsed with, or None
+        (the defaults with ``VOROFLOCK_LIMITS`` applied, read at each parse)."""
+        return self.__dict__.get("_input_limits")
 
     # ------------------------------------------------------------------ geometry
     def _require_concrete(self, what: str) -> MapSpec:
@@ -529,7 +534,7 @@ class Scenario:
             spacing=spacing if spacing is not None else _default_spacing(self.controller, self.vehicles.radius),
             controller=self.controller, dynamics=self.dynamics, episode=self.episode,
             reward=self.reward, observation=self.observation, name=self.name,
-            description=self.description, source=f"{self.source} (realized)")
+            description=self.description, source=f"{self.source} (realized)", limits=self._limits())
 
 
 def _plain(value):

@@ -16,19 +16,22 @@ expected, got what``, e.g. ``configs/x.yaml: vehicles.count: expected a positive
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import shapely
 from shapely.geometry import Polygon, box
 
 from ..dynamics.car_params import CAR_ACTIONS, CarParams
 from ..errors import ConfigError
-from .checks import _check_geometry, _check_procedural
-from .dialect import Point, _Ctx, _fmt, _fmt_box, _show, _yaml_load
-from .lattice import _JITTER
+from .checks import _check_geometry, _check_grid, _check_procedural
+from .dialect import Point, _Ctx, _fmt, _fmt_box, _num, _show, _yaml_load
+from .lattice import _JITTER, _lattice_size
+from .limits import ScenarioLimits, current_limits
 from .model import (
     DYNAMICS_KEYS,
     DYNAMICS_MODELS,
@@ -56,7 +59,8 @@ _TOP_OPTIONAL = ("description", "reward", "observation", "procedural")
 
 
 @_builder
-def parse_scenario(data: Mapping, source: str = "<dict>") -> Scenario:
+def parse_scenario(data: Mapping, source: str = "<dict>", *,
+                   limits: ScenarioLimits | None = None) -> Scenario:
     """Validate scenario data (the parsed YAML mapping) and build a :class:`Scenario`.
 
     Parameters
@@ -65,13 +69,24 @@ def parse_scenario(data: Mapping, source: str = "<dict>") -> Scenario:
         The file's content.
     source : str
         What to name in error messages (a file path, or ``"<dict>"``).
+    limits : ScenarioLimits, optional
+        Input caps (default: :class:`~.limits.ScenarioLimits` with ``VOROFLOCK_LIMITS``
+        applied); every cap is checked before anything it sizes is allocated.  Explicit limits
+        are kept by the scenario for ``validate``, ``with_overrides`` and ``realize``.
 
     Raises
     ------
     ConfigError
-        One line naming ``source``, the dotted field and what was expected.
+        One line naming ``source``, the dotted field and what was expected (for a cap: the
+        value, the cap and how to raise it).
     """
-    cx = _Ctx(source)
+    # extreme coordinates (1e300) are rejected with a message, not with numpy/shapely warnings
+    with np.errstate(all="ignore"):
+        return _parse(data, source, limits)
+
+
+def _parse(data: Mapping, source: str, limits: ScenarioLimits | None) -> Scenario:
+    cx = _Ctx(source, current_limits(limits))
     if not isinstance(data, Mapping):
         cx.fail("", f"expected a mapping at the top level (name, map, vehicles, ...), got {_show(data)}")
     cx.mapping(data, "")
@@ -89,13 +104,21 @@ def parse_scenario(data: Mapping, source: str = "<dict>") -> Scenario:
     map_ = _parse_map(cx, data["map"]) if procedural is None else None
     vehicles = _parse_vehicles(cx, data["vehicles"], procedural is not None)
     controller = _parse_controller(cx, data["controller"], vehicles.radius)
+    if map_ is not None:
+        _check_grid(cx, map_.bounds, map_.goal, controller.grid_resolution)
+    else:
+        _check_grid(cx, (0.0, 0.0, procedural.size, procedural.size), None, controller.grid_resolution)
     dynamics = _parse_dynamics(cx, data["dynamics"])
-    episode = _parse_episode(cx, data["episode"])
+    b = map_.bounds if map_ is not None else (0.0, 0.0, procedural.size, procedural.size)
+    episode = _parse_episode(cx, data["episode"], math.hypot(b[2] - b[0], b[3] - b[1]),
+                             "map" if map_ is not None else "procedural map")
     reward = _parse_reward(cx, data.get("reward", {}))
     observation = _parse_observation(cx, data.get("observation", {}))
     sc = Scenario(name=name, map=map_, vehicles=vehicles, controller=controller, dynamics=dynamics,
                   episode=episode, reward=reward, observation=observation, description=description,
                   procedural=procedural, source=source)
+    if limits is not None:
+        object.__setattr__(sc, "_input_limits", limits)
     if procedural is None:
         _check_geometry(cx, sc)
     else:
@@ -108,7 +131,8 @@ def _parse_procedural(cx: _Ctx, value) -> ProceduralSpec:
     cx.keys(v, "procedural", (), ("size", "obstacles", "obstacle_size"))
     d = ProceduralSpec()
     size = cx.number(v.get("size", d.size), "procedural.size", minimum=0.0, strict=True)
-    n = cx.integer(v.get("obstacles", d.obstacles), "procedural.obstacles")
+    n = cx.integer(v.get("obstacles", d.obstacles), "procedural.obstacles", cap=cx.limits.obstacles,
+                   limit="obstacles", unit=" obstacles")
     os_ = cx.seq(v.get("obstacle_size", list(d.obstacle_size)), "procedural.obstacle_size",
                  "[min, max] obstacle size")
     if len(os_) != 2:
@@ -120,8 +144,20 @@ def _parse_procedural(cx: _Ctx, value) -> ProceduralSpec:
     return ProceduralSpec(size=size, obstacles=n, obstacle_size=(lo, hi))
 
 
-def _parse_ring(cx: _Ctx, value, path: str) -> tuple[Point, ...]:
-    pts = [cx.point(p, f"{path}[{i}]") for i, p in enumerate(cx.seq(value, path, "a list of [x, y] vertices"))]
+def _parse_ring(cx: _Ctx, value, path: str, budget: list) -> tuple[Point, ...]:
+    """One ring; ``budget`` is ``[vertices left for this obstacle, vertices left in all]``."""
+    raw = cx.seq(value, path, "a list of [x, y] vertices")
+    lim = cx.limits
+    if len(raw) > budget[0]:
+        used = lim.polygon_vertices - budget[0]
+        cx.over(path, f"{len(raw) + used:,} vertices in one obstacle", lim.polygon_vertices,
+                "polygon_vertices")
+    if len(raw) > budget[1]:
+        cx.over(path, f"{len(raw) + lim.total_vertices - budget[1]:,} obstacle vertices in all",
+                lim.total_vertices, "total_vertices")
+    budget[0] -= len(raw)
+    budget[1] -= len(raw)
+    pts = [cx.point(p, f"{path}[{i}]") for i, p in enumerate(raw)]
     if len(pts) > 1 and pts[0] == pts[-1]:
         pts = pts[:-1]                                   # closing vertex written out
     distinct = {p for p in pts}
@@ -130,16 +166,19 @@ def _parse_ring(cx: _Ctx, value, path: str) -> tuple[Point, ...]:
     return tuple(pts)
 
 
-def _parse_obstacle(cx: _Ctx, value, path: str, bounds) -> ObstacleSpec:
+def _parse_obstacle(cx: _Ctx, value, path: str, bounds, total_left: list) -> ObstacleSpec:
+    """One obstacle; ``total_left`` is ``[vertices left for all obstacles]``, updated."""
+    budget = [cx.limits.polygon_vertices, total_left[0]]
     if isinstance(value, Mapping):
         cx.mapping(value, path)
         cx.keys(value, path, ("shell",), ("holes",))
-        shell = _parse_ring(cx, value["shell"], f"{path}.shell")
+        shell = _parse_ring(cx, value["shell"], f"{path}.shell", budget)
         holes_raw = cx.seq(value.get("holes", []), f"{path}.holes", "a list of rings")
-        holes = tuple(_parse_ring(cx, h, f"{path}.holes[{j}]") for j, h in enumerate(holes_raw))
+        holes = tuple(_parse_ring(cx, h, f"{path}.holes[{j}]", budget) for j, h in enumerate(holes_raw))
     else:
-        shell = _parse_ring(cx, value, path)
+        shell = _parse_ring(cx, value, path, budget)
         holes = ()
+    total_left[0] = budget[1]
     shell_poly = Polygon(shell)
     if not shell_poly.is_valid:
         cx.fail(f"{path}{'.shell' if holes else ''}",
@@ -173,15 +212,18 @@ def _parse_map(cx: _Ctx, value) -> MapSpec:
     obs_raw = v["obstacles"]
     if obs_raw is None:
         obs_raw = []
-    obs = cx.seq(obs_raw, "map.obstacles", "a list of polygons")
-    obstacles = tuple(_parse_obstacle(cx, o, f"map.obstacles[{i}]", bounds) for i, o in enumerate(obs))
+    obs = cx.seq(obs_raw, "map.obstacles", "a list of polygons", cap=cx.limits.obstacles,
+                 limit="obstacles", items="obstacles")
+    left = [cx.limits.total_vertices]
+    obstacles = tuple(_parse_obstacle(cx, o, f"map.obstacles[{i}]", bounds, left) for i, o in enumerate(obs))
     return MapSpec(bounds=bounds, goal=goal, obstacles=obstacles)
 
 
 def _parse_vehicles(cx: _Ctx, value, procedural: bool) -> VehicleSpec:
     v = cx.mapping(value, "vehicles")
     cx.keys(v, "vehicles", ("count", "radius", "start"))
-    count = cx.integer(v["count"], "vehicles.count", minimum=1)
+    count = cx.integer(v["count"], "vehicles.count", minimum=1, cap=cx.limits.vehicles,
+                       limit="vehicles", unit=" vehicles")
     radius = cx.number(v["radius"], "vehicles.radius", minimum=0.0)
     s = cx.mapping(v["start"], "vehicles.start")
     path = "vehicles.start"
@@ -199,7 +241,8 @@ def _parse_vehicles(cx: _Ctx, value, procedural: bool) -> VehicleSpec:
         cx.fail(path, "expected either 'positions' (a list of [x, y]) or 'region' and 'spacing', "
                       "got neither")
     if has_pos:
-        raw = cx.seq(s["positions"], f"{path}.positions", "a list of [x, y] points")
+        raw = cx.seq(s["positions"], f"{path}.positions", "a list of [x, y] points",
+                     cap=cx.limits.vehicles, limit="vehicles", items="points")
         pos = tuple(cx.point(p, f"{path}.positions[{i}]") for i, p in enumerate(raw))
         if len(pos) != count:
             cx.fail(f"{path}.positions", f"expected exactly vehicles.count = {count} points, got {len(pos)}")
@@ -208,6 +251,11 @@ def _parse_vehicles(cx: _Ctx, value, procedural: bool) -> VehicleSpec:
         cx.fail(f"{path}.spacing", "missing required key (a start region needs a lattice spacing)")
     region = cx.box(s["region"], f"{path}.region")
     spacing = _parse_spacing(cx, s["spacing"], radius)
+    points = _lattice_size(region, spacing)
+    if points > cx.limits.start_lattice:
+        cx.over(f"{path}.spacing", f"the start lattice of region {_fmt_box(region)} at spacing "
+                f"{spacing:g} m would have {_count(points)} points", cx.limits.start_lattice,
+                "start_lattice")
     return VehicleSpec(count, radius, StartSpec(region=region, spacing=spacing))
 
 
@@ -231,7 +279,8 @@ def _parse_controller(cx: _Ctx, value, radius: float) -> ControllerSpec:
     u_max = cx.number(v["u_max"], "controller.u_max", minimum=0.0, strict=True)
     eps = cx.number(v.get("epsilon", 1e-9), "controller.epsilon", minimum=0.0)
     h = cx.number(v.get("grid_resolution", 0.1), "controller.grid_resolution", minimum=0.0, strict=True)
-    n_rays = cx.integer(v.get("n_rays", 64), "controller.n_rays", minimum=8)
+    n_rays = cx.integer(v.get("n_rays", 64), "controller.n_rays", minimum=8, cap=cx.limits.rays,
+                        limit="rays", unit=" rays")
     conn = v.get("connectivity", 4)
     if isinstance(conn, bool) or conn not in (4, 8):
         cx.fail("controller.connectivity", f"expected 4 or 8, got {_show(conn)}")
@@ -267,6 +316,9 @@ def _parse_dynamics(cx: _Ctx, value) -> DynamicsSpec:
                 kwargs[f.name] = cx.integer(v[f.name], f"dynamics.{f.name}", minimum=1)
             else:
                 kwargs[f.name] = cx.number(v[f.name], f"dynamics.{f.name}", minimum=0.0, strict=True)
+    defaults = CarParams()
+    _check_physics_steps(cx, {f.name: kwargs.get(f.name, getattr(defaults, f.name))
+                              for f in dataclasses.fields(CarParams)})
     try:
         car = CarParams(**kwargs)
     except ConfigError as exc:
@@ -274,12 +326,48 @@ def _parse_dynamics(cx: _Ctx, value) -> DynamicsSpec:
     return DynamicsSpec(model="car", action=action, car=car)
 
 
-def _parse_episode(cx: _Ctx, value) -> EpisodeSpec:
+def _check_physics_steps(cx: _Ctx, car: dict) -> None:
+    """pymunk steps per env step: substeps x control_period / physics_dt (waypoint actions) and
+    substeps x action_repeat (actuator actions), both capped by ``physics_steps``.  ``car``:
+    the CarParams fields (validated numbers), checked before CarParams is built."""
+    cap = cx.limits.physics_steps
+    sub = float(car["substeps"])
+    with np.errstate(over="ignore"):
+        per_control = float(np.float64(car["control_period"]) / np.float64(car["physics_dt"]))
+    for other, factor, default, text in (
+            ("control_period", per_control, 200.0,
+             f"{_count(per_control)} physics steps per control period (control_period "
+             f"{_num(car['control_period'])} s / physics_dt {_num(car['physics_dt'])} s)"),
+            ("action_repeat", float(car["action_repeat"]), 10.0,
+             f"{_count(car['action_repeat'])} physics steps per action (action_repeat)")):
+        total = sub * factor
+        if not total <= cap:
+            # name the factor furthest above its default (substeps: 2)
+            field = "substeps" if sub / 2.0 >= factor / default else other
+            cx.over(f"dynamics.{field}", f"{_count(sub)} substeps x {text} = {_count(total)} pymunk "
+                    f"steps per env step", cap, "physics_steps")
+
+
+def _count(n) -> str:
+    """A count for messages: ``1,234,567``, or ``1.2e+20`` when astronomical."""
+    n = float(n)
+    if not math.isfinite(n):
+        return "infinitely many"
+    return f"{int(round(n)):,}" if n < 1e15 else f"{n:.3g}"
+
+
+def _parse_episode(cx: _Ctx, value, diagonal: float, what: str = "map") -> EpisodeSpec:
     v = cx.mapping(value, "episode")
     cx.keys(v, "episode", ("max_steps", "goal_radius"))
-    return EpisodeSpec(max_steps=cx.integer(v["max_steps"], "episode.max_steps", minimum=1),
-                       goal_radius=cx.number(v["goal_radius"], "episode.goal_radius", minimum=0.0,
-                                             strict=True))
+    max_steps = cx.integer(v["max_steps"], "episode.max_steps", minimum=1, cap=cx.limits.max_steps,
+                           limit="max_steps", unit=" steps")
+    goal_radius = cx.number(v["goal_radius"], "episode.goal_radius", minimum=0.0, strict=True)
+    if goal_radius > diagonal:
+        # the goal is in the map, so every point of the map is within the diagonal of it: a
+        # larger radius means nothing
+        cx.fail("episode.goal_radius", f"expected at most the {what} diagonal {diagonal:.4g} m (every "
+                f"point of the map is that close to the goal), got {_num(goal_radius)}")
+    return EpisodeSpec(max_steps=max_steps, goal_radius=goal_radius)
 
 
 def _parse_reward(cx: _Ctx, value) -> RewardSpec:
@@ -292,7 +380,10 @@ def _parse_reward(cx: _Ctx, value) -> RewardSpec:
 def _parse_observation(cx: _Ctx, value) -> ObservationSpec:
     v = cx.mapping(value, "observation")
     cx.keys(v, "observation", (), ("neighbours", "rays"))
-    return ObservationSpec(**{k: cx.integer(x, f"observation.{k}") for k, x in v.items()})
+    caps = {"neighbours": (cx.limits.neighbours, "neighbours", " neighbours"),
+            "rays": (cx.limits.observation_rays, "observation_rays", " rays")}
+    return ObservationSpec(**{k: cx.integer(x, f"observation.{k}", cap=caps[k][0], limit=caps[k][1],
+                                            unit=caps[k][2]) for k, x in v.items()})
 
 
 # ============================================================================ loading
@@ -316,25 +407,39 @@ def builtin_path(name: str):
     """
     names = builtin_names()
     if name not in names:
-        raise ConfigError(f"unknown scenario {name!r}: expected one of {', '.join(names)} or a path "
+        raise ConfigError(f"unknown scenario {_show(name)}: expected one of {', '.join(names)} or a path "
                           f"to a .yaml/.yml file")
     return resources.files("voroflock_env") / "scenarios" / f"{name}.yaml"
 
 
-def _load_file(path: Path, source: str) -> Scenario:
+def _load_file(path: Path, source: str, limits: ScenarioLimits | None) -> Scenario:
+    lim = current_limits(limits)
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as fh:
+            raw = fh.read(lim.yaml_bytes + 1)      # never more than the cap (also for devices)
     except FileNotFoundError:
         raise ConfigError(f"{source}: no such scenario file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(f"{source}: cannot read the scenario file ({e})") from None
-    data = _yaml_load(text, source)
+    except OSError as e:
+        raise ConfigError(f"{source}: cannot read the scenario file ({_cut_error(e)})") from None
+    if len(raw) > lim.yaml_bytes:
+        raise ConfigError(f"{source}: the file is larger than the cap of {lim.yaml_bytes:,} bytes "
+                          f"({lim.hint('yaml_bytes')})")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{source}: cannot read the scenario file ({_cut_error(e)})") from None
+    data = _yaml_load(text, source, lim)
     if data is None:
         raise ConfigError(f"{source}: expected a mapping at the top level, got an empty file")
-    return parse_scenario(data, source)
+    return parse_scenario(data, source, limits=limits)
 
 
-def load_scenario(spec) -> Scenario:
+def _cut_error(e: Exception) -> str:
+    text = str(e).replace("\n", " ")
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
+def load_scenario(spec, *, limits: ScenarioLimits | None = None) -> Scenario:
     """Load a scenario.
 
     Parameters
@@ -342,25 +447,28 @@ def load_scenario(spec) -> Scenario:
     spec : Scenario, mapping, str or os.PathLike
         A :class:`Scenario` (returned as is), a mapping (validated with source ``"<dict>"``),
         a built-in name (:func:`builtin_names`) or a path to a ``.yaml``/``.yml`` file.
+    limits : ScenarioLimits, optional
+        Input caps (see :func:`parse_scenario`); default: the defaults with ``VOROFLOCK_LIMITS``
+        applied.
 
     Raises
     ------
     ConfigError
-        Unknown name, missing file, malformed YAML or an invalid scenario.
+        Unknown name, missing file, malformed YAML, an input over a cap or an invalid scenario.
     """
     if isinstance(spec, Scenario):
         return spec
     if isinstance(spec, Mapping):
-        return parse_scenario(spec, "<dict>")
+        return parse_scenario(spec, "<dict>", limits=limits)
     if isinstance(spec, str) and spec in builtin_names() and not Path(spec).suffix:
         res = builtin_path(spec)
-        data = _yaml_load(res.read_text(encoding="utf-8"), str(res))
-        return parse_scenario(data, str(res))
+        data = _yaml_load(res.read_text(encoding="utf-8"), str(res), limits)
+        return parse_scenario(data, str(res), limits=limits)
     if isinstance(spec, (str, os.PathLike)):
         path = Path(spec)
         if path.suffix.lower() not in (".yaml", ".yml"):
-            raise ConfigError(f"unknown scenario {str(spec)!r}: expected one of "
+            raise ConfigError(f"unknown scenario {str(spec)[:300]!r}: expected one of "
                               f"{', '.join(builtin_names())} or a path to a .yaml/.yml file")
-        return _load_file(path, str(spec))
+        return _load_file(path, str(spec), limits)
     raise ConfigError(f"scenario: expected a built-in name, a path, a mapping or a Scenario, got "
                       f"{type(spec).__name__}")

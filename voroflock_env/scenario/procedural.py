@@ -183,6 +183,7 @@ def generate_random_scenario(
     description: str = "",
     source: str = "<random>",
     max_tries: int = 20,
+    limits=None,
 ) -> Scenario:
     """A concrete random scenario on a ``size`` x ``size`` m map.
 
@@ -214,6 +215,9 @@ def generate_random_scenario(
     ------
     ConfigError
         If the parameters cannot give a valid scenario.
+
+    ``limits`` (a :class:`~voroflock_env.scenario.limits.ScenarioLimits`) are the input caps the
+    result is validated with (default: the defaults with ``VOROFLOCK_LIMITS`` applied).
     """
     controller = controller or ControllerSpec(d=1.0, R=3.0, k=1.0, u_max=0.3)
     dynamics = dynamics or DynamicsSpec()
@@ -255,7 +259,7 @@ def generate_random_scenario(
                       reward=reward or RewardSpec(), observation=observation or ObservationSpec(),
                       description=description, source=source)
         try:
-            return parse_scenario(sc.to_dict(), source)
+            return parse_scenario(sc.to_dict(), source, limits=limits)
         except ConfigError as e:
             last = e
     raise ConfigError(f"{source}: procedural: no valid random map in {max_tries} tries ({last})")
