@@ -12,6 +12,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from .controller import STALL_CAUSES, STALL_FRACTION
+
 __all__ = [
     "min_separation",
     "nearest_neighbour_distances",
@@ -20,6 +22,8 @@ __all__ = [
     "goal_fraction",
     "spacing_error",
     "travelling_window",
+    "stall_mask",
+    "stall_breakdown",
     "summarize_episode",
 ]
 
@@ -97,6 +101,38 @@ def travelling_window(trajectory: np.ndarray, goal, d: float, transient: int = 3
     return [k for k in range(len(trajectory)) if k >= transient and dist[k].min() > 3 * d]
 
 
+def stall_mask(trajectory: np.ndarray, goal, goal_radius: float, u_max: float) -> np.ndarray:
+    """(T, N) bool: the stalled vehicle-steps of a (T+1, N, 2) trajectory, a move below
+    ``STALL_FRACTION · u_max`` (1e-3 u_max) ending outside the goal region (the ``stalls``
+    metric counts them)."""
+    traj = np.asarray(trajectory, float)
+    if len(traj) < 2:
+        return np.zeros((0, traj.shape[1] if traj.ndim == 3 else 0), dtype=bool)
+    moves = np.linalg.norm(np.diff(traj, axis=0), axis=2)
+    outside = np.linalg.norm(traj[1:] - np.asarray(goal, float), axis=2) > goal_radius
+    return (moves < STALL_FRACTION * u_max) & outside
+
+
+def stall_breakdown(stalled: np.ndarray, causes: np.ndarray) -> dict:
+    """Stalled vehicle-steps per cause: ``{name: count}`` over every name of
+    :data:`voroflock_env.controller.STALL_CAUSES` but ``moving``.
+
+    Parameters
+    ----------
+    stalled : (T, N) bool array
+        From :func:`stall_mask`.
+    causes : (T, N) int array
+        The controller's ``FlockStep.stall_cause`` of each step.  A stalled vehicle-step whose
+        controller step was a move (cause 0) counts as ``env_blocked``: the env (a collision, car
+        dynamics) or a filter did not execute it.  The counts sum to ``stalled.sum()``.
+    """
+    stalled = np.asarray(stalled, bool)
+    codes = np.asarray(causes, dtype=np.int64).reshape(stalled.shape)[stalled]
+    codes = np.where(codes == STALL_CAUSES.index("moving"), STALL_CAUSES.index("env_blocked"), codes)
+    counts = np.bincount(codes, minlength=len(STALL_CAUSES))
+    return {name: int(counts[k]) for k, name in enumerate(STALL_CAUSES) if name != "moving"}
+
+
 def summarize_episode(
     positions: np.ndarray,
     *,
@@ -112,6 +148,7 @@ def summarize_episode(
     collisions_vehicle: np.ndarray | None = None,
     collisions_obstacle: np.ndarray | None = None,
     compute_seconds: np.ndarray | None = None,
+    stall_causes: np.ndarray | None = None,
 ) -> dict:
     """The metrics of one episode, as a JSON-able dict.
 
@@ -125,6 +162,9 @@ def summarize_episode(
         Collision events per step and vehicle (moves cancelled / cut by the env).
     compute_seconds : (T,) float array, optional
         Wall time of the policy per step (s).
+    stall_causes : (T, N) int array, optional
+        The controller's stall cause per step and vehicle (``FlockStep.stall_cause``, codes of
+        :data:`~voroflock_env.controller.STALL_CAUSES`); adds the stall breakdown.
 
     Returns
     -------
@@ -138,7 +178,10 @@ def summarize_episode(
         ``groups_max``, ``groups_final``, ``splits``, ``rejoins`` (changes of the number of
         connected groups of the R-disc graph); ``nav_increases`` (vehicle-steps where f rose);
         ``stalls`` (vehicle-steps with a move below 1e-3 u_max while outside the goal region);
-        ``compute_ms_per_step`` (mean policy time).
+        ``compute_ms_per_step`` (mean policy time).  With ``stall_causes``, also
+        ``stalls_by_cause`` (``{cause: count}``, see :func:`stall_breakdown`) and the same counts
+        as flat keys ``stalls_<cause>`` (numbers, so that episode aggregates average them); the
+        counts sum to ``stalls``.
     """
     traj = np.asarray(positions, float)
     steps = len(traj) - 1
@@ -154,8 +197,8 @@ def summarize_episode(
     changes = np.diff(groups)
     window = travelling_window(traj, goal, d)
     spacing = [float(np.mean(spacing_error(traj[k], d))) for k in window]
-    moves = np.linalg.norm(np.diff(traj, axis=0), axis=2) if steps > 0 else np.zeros((0, traj.shape[1]))
-    stalls = int(np.sum((moves < 1e-3 * u_max) & (dist_goal[1:] > goal_radius)))
+    stalled = stall_mask(traj, goal, goal_radius, u_max)
+    stalls = int(np.sum(stalled))
     cv = int(np.sum(collisions_vehicle)) if collisions_vehicle is not None else 0
     co = int(np.sum(collisions_obstacle)) if collisions_obstacle is not None else 0
     out = {
@@ -177,4 +220,8 @@ def summarize_episode(
         "stalls": stalls,
         "compute_ms_per_step": float(np.mean(compute_seconds) * 1e3) if compute_seconds is not None and len(compute_seconds) else None,
     }
+    if stall_causes is not None:
+        by_cause = stall_breakdown(stalled, stall_causes)
+        out["stalls_by_cause"] = by_cause
+        out.update({f"stalls_{name}": count for name, count in by_cause.items()})
     return out

@@ -37,6 +37,10 @@ class EpisodeResult:
     rewards : (T, N) float array
     compute_seconds : (T,) float array
         Wall time of ``policy.predict`` per step.
+    stall_causes : list of (N,) int arrays or None
+        Per step, the controller's ``FlockStep.stall_cause`` when the policy exposes one
+        (duck-typed: a ``policy.last_step`` with a ``stall_cause``, renewed by that step's
+        ``predict``, as :class:`~baselines.policies.scripted.VoronoiPolicy` does); None otherwise.
     interrupted : bool
         True if the episode was stopped (Ctrl-C) before it ended.
     """
@@ -51,6 +55,7 @@ class EpisodeResult:
     excursions: list = field(default_factory=list)
     headings: list = field(default_factory=list)
     braked: list = field(default_factory=list)
+    stall_causes: list = field(default_factory=list)
     interrupted: bool = False
     seed: int | None = None
 
@@ -68,6 +73,13 @@ class EpisodeResult:
             "rewards": np.asarray(self.rewards, dtype=float).reshape(-1, n),
             "compute_seconds": np.asarray(self.compute_seconds, dtype=float),
         }
+
+    def stall_cause_array(self) -> np.ndarray | None:
+        """(T, N) int array of the recorded stall causes, or None unless every step has one."""
+        causes = self.stall_causes[: self.steps]
+        if not causes or len(causes) != self.steps or any(c is None for c in causes):
+            return None
+        return np.stack(causes)
 
     def metrics(self, env) -> dict:
         """Episode metrics (see :func:`voroflock_env.metrics.summarize_episode`)."""
@@ -88,6 +100,7 @@ class EpisodeResult:
             collisions_vehicle=a["collisions_vehicle"],
             collisions_obstacle=a["collisions_obstacle"],
             compute_seconds=a["compute_seconds"],
+            stall_causes=self.stall_cause_array(),
         )
         m["return_mean"] = float(a["rewards"].sum(axis=0).mean()) if a["rewards"].size else 0.0
         if sc.dynamics.model == "car":
@@ -132,9 +145,11 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
     step = 0
     try:
         while env.agents and (max_steps is None or step < max_steps):
+            before = getattr(policy, "last_step", None)
             t0 = time.perf_counter()
             actions = policy.predict(obs)
             res.compute_seconds.append(time.perf_counter() - t0)
+            cause = _stall_cause(policy, before, n)
             obs, rewards, _, _, infos = env.step(actions)
             cv = np.zeros(n, dtype=np.int64)
             co = np.zeros(n, dtype=np.int64)
@@ -162,12 +177,25 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
             res.interventions.append(changed)
             res.excursions.append(exc)
             res.braked.append(brk)
+            res.stall_causes.append(cause)
             step += 1
             if on_step is not None:
                 on_step(step, infos)
     except KeyboardInterrupt:
         res.interrupted = True
     return res
+
+
+def _stall_cause(policy, before, n: int):
+    """The (N,) stall causes of the step ``policy.predict`` just planned, or None: the policy
+    keeps no ``last_step.stall_cause``, did not renew it in this predict, or it has the wrong
+    shape."""
+    last = getattr(policy, "last_step", None)
+    cause = getattr(last, "stall_cause", None)
+    if cause is None or last is before:
+        return None
+    cause = np.array(cause, dtype=np.int8)
+    return cause if cause.shape == (n,) else None
 
 
 def load_with_overrides(spec, overrides=None, max_steps: int | None = None):

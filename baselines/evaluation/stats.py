@@ -20,9 +20,11 @@ def aggregate(episodes: list[dict]) -> dict:
 
     Booleans count as 0/1 (``gathered`` becomes the success rate); a metric that is None in some
     episodes (``steps_to_gather`` of an episode that did not gather) is aggregated over the
-    episodes where it is defined, and ``n`` says how many.
+    episodes where it is defined, and ``n`` says how many.  Nested metrics (a dict such as
+    ``stalls_by_cause``, whose counts are also flat ``stalls_<cause>`` keys) are left out.
     """
     keys = [k for k in episodes[0] if k not in ("seed", "interrupted")] if episodes else []
+    keys = [k for k in keys if not any(isinstance(e.get(k), dict) for e in episodes)]
     out = {}
     for k in keys:
         vals = [e.get(k) for e in episodes]

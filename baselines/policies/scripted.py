@@ -19,7 +19,9 @@ class VoronoiPolicy(Policy):
     Reads the positions, the navigation function and the controller parameters through the
     env's read-only accessors; the controller is decentralized (each vehicle's target depends
     only on its neighbours within R, the obstacles and f).  The action is the controller's step
-    in units of u_max (its norm is <= 1 by construction).
+    in units of u_max (its norm is <= 1 by construction).  ``last_step`` keeps the last
+    :class:`~voroflock_env.controller.FlockStep` (its ``stall_cause`` is what the evaluation loop
+    records for the ``stalls_by_cause`` metric).
     """
 
     name = "voronoi"
