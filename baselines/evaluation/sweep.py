@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from voroflock_env.environment import parallel_env
 
-from ..distributed import RayInterrupted, TaskFailure, run_tasks
+from ..distributed import TaskFailure, run_tasks
 from ..policies.registry import parse_policy
 from .episode import run_one
 
@@ -105,7 +105,7 @@ def run_sweep(blocks, build, write, backend: str = "local", address=None, num_cp
             _run_ray(blocks, results, started, block_done, tick, address, num_cpus)
         else:
             _run_local(blocks, results, started, block_done, tick, policies or {})
-    except KeyboardInterrupt:  # RayInterrupted included
+    except KeyboardInterrupt:  # Ctrl-C, SIGTERM (io.Terminated), RayInterrupted
         report = build(results, finished, started - finished)
         write(report, True)
         raise SweepInterrupted(report) from None
@@ -154,8 +154,6 @@ def _run_ray(blocks, results, started, block_done, tick, address, num_cpus):
         if left[b] == 0:
             block_done(b)
 
-    try:
-        run_tasks(run_one, [job.args() for block in blocks for job in block], address=address, num_cpus=num_cpus,
-                  progress=tick, on_result=on_result)
-    except RayInterrupted:
-        raise KeyboardInterrupt from None
+    # Ctrl-C: run_tasks cancels the rest and raises RayInterrupted, a KeyboardInterrupt
+    run_tasks(run_one, [job.args() for block in blocks for job in block], address=address, num_cpus=num_cpus,
+              progress=tick, on_result=on_result)
