@@ -66,7 +66,7 @@ def _episodes(records):
     out = {}
     for r in records:
         for m in r["episode_metrics"]:
-            out[(r["policy"], r["scenario"], m["seed"])] = {k: v for k, v in m.items() if k not in TIMING}
+            out[(r["policy"], r["scenario"], m["seed"])] = _without_timing(m)
     return out
 
 
@@ -98,7 +98,16 @@ def _assert_same_episode(got, want):
 
 
 def _without_timing(stats: dict) -> dict:
-    return {k: v for k, v in stats.items() if k not in TIMING}
+    """Metrics minus the timings, nested dicts (``stalls_by_cause``) flattened for pytest.approx."""
+    out = {}
+    for k, v in stats.items():
+        if k in TIMING:
+            continue
+        if isinstance(v, dict):
+            out.update({f"{k}.{sub}": x for sub, x in v.items()})
+        else:
+            out[k] = v
+    return out
 
 
 def _assert_same_reports(local, remote):
