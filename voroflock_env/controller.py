@@ -41,6 +41,21 @@ feasible pattern search.  Every accepted point is checked exactly (ray length an
 answer is always in W_i and always descends; if no candidate is feasible the vehicle stands
 still.
 
+The progress rule (``ControllerParams.progress = "descent"``)
+-------------------------------------------------------------
+With the paper's rule a vehicle whose weighted centroid lies at or behind it (a neighbour down
+the gradient, or mirror bisectors and an obstacle cut balancing the ``exp(-k f)`` pull) gets the
+point of the descent set next to p_i, ε below f(p_i), at every step: it stalls
+(``centroid_uphill`` / ``centroid_at_vehicle`` in :data:`STALL_CAUSES`) although W_i ∩ B_{u_max}
+holds full steps downhill.  ``"descent"`` keeps the paper's step wherever it is at least
+``STALL_FRACTION · u_max`` long; where it is shorter, problem (3) is solved again, same centroid,
+same W_i, with the descent constraint raised to ``f < f(p_i) - max(ε, PROGRESS_DROP · u_max)``
+(then, if that is infeasible, ``2 STALL_FRACTION · u_max``); if neither is feasible the paper's
+point stays.  It is stateless (one call sees only the current positions), decentralized like
+the rest, leaves every non-stalled step bit for bit the paper's, and keeps both propositions
+exactly: the new point comes from the same solver, checked against the same ray extents and
+margins, and its f is lower by more than ε.  The default ``"paper"`` is the paper's algorithm.
+
 Stopping rule for ε
 -------------------
 ``ε`` below one ulp of f (the paper's 1e-16 once f > 1) makes the constraint a strict
@@ -76,6 +91,7 @@ from .geometry import (
 
 __all__ = [
     "ControllerParams",
+    "PROGRESS_RULES",
     "SafeSets",
     "FlockStep",
     "STALL_CAUSES",
@@ -94,6 +110,10 @@ __all__ = [
 ]
 
 _TWO_PI = 2.0 * math.pi
+
+#: Values of :attr:`ControllerParams.progress`: ``"paper"`` is the paper's problem (3) as it is;
+#: ``"descent"`` adds the stateless progress rule (see :func:`flock_step`).
+PROGRESS_RULES = ("paper", "descent")
 _GAP_TOL = 1e-9  # rad; an angular gap within this of π counts as "not inside the hull"
 
 
@@ -127,6 +147,11 @@ class ControllerParams:
         they slide along a shared bisector.
     mirror_neighbours : bool
         Step 2 of the algorithm; switch off only to study what the mirrors buy (Remark 3.4).
+    progress : {"paper", "descent"}
+        ``"paper"`` (default): problem (3) exactly as in the paper.  ``"descent"``: where the
+        paper's step is shorter than ``STALL_FRACTION · u_max`` (a stall), the vehicle instead
+        takes the point of ``W_i ∩ B_{u_max}(p_i)`` nearest the centroid among those with
+        ``f <= f(p_i) - max(ε, PROGRESS_DROP · u_max)``, when one exists (see :func:`flock_step`).
     """
 
     d: float = 1.0
@@ -139,10 +164,17 @@ class ControllerParams:
     quadrature: str = "deg5"
     safety_margin: float = 1e-6
     mirror_neighbours: bool = True
+    progress: str = "paper"
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "progress":
+                if not isinstance(value, str) or value not in PROGRESS_RULES:
+                    raise ConfigError(
+                        f"controller.progress: expected one of {', '.join(PROGRESS_RULES)}, got {value!r}"
+                    )
+                continue
             if f.name == "mirror_neighbours":
                 if not isinstance(value, (bool, np.bool_)):
                     raise ConfigError(f"controller.mirror_neighbours: expected true or false, got {value!r}")
@@ -789,6 +821,40 @@ def _accept_or_solve(safe, accepted, points, targets, f_limit, nav, params):
     return out, feasible
 
 
+#: The ``"descent"`` progress rule's required decrease of f, as a fraction of u_max.
+PROGRESS_DROP = 0.5
+
+
+def _progress(safe, nxt, feasible, fast, centroid, f0, nav, params):
+    """The progress rule: where the paper's step is a stall (shorter than STALL_FRACTION ·
+    u_max), the point of W_i ∩ B_{u_max}(p_i) nearest the centroid with
+    ``f < f(p_i) - max(ε, PROGRESS_DROP · u_max)`` (then, if none, with a decrease of
+    ``2 STALL_FRACTION · u_max``), found and checked exactly by the solver of problem (3); the
+    paper's point stays where neither exists.  Both propositions hold: the point is inside W_i
+    by the same margins, and f falls by more than ε."""
+    p = safe.positions
+    tau = STALL_FRACTION * params.u_max
+    step = np.linalg.norm(nxt - p, axis=1)
+    rows = np.flatnonzero(~(step >= tau) & (safe.extent.max(axis=1) > 0))
+    if rows.size == 0:
+        return nxt, feasible, fast
+    nxt, feasible, fast = nxt.copy(), feasible.copy(), fast.copy()
+    q = np.empty((len(rows), 2))
+    ok = np.zeros(len(rows), dtype=bool)
+    todo = np.arange(len(rows))
+    for drop in (PROGRESS_DROP * params.u_max, 2.0 * tau):
+        if todo.size == 0:
+            break
+        lim = f0[rows[todo]] - max(params.epsilon, drop)
+        q[todo], ok[todo] = _solve_slow(rows[todo], safe, centroid, lim, nav, params)
+        todo = todo[~ok[todo]]
+    take = rows[ok]
+    nxt[take] = q[ok]
+    feasible[take] = True
+    fast[take] = False
+    return nxt, feasible, fast
+
+
 def flock_step(positions, nav, params: ControllerParams, *, validate: bool = True) -> FlockStep:
     """One synchronous update of the coordination algorithm for the whole flock.
 
@@ -801,6 +867,10 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
     params : ControllerParams
     validate : bool
         Check the configuration first (see :func:`validate_positions`).
+
+    With ``params.progress == "descent"`` stalled steps are replaced by the progress rule (see
+    the module docstring); ``fast_path`` is then False for them and ``stall_cause`` describes
+    the final step.
 
     Returns
     -------
@@ -833,6 +903,8 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
     f_fast = nav.value(q_fast)
     fast = (t > 0) & (t <= _usable(ext_c, params)) & (f_fast < f_limit)
     nxt, feasible = _accept_or_solve(safe, fast, q_fast, centroid, f_limit, nav, params)
+    if params.progress == "descent":
+        nxt, feasible, fast = _progress(safe, nxt, feasible, fast, centroid, f0, nav, params)
     f1 = nav.value(nxt)
     return FlockStep(
         next_positions=nxt,

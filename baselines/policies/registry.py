@@ -119,6 +119,8 @@ def parse_policy(spec: str) -> PolicySpec:
 
 
 register_policy("voronoi", lambda seed=None: VoronoiPolicy())
+# the paper's controller with the stall-free progress rule (ControllerParams.progress="descent")
+register_policy("voronoi-progress", lambda seed=None: VoronoiPolicy(progress="descent"))
 register_policy("greedy", lambda seed=None: GreedyPolicy())
 register_policy("random", lambda seed=None: RandomPolicy(seed))
 register_policy("olfati-saber", lambda seed=None: OlfatiSaberPolicy())

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
-from voroflock_env.controller import flock_step
+from voroflock_env.controller import ControllerParams, flock_step
 
 from .base import Policy
 
@@ -18,22 +19,32 @@ class VoronoiPolicy(Policy):
 
     Reads the positions, the navigation function and the controller parameters through the
     env's read-only accessors; the controller is decentralized (each vehicle's target depends
-    only on its neighbours within R, the obstacles and f).  The action is the controller's step
-    in units of u_max (its norm is <= 1 by construction).  ``last_step`` keeps the last
-    :class:`~voroflock_env.controller.FlockStep` (its ``stall_cause`` is what the evaluation loop
-    records for the ``stalls_by_cause`` metric).
+    only on its neighbours within R, the obstacles and f).  ``progress`` (``"descent"``: the
+    ``voronoi-progress`` policy) forces that
+    :attr:`~voroflock_env.controller.ControllerParams.progress` rule on whatever scenario; None
+    keeps the scenario's (``"paper"`` unless it sets ``controller.progress``).  The action is
+    the controller's step in units of u_max (its norm is <= 1 by construction).  ``last_step``
+    keeps the last :class:`~voroflock_env.controller.FlockStep` (its ``stall_cause`` is what the
+    evaluation loop records for the ``stalls_by_cause`` metric).
     """
 
     name = "voronoi"
 
-    def __init__(self, params=None) -> None:
+    def __init__(self, params=None, progress: str | None = None) -> None:
         self.params = params
+        self.progress = progress
         self.last_step = None
         self.compute_seconds = 0.0
+        if progress is not None:
+            ControllerParams(progress=progress)  # an unknown rule fails here, not at the first step
+            self.name = "voronoi-progress" if progress == "descent" else "voronoi"
 
     def predict(self, observations: dict) -> dict:
         env = self.env
         params = self.params or env.controller_params
+        if self.progress is not None and params.progress != self.progress:
+            # ``progress`` overrides the scenario's controller.progress (the voronoi-progress policy)
+            params = dataclasses.replace(params, progress=self.progress)
         t0 = time.perf_counter()
         # no validation: with car dynamics two touching cars can be closer than 2r, or a car's
         # centre can stray out of the admissible region; such a car gets an empty safe set and

@@ -176,6 +176,9 @@ class ControllerSpec:
         Rays of the polar safe sets (>= 8).
     connectivity : {4, 8}
         Navigation grid neighbourhood (4 is the paper's and has the guarantees).
+    progress : {"paper", "descent"}
+        Problem (3) as in the paper, or with the stall-free progress rule
+        (:attr:`~voroflock_env.controller.ControllerParams.progress`).
     """
 
     d: float
@@ -186,11 +189,12 @@ class ControllerSpec:
     grid_resolution: float = 0.1
     n_rays: int = 64
     connectivity: int = 4
+    progress: str = "paper"
 
     def params(self, radius: float) -> ControllerParams:
         """The :class:`ControllerParams` for vehicles of ``radius`` (m)."""
         return ControllerParams(d=self.d, R=self.R, k=self.k, epsilon=self.epsilon, u_max=self.u_max,
-                                radius=radius, n_rays=self.n_rays)
+                                radius=radius, n_rays=self.n_rays, progress=self.progress)
 
 
 @dataclass(frozen=True)
@@ -371,6 +375,8 @@ class Scenario:
         out["controller"] = {"d": float(c.d), "R": float(c.R), "k": float(c.k), "u_max": float(c.u_max),
                              "epsilon": float(c.epsilon), "grid_resolution": float(c.grid_resolution),
                              "n_rays": int(c.n_rays), "connectivity": int(c.connectivity)}
+        if c.progress != "paper":  # the default is left out: existing files round-trip unchanged
+            out["controller"]["progress"] = c.progress
         dyn: dict[str, Any] = {"model": self.dynamics.model}
         for key in DYNAMICS_KEYS.get(self.dynamics.model, ()):
             dyn[key] = _plain(getattr(self.dynamics, key))

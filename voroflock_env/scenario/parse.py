@@ -26,6 +26,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon, box
 
+from ..controller import PROGRESS_RULES
 from ..dynamics.car_params import CAR_ACTIONS, CarParams
 from ..errors import ConfigError
 from .checks import _check_geometry, _check_grid, _check_procedural
@@ -272,7 +273,8 @@ def _parse_spacing(cx: _Ctx, value, radius: float) -> float:
 def _parse_controller(cx: _Ctx, value, radius: float) -> ControllerSpec:
     v = cx.mapping(value, "controller")
     p = "controller"
-    cx.keys(v, p, ("d", "R", "k", "u_max"), ("epsilon", "grid_resolution", "n_rays", "connectivity"))
+    cx.keys(v, p, ("d", "R", "k", "u_max"), ("epsilon", "grid_resolution", "n_rays", "connectivity",
+                                                   "progress"))
     d = cx.number(v["d"], "controller.d", minimum=0.0, strict=True)
     R = cx.number(v["R"], "controller.R", minimum=0.0, strict=True)
     k = cx.number(v["k"], "controller.k", minimum=0.0)
@@ -284,8 +286,11 @@ def _parse_controller(cx: _Ctx, value, radius: float) -> ControllerSpec:
     conn = v.get("connectivity", 4)
     if isinstance(conn, bool) or conn not in (4, 8):
         cx.fail("controller.connectivity", f"expected 4 or 8, got {_show(conn)}")
+    progress = v.get("progress", "paper")
+    if not isinstance(progress, str) or progress not in PROGRESS_RULES:
+        cx.fail("controller.progress", f"expected one of {', '.join(PROGRESS_RULES)}, got {_show(progress)}")
     spec = ControllerSpec(d=d, R=R, k=k, u_max=u_max, epsilon=eps, grid_resolution=h,
-                          n_rays=n_rays, connectivity=int(conn))
+                          n_rays=n_rays, connectivity=int(conn), progress=progress)
     try:
         spec.params(radius)
     except ConfigError as e:

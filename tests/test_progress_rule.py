@@ -1,0 +1,200 @@
+"""The progress rule (``ControllerParams.progress = "descent"``): Props 4.1 and 4.2 on random
+non-convex maps, the stall it removes, the paper's rule unchanged, the scenario field and the
+registry name."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import voroflock_env
+from voroflock_env.controller import (
+    PROGRESS_DROP,
+    PROGRESS_RULES,
+    STALL_CAUSES,
+    STALL_FRACTION,
+    ControllerParams,
+    _usable,
+    flock_step,
+    ray_extent,
+)
+from voroflock_env.errors import ConfigError
+from voroflock_env.navigation import NavigationFunction
+from voroflock_env.scenario import load_scenario, parse_scenario
+
+from test_controller import hex_patch
+
+
+def _world(seed: int):
+    env = voroflock_env.parallel_env("random")
+    env.reset(seed=seed)
+    base = env.unwrapped
+    return base.positions, base.navigation_function, base.controller_params
+
+
+def _check_step(out, nav, params):
+    """Prop. 4.1 (each move inside W_i, by the controller's own exact ray and margins) and
+    Prop. 4.2 (f falls by more than ε, or the vehicle stands still)."""
+    safe = out.safe_sets
+    p, q = safe.positions, out.next_positions
+    step = q - p
+    dist = np.linalg.norm(step, axis=1)
+    moved = dist > 0
+    if moved.any():
+        rows = np.flatnonzero(moved)
+        dirs = step[rows] / dist[rows, None]
+        usable = _usable(ray_extent(safe, rows, dirs[:, None, :], nav, params)[:, 0], params)
+        # |(p + t u) - p| may round t up by an ulp; usable is already safety_margin inside W_i
+        assert np.all(dist[rows] <= usable * (1 + 1e-12)), "a move leaves W_i"
+        assert np.all(dist[rows] <= params.u_max * (1 + 1e-12))
+    assert np.all(out.f_after[moved] < out.f_before[moved] - params.epsilon), "f did not fall by ε"
+    assert np.array_equal(q[~moved], p[~moved])
+    tree = np.linalg.norm(q[:, None] - q[None], axis=2) + np.eye(len(q)) * 1e9
+    assert tree.min() > 2 * params.radius
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), steps=st.integers(20, 60), k=st.floats(0.0, 4.0),
+       u_max=st.floats(0.1, 0.6))
+def test_descent_rule_keeps_safety_and_descent_on_random_maps(seed, steps, k, u_max):
+    p, nav, params = _world(seed)
+    params = dataclasses.replace(params, progress="descent", k=k, u_max=u_max)
+    for _ in range(steps):
+        out = flock_step(p, nav, params)
+        _check_step(out, nav, params)
+        p = out.next_positions
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), cx=st.floats(4.0, 16.0), cy=st.floats(4.0, 16.0),
+       jitter=st.floats(0.0, 0.05))
+def test_descent_rule_on_stalled_lattices_among_obstacles(seed, cx, cy, jitter):
+    # k = 0: a lattice's vehicles sit at (or near) their centroids, so the paper's rule stalls
+    # many of them and the progress rule's fallback carries their steps
+    _, nav, params = _world(seed)
+    params = dataclasses.replace(params, progress="descent", k=0.0)
+    rng = np.random.default_rng(seed)
+    p = hex_patch(params.d, 2, (cx, cy)) + rng.normal(0.0, jitter, (19, 2))
+    p = p[nav.is_admissible(p)]
+    if len(p) >= 2:
+        gaps = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p)) * 1e9
+        p = p[gaps.min(axis=1) > 2 * params.radius + 1e-6] if gaps.min() <= 2 * params.radius else p
+    for _ in range(12):
+        out = flock_step(p, nav, params)
+        _check_step(out, nav, params)
+        p = out.next_positions
+
+
+def test_descent_rule_removes_a_centroid_uphill_stall():
+    # random, env seed 20: at step 78 vehicle 8's weighted centroid is uphill; the paper's
+    # problem (3) returns a point ε below f(p_i) next to p_i (it never gathers in 800 steps)
+    p, nav, paper = _world(20)
+    for _ in range(78):
+        p = flock_step(p, nav, paper).next_positions
+    a = flock_step(p, nav, paper)
+    stalled = np.flatnonzero(a.stall_cause == STALL_CAUSES.index("centroid_uphill"))
+    assert 8 in stalled
+    descent = dataclasses.replace(paper, progress="descent")
+    b = flock_step(p, nav, descent)
+    _check_step(b, nav, descent)
+    tau = STALL_FRACTION * paper.u_max
+    assert np.linalg.norm(a.steps[8]) < tau <= np.linalg.norm(b.steps[8])
+    assert b.f_after[8] < b.f_before[8] - PROGRESS_DROP * paper.u_max
+    assert b.stall_cause[8] == 0
+    # every step that is not a stall is the paper's, bit for bit
+    moving = np.linalg.norm(a.steps, axis=1) >= tau
+    assert np.array_equal(a.next_positions[moving], b.next_positions[moving])
+
+
+def test_descent_rule_keeps_the_open_field_lattice():
+    # the hexagonal patch test of test_controller.py with the progress rule
+    nav = NavigationFunction((0, 0, 60, 60), (2.0, 58.0), [], resolution=0.1)
+    d = 2.0
+    p = hex_patch(d, 2, (40.0, 15.0))
+    params = ControllerParams(d=d, R=3.0, k=1.0, u_max=0.5, radius=0.0, progress="descent")
+    out = flock_step(p, nav, params)
+    u = out.steps
+    assert np.max(np.linalg.norm(u - u.mean(axis=0), axis=1)) < 1e-9
+    assert np.linalg.norm(u.mean(axis=0)) > 0.1
+    bonds = np.argwhere(np.abs(np.linalg.norm(p[:, None] - p[None], axis=2) - d) < 1e-9)
+    for _ in range(30):
+        p = flock_step(p, nav, params).next_positions
+    lengths = np.linalg.norm(p[bonds[:, 0]] - p[bonds[:, 1]], axis=1)
+    assert np.max(np.abs(lengths - d)) < 1e-6
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_default_is_the_paper_rule_bit_for_bit(seed):
+    p, nav, params = _world(seed)
+    assert params.progress == "paper" == ControllerParams().progress
+    explicit = dataclasses.replace(params, progress="paper")
+    for _ in range(15):
+        a = flock_step(p, nav, params)
+        b = flock_step(p, nav, explicit)
+        assert np.array_equal(a.next_positions, b.next_positions)
+        assert np.array_equal(a.stall_cause, b.stall_cause)
+        p = a.next_positions
+
+
+def test_progress_parameter_is_validated():
+    assert PROGRESS_RULES == ("paper", "descent")
+    with pytest.raises(ConfigError, match=r"controller.progress: expected one of paper, descent, got 'fast'"):
+        ControllerParams(progress="fast")
+    with pytest.raises(ConfigError, match="controller.progress"):
+        ControllerParams(progress=1)
+
+
+def _fig3_dict(**controller):
+    data = load_scenario("paper-fig3").to_dict()
+    data["controller"].update(controller)
+    return data
+
+
+def test_scenario_field_progress():
+    sc = load_scenario("paper-fig3")
+    assert sc.controller.progress == "paper" and sc.controller_params().progress == "paper"
+    assert "progress" not in sc.to_dict()["controller"]          # files round-trip unchanged
+    sc2 = parse_scenario(_fig3_dict(progress="descent"))
+    assert sc2.controller.progress == "descent" and sc2.controller_params().progress == "descent"
+    assert parse_scenario(sc2.to_dict()) == sc2
+    assert sc.with_overrides({"controller.progress": "descent"}).controller_params().progress == "descent"
+    for bad in ("fast", 3, None, ["descent"]):
+        with pytest.raises(ConfigError) as err:
+            parse_scenario(_fig3_dict(progress=bad), "x.yaml")
+        msg = str(err.value)
+        assert "\n" not in msg
+        assert msg.startswith("x.yaml: controller.progress: expected one of paper, descent, got"), msg
+
+
+def test_registry_names():
+    from baselines.policies.registry import make_policy, parse_policy, policy_names
+    from baselines.policies.scripted import VoronoiPolicy
+
+    assert {"voronoi", "voronoi-progress"} <= set(policy_names())
+    plain, prog = make_policy("voronoi"), make_policy("voronoi-progress")
+    assert isinstance(prog, VoronoiPolicy) and prog.progress == "descent" and prog.name == "voronoi-progress"
+    assert plain.progress is None
+    assert parse_policy("voronoi-progress+filter").filtered
+
+
+def test_voronoi_progress_policy_forces_the_rule_on_any_scenario():
+    from baselines.policies.registry import make_policy
+
+    env = voroflock_env.parallel_env("random")
+    obs, _ = env.reset(seed=20)
+    policy = make_policy("voronoi-progress")
+    policy.reset(env, seed=20)
+    for _ in range(79):   # to step 78's configuration, where the paper's rule stalls vehicle 8
+        actions = policy.predict(obs)
+        obs, *_ = env.step(actions)
+    base = env.unwrapped
+    p = base.positions
+    actions = policy.predict(obs)
+    params = base.controller_params
+    expect = flock_step(p, base.navigation_function, dataclasses.replace(params, progress="descent"))
+    assert np.array_equal(policy.last_step.next_positions, expect.next_positions)
+    assert env.unwrapped.controller_params.progress == "paper"   # the scenario is untouched
