@@ -198,3 +198,16 @@ def test_voronoi_progress_policy_forces_the_rule_on_any_scenario():
     expect = flock_step(p, base.navigation_function, dataclasses.replace(params, progress="descent"))
     assert np.array_equal(policy.last_step.next_positions, expect.next_positions)
     assert env.unwrapped.controller_params.progress == "paper"   # the scenario is untouched
+
+
+def test_progress_rule_benchmark_smoke():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "benchmarks" / "progress_rule.py"), "--steps", "5", "--seeds", "1",
+                        "--random-seeds", "1", "--jobs", "1", "--maps", "forest,random"],
+                       capture_output=True, text=True, cwd=root, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "descent" in r.stdout and "paper" in r.stdout
