@@ -114,6 +114,7 @@ def test_aec_form_checks_actions_and_done_agents():
         e = e.env
     assert layers == 1
     aec.reset(seed=0)
+    assert pickle.loads(pickle.dumps(aec)).agent_selection == aec.agent_selection  # the AEC form pickles
     with pytest.raises(ActionError, match=f"{aec.agent_selection}.*finite"):
         aec.step(np.array([np.nan, 0.0]))
     # run to the end of the episode, then give a done agent an action

@@ -126,6 +126,7 @@ import math
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.wrappers import BaseWrapper
 from scipy.spatial import cKDTree
 
 from .actions import ActionError, actions_to_array, clip_to_unit_disc
@@ -628,7 +629,7 @@ def raw_env(scenario="paper-fig3", render_mode=None, **overrides):
     conversion, with every action checked when it is given (:class:`_CheckedAEC`)."""
     from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-    return _checked_aec(parallel_to_aec_wrapper(parallel_env(scenario, render_mode, **overrides)))
+    return _CheckedAEC(parallel_to_aec_wrapper(parallel_env(scenario, render_mode, **overrides)))
 
 
 def env(scenario="paper-fig3", render_mode=None, **overrides):
@@ -638,24 +639,20 @@ def env(scenario="paper-fig3", render_mode=None, **overrides):
     return wrappers.OrderEnforcingWrapper(raw_env(scenario, render_mode, **overrides))
 
 
-def _checked_aec(aec):
-    """``aec`` in :class:`_CheckedAEC` (defined lazily: PettingZoo's wrapper base class)."""
-    from pettingzoo.utils.wrappers import BaseWrapper
+class _CheckedAEC(BaseWrapper):
+    """Checks each AEC action as it is given, naming the agent: a live agent's action by the
+    rules of :func:`voroflock_env.actions.actions_to_array`; a done agent's must be ``None``
+    (its last, vacuous step), instead of PettingZoo's bare ``AssertionError``."""
 
-    class _CheckedAEC(BaseWrapper):
-        """Checks each AEC action as it is given, naming the agent: a live agent's action by
-        the rules of :func:`voroflock_env.actions.actions_to_array`; a done agent's must be
-        ``None`` (its last, vacuous step), instead of PettingZoo's bare ``AssertionError``."""
+    def step(self, action):
+        agent = self.agent_selection
+        if self.terminations.get(agent) or self.truncations.get(agent):
+            if action is not None:
+                raise ActionError(f"step(): {agent} is done (terminated or truncated): its last step takes "
+                                  f"None, got {action!r:.60}")
+        else:
+            base = self.unwrapped
+            actions_to_array({agent: action}, base.possible_agents, base._index, [agent])
+        super().step(action)
 
-        def step(self, action):
-            agent = self.agent_selection
-            if self.terminations.get(agent) or self.truncations.get(agent):
-                if action is not None:
-                    raise ActionError(f"step(): {agent} is done (terminated or truncated): its last step takes "
-                                      f"None, got {action!r:.60}")
-            else:
-                base = self.unwrapped
-                actions_to_array({agent: action}, base.possible_agents, base._index, [agent])
-            super().step(action)
 
-    return _CheckedAEC(aec)
