@@ -238,11 +238,12 @@ def test_mirrors_rebuild_the_hexagon(open_nav):
 # Lemma 4.6 / Prop. 4.5 and T22
 
 
-def test_hexagonal_patch_moves_as_one_and_stays_a_lattice():
+@pytest.mark.parametrize("progress", ["paper", "descent"])  # the progress rule keeps the lattice too
+def test_hexagonal_patch_moves_as_one_and_stays_a_lattice(progress):
     nav = NavigationFunction((0, 0, 60, 60), (2.0, 58.0), [], resolution=0.1)
     d = 2.0
     p = hex_patch(d, 2, (40.0, 15.0))
-    params = ControllerParams(d=d, R=3.0, k=1.0, u_max=0.5, radius=0.0)
+    params = ControllerParams(d=d, R=3.0, k=1.0, u_max=0.5, radius=0.0, progress=progress)
     out = flock_step(p, nav, params)
     u = out.steps
     assert np.max(np.linalg.norm(u - u.mean(axis=0), axis=1)) < 1e-9

@@ -110,23 +110,6 @@ def test_descent_rule_removes_a_centroid_uphill_stall():
     assert np.array_equal(a.next_positions[moving], b.next_positions[moving])
 
 
-def test_descent_rule_keeps_the_open_field_lattice():
-    # the hexagonal patch test of test_controller.py with the progress rule
-    nav = NavigationFunction((0, 0, 60, 60), (2.0, 58.0), [], resolution=0.1)
-    d = 2.0
-    p = hex_patch(d, 2, (40.0, 15.0))
-    params = ControllerParams(d=d, R=3.0, k=1.0, u_max=0.5, radius=0.0, progress="descent")
-    out = flock_step(p, nav, params)
-    u = out.steps
-    assert np.max(np.linalg.norm(u - u.mean(axis=0), axis=1)) < 1e-9
-    assert np.linalg.norm(u.mean(axis=0)) > 0.1
-    bonds = np.argwhere(np.abs(np.linalg.norm(p[:, None] - p[None], axis=2) - d) < 1e-9)
-    for _ in range(30):
-        p = flock_step(p, nav, params).next_positions
-    lengths = np.linalg.norm(p[bonds[:, 0]] - p[bonds[:, 1]], axis=1)
-    assert np.max(np.abs(lengths - d)) < 1e-6
-
-
 @pytest.mark.parametrize("seed", [0, 3])
 def test_default_is_the_paper_rule_bit_for_bit(seed):
     p, nav, params = _world(seed)
