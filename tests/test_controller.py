@@ -423,7 +423,9 @@ def test_centroid_with_k_zero_is_the_polygon_centroid(open_nav):
     params = ControllerParams(d=1.0, R=3.0, k=0.0, radius=0.0)
     out = flock_step(p, open_nav, params)
     for i in range(len(p)):
-        ref = out.safe_sets.polygon(i).centroid
+        verts = out.coverage[i]
+        _, keep = np.unique(np.arctan2(verts[:, 1], verts[:, 0]), return_index=True)
+        ref = shapely.Polygon(p[i] + verts[np.sort(keep)]).centroid
         assert np.linalg.norm(out.centroid[i] - [ref.x, ref.y]) < 1e-12
 
 

@@ -29,8 +29,8 @@ from voroflock_env.scenario import load_scenario, parse_scenario
 from test_controller import hex_patch
 
 
-def _world(seed: int):
-    env = voroflock_env.parallel_env("random")
+def _world(seed: int, scenario: str = "random"):
+    env = voroflock_env.parallel_env(scenario)
     env.reset(seed=seed)
     base = env.unwrapped
     return base.positions, base.navigation_function, base.controller_params
@@ -59,10 +59,11 @@ def _check_step(out, nav, params):
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**31 - 1), steps=st.integers(20, 60), k=st.floats(0.0, 4.0),
-       u_max=st.floats(0.1, 0.6))
-def test_descent_rule_keeps_safety_and_descent_on_random_maps(seed, steps, k, u_max):
-    p, nav, params = _world(seed)
-    params = dataclasses.replace(params, progress="descent", k=k, u_max=u_max)
+       u_max=st.floats(0.1, 0.6), gain=st.floats(1.0, 2.0), stars=st.booleans())
+def test_descent_rule_keeps_safety_and_descent_on_random_maps(seed, steps, k, u_max, gain, stars):
+    # random maps, or the stars family (deep concave notches)
+    p, nav, params = _world(seed, "stars" if stars else "random")
+    params = dataclasses.replace(params, progress="descent", k=k, u_max=u_max, step_gain=gain)
     for _ in range(steps):
         out = flock_step(p, nav, params)
         _check_step(out, nav, params)
@@ -89,25 +90,35 @@ def test_descent_rule_on_stalled_lattices_among_obstacles(seed, cx, cy, jitter):
         p = out.next_positions
 
 
+def _first_uphill_stall(scenario, seeds, max_steps):
+    """The first configuration (of the paper's rule) where a vehicle stalls with its centroid
+    uphill: (positions, nav, params, vehicle)."""
+    for seed in seeds:
+        p, nav, paper = _world(seed, scenario)
+        for _ in range(max_steps):
+            a = flock_step(p, nav, paper)
+            hit = np.flatnonzero((a.stall_cause == STALL_CAUSES.index("centroid_uphill")))
+            if hit.size:
+                return p, nav, paper, int(hit[0])
+            p = a.next_positions
+    raise AssertionError("no centroid_uphill stall found")
+
+
 def test_descent_rule_removes_a_centroid_uphill_stall():
-    # random, env seed 20: at step 78 vehicle 8's weighted centroid is uphill; the paper's
-    # problem (3) returns a point ε below f(p_i) next to p_i (it never gathers in 800 steps)
-    p, nav, paper = _world(20)
-    for _ in range(78):
-        p = flock_step(p, nav, paper).next_positions
+    # the stars family: the paper's problem (3) returns a point ε below f(p_i) next to p_i
+    p, nav, paper, i = _first_uphill_stall("stars", range(5), 600)
     a = flock_step(p, nav, paper)
-    stalled = np.flatnonzero(a.stall_cause == STALL_CAUSES.index("centroid_uphill"))
-    assert 8 in stalled
     descent = dataclasses.replace(paper, progress="descent")
     b = flock_step(p, nav, descent)
     _check_step(b, nav, descent)
     tau = STALL_FRACTION * paper.u_max
-    assert np.linalg.norm(a.steps[8]) < tau <= np.linalg.norm(b.steps[8])
-    assert b.f_after[8] < b.f_before[8] - PROGRESS_DROP * paper.u_max
-    assert b.stall_cause[8] == 0
-    # every step that is not a stall is the paper's, bit for bit
-    moving = np.linalg.norm(a.steps, axis=1) >= tau
-    assert np.array_equal(a.next_positions[moving], b.next_positions[moving])
+    assert np.linalg.norm(a.steps[i]) < tau <= np.linalg.norm(b.steps[i])
+    assert b.f_after[i] < b.f_before[i] - PROGRESS_DROP * paper.u_max
+    assert b.stall_cause[i] == 0
+    # every step that lowers f by tau or more is the paper's, bit for bit
+    kept = a.f_before - a.f_after >= tau
+    assert kept.sum() > 0
+    assert np.array_equal(a.next_positions[kept], b.next_positions[kept])
 
 
 @pytest.mark.parametrize("seed", [0, 3])
@@ -155,12 +166,13 @@ def test_scenario_field_progress():
 
 def test_registry_names():
     from baselines.policies.registry import make_policy, parse_policy, policy_names
-    from baselines.policies.scripted import VoronoiPolicy
+    from baselines.policies.scripted import PROGRESS_STEP_GAIN, VoronoiPolicy
 
     assert {"voronoi", "voronoi-progress"} <= set(policy_names())
     plain, prog = make_policy("voronoi"), make_policy("voronoi-progress")
-    assert isinstance(prog, VoronoiPolicy) and prog.progress == "descent" and prog.name == "voronoi-progress"
-    assert plain.progress is None
+    assert isinstance(prog, VoronoiPolicy) and prog.name == "voronoi-progress"
+    assert prog.overrides == {"progress": "descent", "step_gain": PROGRESS_STEP_GAIN}
+    assert plain.overrides == {} and plain.name == "voronoi"
     assert parse_policy("voronoi-progress+filter").filtered
 
 
@@ -171,14 +183,17 @@ def test_voronoi_progress_policy_forces_the_rule_on_any_scenario():
     obs, _ = env.reset(seed=20)
     policy = make_policy("voronoi-progress")
     policy.reset(env, seed=20)
-    for _ in range(79):   # to step 78's configuration, where the paper's rule stalls vehicle 8
+    for _ in range(79):
         actions = policy.predict(obs)
         obs, *_ = env.step(actions)
     base = env.unwrapped
     p = base.positions
     actions = policy.predict(obs)
     params = base.controller_params
-    expect = flock_step(p, base.navigation_function, dataclasses.replace(params, progress="descent"))
+    from baselines.policies.scripted import PROGRESS_STEP_GAIN
+
+    expect = flock_step(p, base.navigation_function,
+                        dataclasses.replace(params, progress="descent", step_gain=PROGRESS_STEP_GAIN))
     assert np.array_equal(policy.last_step.next_positions, expect.next_positions)
     assert env.unwrapped.controller_params.progress == "paper"   # the scenario is untouched
 
@@ -193,4 +208,33 @@ def test_progress_rule_benchmark_smoke():
                         "--random-seeds", "1", "--jobs", "1", "--maps", "forest,random"],
                        capture_output=True, text=True, cwd=root, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "descent" in r.stdout and "paper" in r.stdout
+    assert "voronoi-progress" in r.stdout and "limiter" in r.stdout
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), gain=st.floats(1.0, 2.0))
+def test_step_gain_keeps_both_propositions_under_the_paper_rule(seed, gain):
+    p, nav, params = _world(seed)
+    params = dataclasses.replace(params, step_gain=gain)
+    for _ in range(25):
+        out = flock_step(p, nav, params)
+        _check_step(out, nav, params)
+        p = out.next_positions
+
+
+def test_step_gain_scales_the_unconstrained_step():
+    # far from everything, alone: the paper's step is C - p_i; with g it is g (C - p_i) (< u_max)
+    nav = NavigationFunction((0, 0, 60, 60), (55.0, 30.0), [], resolution=0.25)
+    params = ControllerParams(d=1.0, R=1.0, k=0.3, u_max=0.5)
+    p = np.array([[10.0, 30.0]])
+    a = flock_step(p, nav, params)
+    b = flock_step(p, nav, dataclasses.replace(params, step_gain=1.5))
+    assert 0 < np.linalg.norm(a.steps) < 0.3 and np.array_equal(a.centroid, b.centroid)
+    assert np.allclose(b.steps, 1.5 * a.steps, rtol=0, atol=1e-12)
+    for bad in (0.5, 2.5, float("nan")):
+        with pytest.raises(ConfigError, match="controller.step_gain"):
+            ControllerParams(step_gain=bad)
+    sc = parse_scenario(_fig3_dict(step_gain=1.5))
+    assert sc.controller_params().step_gain == 1.5 and parse_scenario(sc.to_dict()) == sc
+    with pytest.raises(ConfigError, match=r"x.yaml: controller.step_gain: expected a number in \[1, 2\]"):
+        parse_scenario(_fig3_dict(step_gain=3), "x.yaml")

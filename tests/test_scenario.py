@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 import yaml
 
 from voroflock_env.errors import ConfigError
@@ -24,7 +25,7 @@ from voroflock_env.scenario import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-BUILTINS = ["paper-fig3", "paper-fig4", "paper-fig6", "corridor", "two-gaps", "u-trap", "forest", "random"]
+BUILTINS = ["paper-fig3", "paper-fig4", "paper-fig6", "corridor", "two-gaps", "u-trap", "forest", "random", "stars"]
 
 # A small valid scenario to break in the negative tests.
 BASE = {
@@ -450,3 +451,29 @@ def test_generate_random_scenario_too_small():
 def test_controller_spec_defaults():
     c = ControllerSpec(d=1.0, R=3.0, k=1.0, u_max=0.3)
     assert (c.epsilon, c.grid_resolution, c.n_rays, c.connectivity) == (1e-9, 0.1, 64, 4)
+
+
+# ----------------------------------------------------------------------------- obstacle mixes
+
+
+def test_procedural_shapes_mix_and_its_errors():
+    sc = load_scenario("stars")
+    assert sc.procedural.shapes == (("spiky_star", 1.0),)
+    for seed in range(3):
+        concrete = sc.realize(np.random.default_rng(seed))
+        assert len(concrete.map.obstacles) == 5
+        for o in concrete.map.obstacles:
+            poly = shapely.Polygon(o.shell)
+            # deep notches: the hull is much larger than the star
+            assert poly.is_valid and poly.area < 0.75 * poly.convex_hull.area
+    data = load_scenario("random").to_dict()
+    assert "shapes" not in data["procedural"]                       # the default mix: old maps, draw for draw
+    data["procedural"]["shapes"] = {"u": 1, "l": 0}
+    mixed = parse_scenario(data, "mix.yaml")
+    assert parse_scenario(mixed.to_dict()) == mixed
+    for bad, why in (({"hexagon": 1}, "hexagon"), ({}, "empty"), ({"u": 0}, "positive weight"),
+                     ({"u": -1}, "procedural.shapes.u"), ("u", "procedural.shapes")):
+        data["procedural"]["shapes"] = bad
+        with pytest.raises(ConfigError) as err:
+            parse_scenario(data, "mix.yaml")
+        assert str(err.value).startswith("mix.yaml: procedural.shapes") and why in str(err.value), str(err.value)

@@ -9,13 +9,14 @@ the paper's steps 1–5 for every vehicle at once:
    and 2 neighbours, collinear neighbours and ``p_i`` on the hull boundary), every neighbour
    ``p_j`` gets a mirror ``p_i - d (p_j - p_i)/|p_j - p_i|``.
 3. *Safe set* ``W_i = V_i ∩ S_i ∩ B(p_i)``.  V_i is bounded by the bisectors with the real and
-   mirror neighbours, each moved by the vehicle radius r towards p_i (so two safe sets are at
-   least 2r apart); S_i is the part visible from p_i among the navigation function's motion
+   mirror neighbours, the real ones moved by the vehicle radius r towards p_i (so two safe sets
+   are at least 2r apart); S_i is the part visible from p_i among the navigation function's motion
    obstacle; the disc has radius ``R/2 - r`` (not ``R/2``: with the radius, two vehicles just
    beyond R could otherwise both advance R/2 and touch).  W_i is star-shaped about p_i and is
    held in polar form (see :mod:`voroflock_env.geometry`).
 4. *Optimization.*  The weighted centroid ``C_{W_i}`` with density ``exp(-k f)`` (eq. 1),
-   computed as ``exp(-k (f - f(p_i)))`` so that it never underflows, then problem (3):
+   computed as ``exp(-k (f - f(p_i)))`` so that it never underflows, over the paper's cell of
+   point vehicles (see "The coverage cell" below), then problem (3):
    minimise ``|p - C|²`` over ``p ∈ W_i ∩ B_{u_max}(p_i)`` with ``f(p) < f(p_i) - ε``.
 5. *Actuation.*  The minimiser is the next position.
 
@@ -46,15 +47,35 @@ The progress rule (``ControllerParams.progress = "descent"``)
 With the paper's rule a vehicle whose weighted centroid lies at or behind it (a neighbour down
 the gradient, or mirror bisectors and an obstacle cut balancing the ``exp(-k f)`` pull) gets the
 point of the descent set next to p_i, ε below f(p_i), at every step: it stalls
-(``centroid_uphill`` / ``centroid_at_vehicle`` in :data:`STALL_CAUSES`) although W_i ∩ B_{u_max}
-holds full steps downhill.  ``"descent"`` keeps the paper's step wherever it is at least
-``STALL_FRACTION · u_max`` long; where it is shorter, problem (3) is solved again, same centroid,
+(``centroid_uphill`` / ``centroid_at_vehicle`` in :data:`STALL_CAUSES`), or crawls along the
+descent set's boundary with f hardly falling, although W_i ∩ B_{u_max} holds full steps
+downhill.  ``"descent"`` keeps the paper's step wherever it lowers f by at least
+``STALL_FRACTION · u_max``; where it lowers f by less, problem (3) is solved again, same target,
 same W_i, with the descent constraint raised to ``f < f(p_i) - max(ε, PROGRESS_DROP · u_max)``
 (then, if that is infeasible, ``2 STALL_FRACTION · u_max``); if neither is feasible the paper's
 point stays.  It is stateless (one call sees only the current positions), decentralized like
-the rest, leaves every non-stalled step bit for bit the paper's, and keeps both propositions
-exactly: the new point comes from the same solver, checked against the same ray extents and
-margins, and its f is lower by more than ε.  The default ``"paper"`` is the paper's algorithm.
+the rest, leaves every other step bit for bit the paper's, and keeps both propositions exactly:
+the new point comes from the same solver, checked against the same ray extents and margins, and
+its f is lower by more than ε.  The default ``"paper"`` is the paper's algorithm.
+``step_gain`` (over-relaxation, below) is a separate parameter; the ``voronoi-progress`` policy
+uses both.
+
+The coverage cell and the vehicle radius
+----------------------------------------
+The paper's vehicles are points.  A radius r moves W_i's real bisectors by r (so that two safe
+sets stay 2r apart: Prop. 4.1 for discs), but the centroid is taken over the paper's cell of
+point vehicles, ``V_i ∩ S_i ∩ B_{R/2}`` with unmoved bisectors (:func:`coverage_cells`): were it
+taken over W_i, every cell of a lattice would shrink by r and the formation contract to d - r.
+Mirror neighbours are virtual and never moved.  At r = 0 (and no safety margin) both cells are
+the paper's W_i.
+
+Over-relaxation (``ControllerParams.step_gain``)
+-----------------------------------------------
+Problem (3) seeks ``p_i + g (C - p_i)``.  g = 1 is the paper.  The coverage law moves a vehicle
+only as far as its centroid, which in a flock of spacing d lies ``~k d²/12`` ahead: on the
+built-in maps (d = 1, k = 1) about 0.08 m a step against u_max = 0.3.  g in (1, 2) is the
+over-relaxed Lloyd iteration (convergent below 2); every constraint of (3) still applies to the
+scaled target, so both propositions hold, and a lattice in uniform flow still moves as one.
 
 Stopping rule for ε
 -------------------
@@ -103,6 +124,7 @@ __all__ = [
     "nearest_safe_points",
     "needs_mirrors",
     "compute_safe_sets",
+    "coverage_cells",
     "flock_step",
     "validate_positions",
     "is_settled",
@@ -149,9 +171,17 @@ class ControllerParams:
         Step 2 of the algorithm; switch off only to study what the mirrors buy (Remark 3.4).
     progress : {"paper", "descent"}
         ``"paper"`` (default): problem (3) exactly as in the paper.  ``"descent"``: where the
-        paper's step is shorter than ``STALL_FRACTION · u_max`` (a stall), the vehicle instead
-        takes the point of ``W_i ∩ B_{u_max}(p_i)`` nearest the centroid among those with
-        ``f <= f(p_i) - max(ε, PROGRESS_DROP · u_max)``, when one exists (see :func:`flock_step`).
+        paper's step lowers f by less than ``STALL_FRACTION · u_max`` (a stall or a crawl), the
+        vehicle instead takes the point of ``W_i ∩ B_{u_max}(p_i)`` nearest the target among
+        those with ``f < f(p_i) - max(ε, PROGRESS_DROP · u_max)``, when one exists (see the
+        module docstring).
+    step_gain : float
+        g in [1, 2]: problem (3) seeks ``p_i + g (C_{W_i} - p_i)`` instead of the centroid
+        itself (over-relaxed Lloyd).  1 (default) is the paper.  The vehicle's step towards its
+        centroid is scaled by g before the same constraints (W_i, u_max, descent) apply, so both
+        propositions hold for every g; a lattice in uniform flow still moves as one (every
+        vehicle's step is scaled alike, Lemma 4.6), and g < 2 keeps the coverage iteration
+        convergent.  It speeds the flock where the centroid lies less than u_max ahead.
     """
 
     d: float = 1.0
@@ -165,6 +195,7 @@ class ControllerParams:
     safety_margin: float = 1e-6
     mirror_neighbours: bool = True
     progress: str = "paper"
+    step_gain: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -198,6 +229,7 @@ class ControllerParams:
             ("radius", self.radius >= 0, ">= 0"),
             ("safety_margin", self.safety_margin >= 0, ">= 0"),
             ("n_rays", int(self.n_rays) == self.n_rays and self.n_rays >= 8, "an integer >= 8"),
+            ("step_gain", 1.0 <= self.step_gain <= 2.0, "a number in [1, 2]"),
         ]
         for name, ok, expected in checks:
             if not ok:
@@ -298,6 +330,9 @@ class FlockStep:
         for a step of at least ``STALL_FRACTION · u_max``); see :func:`stall_causes`.
     safe_sets : SafeSets
         The W_i used, for overlays, filters and tests.
+    coverage : (N, K, 2) float array
+        Vertices, relative to p_i, of the cells the centroid was taken over
+        (:func:`coverage_cells`).
     """
 
     next_positions: np.ndarray
@@ -311,6 +346,7 @@ class FlockStep:
     f_after: np.ndarray
     stall_cause: np.ndarray
     safe_sets: SafeSets = field(repr=False)
+    coverage: np.ndarray = field(repr=False, default=None)
 
     @property
     def steps(self) -> np.ndarray:
@@ -459,13 +495,16 @@ def needs_mirrors(relative: np.ndarray, mask: np.ndarray) -> np.ndarray:
 # step 3: safe sets
 
 
-def cell_halfplanes(positions: np.ndarray, params: ControllerParams):
+def cell_halfplanes(positions: np.ndarray, params: ControllerParams, *, point_vehicles: bool = False):
     """The half-planes bounding every vehicle's Voronoi cell V_i (steps 1–3).
 
     Parameters
     ----------
     positions : (N, 2) float array
     params : ControllerParams
+    point_vehicles : bool
+        Return the paper's cell of point vehicles instead: the real bisectors not moved by the
+        radius nor the safety margin (the coverage cell of :func:`coverage_cells`).
 
     Returns
     -------
@@ -473,9 +512,11 @@ def cell_halfplanes(positions: np.ndarray, params: ControllerParams):
         Unit normals n of ``n·(q - p_i) <= b``: the real neighbours' bisectors, then the mirror
         neighbours' (``C = 2M``).
     offsets : (N, C) float array
-        ``b`` (m): half the distance to the (mirror) neighbour minus the vehicle radius and the
-        safety margin (0 when that is negative but the vehicles are not in contact, negative in
-        contact); ``inf`` for padding and for mirrors that are not created.
+        ``b`` (m).  Real neighbours: half the distance minus the vehicle radius and the safety
+        margin (0 when that is negative but the vehicles are not in contact, negative in
+        contact).  Mirror neighbours: ``d/2``, never moved (nothing can collide with a virtual
+        neighbour, and moving them would shrink the lattice).  ``inf`` for padding and for
+        mirrors that are not created.
     neighbours : (N, M) int array
     count : (N,) int array
     mirrored : (N,) bool array
@@ -489,16 +530,18 @@ def cell_halfplanes(positions: np.ndarray, params: ControllerParams):
     dist = np.linalg.norm(rel, axis=2)
     with np.errstate(divide="ignore", invalid="ignore"):
         unit = np.where(mask[..., None], rel / dist[..., None], 0.0)
-    # Moved by r + the safety margin: safe sets stay 2 (r + margin) apart, so moves ending
-    # anywhere inside them (not only a margin inside along their ray) never touch.  Closer than
-    # that but not in contact: b = 0, the vehicle may move away or along, never closer; in
-    # contact (< 2r, cars): b < 0, no safe set at all.
-    half = 0.5 * dist - params.radius
-    real_off = np.where(half >= 0.0, np.maximum(half - params.safety_margin, 0.0), half - params.safety_margin)
+    if point_vehicles:
+        real_off = 0.5 * dist
+    else:
+        # Moved by r + the safety margin: safe sets stay 2 (r + margin) apart, so moves ending
+        # anywhere inside them (not only a margin inside along their ray) never touch.  Closer
+        # than that but not in contact: b = 0, the vehicle may move away or along, never
+        # closer; in contact (< 2r, cars): b < 0, no safe set at all.
+        half = 0.5 * dist - params.radius
+        real_off = np.where(half >= 0.0, np.maximum(half - params.safety_margin, 0.0), half - params.safety_margin)
     real_off = np.where(mask, real_off, np.inf)
     mirror_mask = mask & mirrored[:, None]
-    # mirrors too, so that a lattice's cells (real and mirrored bisectors) shrink alike
-    mirror_off = np.where(mirror_mask, 0.5 * params.d - params.radius - params.safety_margin, np.inf)
+    mirror_off = np.where(mirror_mask, 0.5 * params.d, np.inf)
     normals = np.concatenate([unit, -unit], axis=1)
     offsets = np.concatenate([real_off, mirror_off], axis=1)
     return normals, offsets, nbr, count, mirrored
@@ -599,25 +642,14 @@ def _near_obstacles(positions, nav, reach):
     return clearance <= reach + 2.0 * nav.resolution
 
 
-def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
-    """W_i = V_i ∩ S_i ∩ B_{R/2 - r}(p_i) for every vehicle, in polar form.
+def _polar_cells(positions, normals, offsets, disc, nav, n_rays):
+    """Polar form of ``{n·(q - p_i) <= b} ∩ S_i ∩ B_disc(p_i)`` for every row: ``n_rays``
+    uniform rays plus one ray through every vertex of the polygonal part.
 
-    Parameters
-    ----------
-    positions : (N, 2) float array
-        Vehicle positions (m), already validated.
-    nav : NavigationFunction
-        Supplies the motion obstacle (its grid of valid cells) for S_i.
-    params : ControllerParams
-
-    Returns
-    -------
-    SafeSets
-    """
+    Returns (angles, directions, extent, normals, offsets, near): the pruned half-planes and
+    whether visibility rays were cast, see :class:`SafeSets`."""
     n = len(positions)
-    disc = params.disc_radius
-    normals, offsets, nbr, count, mirrored = cell_halfplanes(positions, params)
-    k = int(params.n_rays)
+    k = int(n_rays)
     base = (np.arange(k) + 0.5) * (_TWO_PI / k)  # half-step offset keeps rays off the axes
     base_dirs = np.broadcast_to(np.stack([np.cos(base), np.sin(base)], axis=1), (n, k, 2))
     base_angles = np.broadcast_to(base, (n, k))
@@ -655,6 +687,28 @@ def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
     if rows.size:
         vis = _obstacle_extent(positions, directions, disc, nav, rows)
         extent[rows] = np.minimum(extent[rows], vis)
+    return angles, directions, extent, normals, offsets, near
+
+
+def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
+    """W_i = V_i ∩ S_i ∩ B_{R/2 - r}(p_i) for every vehicle, in polar form.
+
+    Parameters
+    ----------
+    positions : (N, 2) float array
+        Vehicle positions (m), already validated.
+    nav : NavigationFunction
+        Supplies the motion obstacle (its grid of valid cells) for S_i.
+    params : ControllerParams
+
+    Returns
+    -------
+    SafeSets
+    """
+    normals, offsets, nbr, count, mirrored = cell_halfplanes(positions, params)
+    angles, directions, extent, normals, offsets, near = _polar_cells(
+        positions, normals, offsets, params.disc_radius, nav, params.n_rays
+    )
     # A vehicle closer than 2r to a neighbour (cars in contact) has no safe set: it stands still
     # until the others make room.
     extent = np.where(_in_contact(offsets)[:, None], 0.0, np.maximum(extent, 0.0))
@@ -670,6 +724,32 @@ def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
         offsets=offsets,
         visible_limited=near,
     )
+
+
+def coverage_cells(positions, nav, params: ControllerParams) -> np.ndarray:
+    """The cells the weighted centroid is taken over: the paper's ``V_i ∩ S_i ∩ B_{R/2}(p_i)``
+    of *point* vehicles (bisectors not moved by the radius nor the safety margin, disc R/2).
+
+    The vehicle radius is our extension (the paper's vehicles are points).  It moves the
+    bisectors of W_i, which bounds the step (safety, Prop. 4.1); taking the centroid over W_i
+    as well would make every cell of a lattice shrink by r and the formation contract to
+    spacing d - r (and with mirrors, vehicles on the flock's edge lean inwards).  Taken over
+    this cell, the centroid is the paper's, and the lattice spacing is d for every radius.
+
+    Parameters
+    ----------
+    positions : (N, 2) float array
+    nav : NavigationFunction
+    params : ControllerParams
+
+    Returns
+    -------
+    (N, K, 2) float array
+        Star-polygon vertices relative to p_i (as :attr:`SafeSets.vertices`).
+    """
+    normals, offsets, *_ = cell_halfplanes(positions, params, point_vehicles=True)
+    _, directions, extent, *_ = _polar_cells(positions, normals, offsets, 0.5 * params.R, nav, params.n_rays)
+    return directions * np.maximum(extent, 0.0)[:, :, None]
 
 
 def _in_contact(offsets: np.ndarray) -> np.ndarray:
@@ -821,21 +901,25 @@ def _accept_or_solve(safe, accepted, points, targets, f_limit, nav, params):
     return out, feasible
 
 
-#: The ``"descent"`` progress rule's required decrease of f, as a fraction of u_max.
-PROGRESS_DROP = 0.5
+#: The ``"descent"`` progress rule's required decrease of f, as a fraction of u_max.  Measured
+#: (benchmarks/progress_rule.py): 0.5 pushed crowds into the notches of star obstacles until
+#: they jammed at 2r (every W_i a sliver); 0.1 frees the stalled vehicles without the push.
+PROGRESS_DROP = 0.1
 
 
 def _progress(safe, nxt, feasible, fast, centroid, f0, nav, params):
-    """The progress rule: where the paper's step is a stall (shorter than STALL_FRACTION ·
-    u_max), the point of W_i ∩ B_{u_max}(p_i) nearest the centroid with
+    """The progress rule: where the paper's step lowers f by less than STALL_FRACTION · u_max
+    (a stall or a crawl), the point of W_i ∩ B_{u_max}(p_i) nearest the target with
     ``f < f(p_i) - max(ε, PROGRESS_DROP · u_max)`` (then, if none, with a decrease of
     ``2 STALL_FRACTION · u_max``), found and checked exactly by the solver of problem (3); the
     paper's point stays where neither exists.  Both propositions hold: the point is inside W_i
     by the same margins, and f falls by more than ε."""
     p = safe.positions
     tau = STALL_FRACTION * params.u_max
-    step = np.linalg.norm(nxt - p, axis=1)
-    rows = np.flatnonzero(~(step >= tau) & (safe.extent.max(axis=1) > 0))
+    # Progress, not step length: a vehicle that slides along its descent set's boundary towards
+    # an uphill centroid moves more than tau per step while f hardly falls (a crawl).
+    progress = f0 - nav.value(nxt)
+    rows = np.flatnonzero(~(progress >= tau) & (safe.extent.max(axis=1) > 0))
     if rows.size == 0:
         return nxt, feasible, fast
     nxt, feasible, fast = nxt.copy(), feasible.copy(), fast.copy()
@@ -891,9 +975,11 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
         # shift by f(p_i): exp(-k (f - f_i)) cannot underflow inside W_i (|f - f_i| <= √2 R/2)
         return kk * (nav.value(q) - f0[owner])
 
-    centroid, _ = fan_centroid(p, drop_collinear_vertices(safe.vertices), exponent, params.quadrature)
-    # fast path: the closest point of B_{u_max}(p_i) to C
-    c_rel = centroid - p
+    cover = coverage_cells(p, nav, params)
+    centroid, _ = fan_centroid(p, drop_collinear_vertices(cover), exponent, params.quadrature)
+    # fast path: the closest point of B_{u_max}(p_i) to the target p_i + g (C - p_i)
+    target = centroid if params.step_gain == 1.0 else p + params.step_gain * (centroid - p)
+    c_rel = target - p
     cdist = np.linalg.norm(c_rel, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         cdir = np.where(cdist[:, None] > 0, c_rel / cdist[:, None], [1.0, 0.0])
@@ -902,9 +988,9 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
     q_fast = p + t[:, None] * cdir
     f_fast = nav.value(q_fast)
     fast = (t > 0) & (t <= _usable(ext_c, params)) & (f_fast < f_limit)
-    nxt, feasible = _accept_or_solve(safe, fast, q_fast, centroid, f_limit, nav, params)
+    nxt, feasible = _accept_or_solve(safe, fast, q_fast, target, f_limit, nav, params)
     if params.progress == "descent":
-        nxt, feasible, fast = _progress(safe, nxt, feasible, fast, centroid, f0, nav, params)
+        nxt, feasible, fast = _progress(safe, nxt, feasible, fast, target, f0, nav, params)
     f1 = nav.value(nxt)
     return FlockStep(
         next_positions=nxt,
@@ -916,8 +1002,9 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
         area=safe.area,
         f_before=f0,
         f_after=f1,
-        stall_cause=stall_causes(safe, nxt, feasible, centroid, f0, nav, params),
+        stall_cause=stall_causes(safe, nxt, feasible, target, f0, nav, params),
         safe_sets=safe,
+        coverage=cover,
     )
 
 

@@ -18,7 +18,7 @@ from voroflock_env.errors import ConfigError
 
 from .learned import make_ppo_policy, make_rllib_policy
 from .olfati_saber import OlfatiSaberPolicy
-from .scripted import GreedyPolicy, RandomPolicy, VoronoiPolicy
+from .scripted import PROGRESS_STEP_GAIN, GreedyPolicy, RandomPolicy, VoronoiPolicy
 
 __all__ = ["register_policy", "make_policy", "policy_names", "takes_argument", "FILTER_SUFFIX", "PolicySpec",
            "parse_policy", "FilterUnavailableError", "safety_filter"]
@@ -120,7 +120,9 @@ def parse_policy(spec: str) -> PolicySpec:
 
 register_policy("voronoi", lambda seed=None: VoronoiPolicy())
 # the paper's controller with the stall-free progress rule (ControllerParams.progress="descent")
-register_policy("voronoi-progress", lambda seed=None: VoronoiPolicy(progress="descent"))
+# and over-relaxation (step_gain)
+register_policy("voronoi-progress",
+                lambda seed=None: VoronoiPolicy(progress="descent", step_gain=PROGRESS_STEP_GAIN))
 register_policy("greedy", lambda seed=None: GreedyPolicy())
 register_policy("random", lambda seed=None: RandomPolicy(seed))
 register_policy("olfati-saber", lambda seed=None: OlfatiSaberPolicy())

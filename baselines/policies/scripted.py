@@ -11,7 +11,13 @@ from voroflock_env.controller import ControllerParams, flock_step
 
 from .base import Policy
 
-__all__ = ["VoronoiPolicy", "GreedyPolicy", "RandomPolicy"]
+__all__ = ["VoronoiPolicy", "GreedyPolicy", "RandomPolicy", "PROGRESS_STEP_GAIN"]
+
+#: The ``voronoi-progress`` policy's over-relaxation (``ControllerParams.step_gain``): measured
+#: on forest, random and the stars maps (benchmarks/progress_rule.py), 1.5 takes 0.65-0.7x the
+#: paper's steps with no loss of success; 2 is faster still but at the edge of the coverage
+#: iteration's convergence (Lloyd over-relaxed by g converges for g < 2).
+PROGRESS_STEP_GAIN = 1.5
 
 
 class VoronoiPolicy(Policy):
@@ -19,10 +25,11 @@ class VoronoiPolicy(Policy):
 
     Reads the positions, the navigation function and the controller parameters through the
     env's read-only accessors; the controller is decentralized (each vehicle's target depends
-    only on its neighbours within R, the obstacles and f).  ``progress`` (``"descent"``: the
-    ``voronoi-progress`` policy) forces that
-    :attr:`~voroflock_env.controller.ControllerParams.progress` rule on whatever scenario; None
-    keeps the scenario's (``"paper"`` unless it sets ``controller.progress``).  The action is
+    only on its neighbours within R, the obstacles and f).  ``progress`` and ``step_gain`` (the
+    ``voronoi-progress`` policy: ``"descent"`` and :data:`PROGRESS_STEP_GAIN`) force that
+    :attr:`~voroflock_env.controller.ControllerParams.progress` rule and
+    :attr:`~voroflock_env.controller.ControllerParams.step_gain` on whatever scenario; None
+    keeps the scenario's (the paper's unless it sets them).  The action is
     the controller's step in units of u_max (its norm is <= 1 by construction).  ``last_step``
     keeps the last :class:`~voroflock_env.controller.FlockStep` (its ``stall_cause`` is what the
     evaluation loop records for the ``stalls_by_cause`` metric).
@@ -30,21 +37,21 @@ class VoronoiPolicy(Policy):
 
     name = "voronoi"
 
-    def __init__(self, params=None, progress: str | None = None) -> None:
+    def __init__(self, params=None, progress: str | None = None, step_gain: float | None = None) -> None:
         self.params = params
-        self.progress = progress
+        self.overrides = {k: v for k, v in (("progress", progress), ("step_gain", step_gain)) if v is not None}
         self.last_step = None
         self.compute_seconds = 0.0
-        if progress is not None:
-            ControllerParams(progress=progress)  # an unknown rule fails here, not at the first step
-            self.name = "voronoi-progress" if progress == "descent" else "voronoi"
+        ControllerParams(**self.overrides)  # a bad override fails here, not at the first step
+        if progress == "descent":
+            self.name = "voronoi-progress"
 
     def predict(self, observations: dict) -> dict:
         env = self.env
         params = self.params or env.controller_params
-        if self.progress is not None and params.progress != self.progress:
-            # ``progress`` overrides the scenario's controller.progress (the voronoi-progress policy)
-            params = dataclasses.replace(params, progress=self.progress)
+        if any(getattr(params, k) != v for k, v in self.overrides.items()):
+            # the overrides win over the scenario's controller section (the voronoi-progress policy)
+            params = dataclasses.replace(params, **self.overrides)
         t0 = time.perf_counter()
         # no validation: with car dynamics two touching cars can be closer than 2r, or a car's
         # centre can stray out of the admissible region; such a car gets an empty safe set and

@@ -179,6 +179,9 @@ class ControllerSpec:
     progress : {"paper", "descent"}
         Problem (3) as in the paper, or with the stall-free progress rule
         (:attr:`~voroflock_env.controller.ControllerParams.progress`).
+    step_gain : float
+        Over-relaxation g in [1, 2] of problem (3)'s target (1: the paper;
+        :attr:`~voroflock_env.controller.ControllerParams.step_gain`).
     """
 
     d: float
@@ -190,11 +193,13 @@ class ControllerSpec:
     n_rays: int = 64
     connectivity: int = 4
     progress: str = "paper"
+    step_gain: float = 1.0
 
     def params(self, radius: float) -> ControllerParams:
         """The :class:`ControllerParams` for vehicles of ``radius`` (m)."""
         return ControllerParams(d=self.d, R=self.R, k=self.k, epsilon=self.epsilon, u_max=self.u_max,
-                                radius=radius, n_rays=self.n_rays, progress=self.progress)
+                                radius=radius, n_rays=self.n_rays, progress=self.progress,
+                                step_gain=self.step_gain)
 
 
 @dataclass(frozen=True)
@@ -298,11 +303,17 @@ class ProceduralSpec:
         Obstacles attempted (fewer may fit).
     obstacle_size : (float, float)
         Range of obstacle sizes (m), ``0 < lo <= hi``.
+    shapes : tuple of (str, float) pairs, optional
+        Weighted mix of obstacle kinds (:data:`~voroflock_env.scenario.procedural.OBSTACLE_KINDS`:
+        ``star``, ``spiky_star``, ``u``, ``l``), e.g. ``{spiky_star: 1}`` for concave pockets
+        everywhere.  None (default): star, U and L with equal odds (the original ``random`` maps,
+        draw for draw).
     """
 
     size: float = 20.0
     obstacles: int = 5
     obstacle_size: tuple[float, float] = (1.0, 2.5)
+    shapes: tuple[tuple[str, float], ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -350,6 +361,8 @@ class Scenario:
             p = self.procedural
             out["procedural"] = {"size": float(p.size), "obstacles": int(p.obstacles),
                                  "obstacle_size": [float(v) for v in p.obstacle_size]}
+            if p.shapes is not None:
+                out["procedural"]["shapes"] = {k: float(w) for k, w in p.shapes}
         if self.map is not None:
             obstacles = []
             for o in self.map.obstacles:
@@ -377,6 +390,8 @@ class Scenario:
                              "n_rays": int(c.n_rays), "connectivity": int(c.connectivity)}
         if c.progress != "paper":  # the default is left out: existing files round-trip unchanged
             out["controller"]["progress"] = c.progress
+        if c.step_gain != 1.0:
+            out["controller"]["step_gain"] = float(c.step_gain)
         dyn: dict[str, Any] = {"model": self.dynamics.model}
         for key in DYNAMICS_KEYS.get(self.dynamics.model, ()):
             dyn[key] = _plain(getattr(self.dynamics, key))
@@ -536,7 +551,7 @@ class Scenario:
         spacing = self.vehicles.start.spacing
         return _BUILDERS["generate_random_scenario"](
             rng, count=self.vehicles.count, size=p.size, n_obstacles=p.obstacles,
-            radius=self.vehicles.radius, obstacle_size=p.obstacle_size,
+            radius=self.vehicles.radius, obstacle_size=p.obstacle_size, shapes=p.shapes,
             spacing=spacing if spacing is not None else _default_spacing(self.controller, self.vehicles.radius),
             controller=self.controller, dynamics=self.dynamics, episode=self.episode,
             reward=self.reward, observation=self.observation, name=self.name,

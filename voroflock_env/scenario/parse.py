@@ -129,7 +129,7 @@ def _parse(data: Mapping, source: str, limits: ScenarioLimits | None) -> Scenari
 
 def _parse_procedural(cx: _Ctx, value) -> ProceduralSpec:
     v = cx.mapping(value, "procedural")
-    cx.keys(v, "procedural", (), ("size", "obstacles", "obstacle_size"))
+    cx.keys(v, "procedural", (), ("size", "obstacles", "obstacle_size", "shapes"))
     d = ProceduralSpec()
     size = cx.number(v.get("size", d.size), "procedural.size", minimum=0.0, strict=True)
     n = cx.integer(v.get("obstacles", d.obstacles), "procedural.obstacles", cap=cx.limits.obstacles,
@@ -142,7 +142,20 @@ def _parse_procedural(cx: _Ctx, value) -> ProceduralSpec:
     hi = cx.number(os_[1], "procedural.obstacle_size[1]", minimum=0.0, strict=True)
     if lo > hi:
         cx.fail("procedural.obstacle_size", f"expected min <= max, got {_show(os_)}")
-    return ProceduralSpec(size=size, obstacles=n, obstacle_size=(lo, hi))
+    shapes = None
+    if "shapes" in v:
+        from .procedural import OBSTACLE_KINDS
+
+        raw = cx.mapping(v["shapes"], "procedural.shapes")
+        if not raw:
+            cx.fail("procedural.shapes", f"expected a mapping of obstacle kinds ({', '.join(OBSTACLE_KINDS)}) "
+                                         "to weights, got an empty one")
+        cx.keys(raw, "procedural.shapes", (), OBSTACLE_KINDS)
+        shapes = tuple((str(kind), cx.number(w, f"procedural.shapes.{kind}", minimum=0.0))
+                       for kind, w in raw.items())
+        if not any(w > 0 for _, w in shapes):
+            cx.fail("procedural.shapes", f"expected at least one positive weight, got {_show(dict(raw))}")
+    return ProceduralSpec(size=size, obstacles=n, obstacle_size=(lo, hi), shapes=shapes)
 
 
 def _parse_ring(cx: _Ctx, value, path: str, budget: list) -> tuple[Point, ...]:
@@ -274,7 +287,7 @@ def _parse_controller(cx: _Ctx, value, radius: float) -> ControllerSpec:
     v = cx.mapping(value, "controller")
     p = "controller"
     cx.keys(v, p, ("d", "R", "k", "u_max"), ("epsilon", "grid_resolution", "n_rays", "connectivity",
-                                                   "progress"))
+                                                   "progress", "step_gain"))
     d = cx.number(v["d"], "controller.d", minimum=0.0, strict=True)
     R = cx.number(v["R"], "controller.R", minimum=0.0, strict=True)
     k = cx.number(v["k"], "controller.k", minimum=0.0)
@@ -289,8 +302,11 @@ def _parse_controller(cx: _Ctx, value, radius: float) -> ControllerSpec:
     progress = v.get("progress", "paper")
     if not isinstance(progress, str) or progress not in PROGRESS_RULES:
         cx.fail("controller.progress", f"expected one of {', '.join(PROGRESS_RULES)}, got {_show(progress)}")
+    gain = cx.number(v.get("step_gain", 1.0), "controller.step_gain", minimum=1.0)
+    if gain > 2.0:
+        cx.fail("controller.step_gain", f"expected a number in [1, 2], got {_show(v['step_gain'])}")
     spec = ControllerSpec(d=d, R=R, k=k, u_max=u_max, epsilon=eps, grid_resolution=h,
-                          n_rays=n_rays, connectivity=int(conn), progress=progress)
+                          n_rays=n_rays, connectivity=int(conn), progress=progress, step_gain=gain)
     try:
         spec.params(radius)
     except ConfigError as e:

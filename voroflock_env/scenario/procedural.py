@@ -44,8 +44,11 @@ from .model import (
 )
 from .parse import parse_scenario
 
-__all__ = ["star_polygon", "u_shape", "l_shape", "random_obstacle", "random_obstacles",
-           "generate_random_scenario"]
+__all__ = ["OBSTACLE_KINDS", "star_polygon", "spiky_star", "u_shape", "l_shape", "random_obstacle",
+           "random_obstacles", "generate_random_scenario"]
+
+#: Obstacle kinds of ``procedural.shapes`` (a weighted mix; see :func:`random_obstacle`).
+OBSTACLE_KINDS = ("star", "spiky_star", "u", "l")
 
 
 # ============================================================================ obstacles
@@ -66,6 +69,23 @@ def star_polygon(rng: np.random.Generator, centre, size: float, n_vertices: int 
     # keep neighbouring vertices apart so the polygon is not needle-thin
     angles = np.linspace(0, 2 * math.pi, n, endpoint=False) + rng.uniform(-0.3, 0.3, n) * (math.pi / n)
     radii = size * rng.uniform(0.35, 1.0, n)
+    pts = np.asarray(centre, float) + np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=1)
+    return Polygon(pts)
+
+
+def spiky_star(rng: np.random.Generator, centre, size: float) -> Polygon:
+    """A star with 9–13 spikes and deep notches between them (concave pockets a vehicle fits in).
+
+    Alternating outer radii in [0.85, 1] · size and inner radii in [0.3, 0.5] · size; the
+    notches are the pockets where vehicles with an uphill centroid used to stall (issue 13).
+    """
+    spikes = int(rng.integers(9, 14))
+    n = 2 * spikes
+    angles = np.linspace(0, 2 * math.pi, n, endpoint=False) + rng.uniform(0, 2 * math.pi / n)
+    outer = size * rng.uniform(0.85, 1.0, spikes)
+    inner = size * rng.uniform(0.3, 0.5, spikes)
+    radii = np.empty(n)
+    radii[0::2], radii[1::2] = outer, inner
     pts = np.asarray(centre, float) + np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=1)
     return Polygon(pts)
 
@@ -103,9 +123,21 @@ def l_shape(centre, length: float, thickness: float, angle: float = 0.0) -> Poly
     return _rotate(Polygon(pts), angle, np.array(centre, float))
 
 
-def random_obstacle(rng: np.random.Generator, centre, size: float) -> Polygon:
-    """One random non-convex obstacle of about ``size`` (m) around ``centre``: a star, a U or an L."""
-    kind = rng.integers(0, 3)
+def random_obstacle(rng: np.random.Generator, centre, size: float, shapes=None) -> Polygon:
+    """One random non-convex obstacle of about ``size`` (m) around ``centre``.
+
+    ``shapes``: None for a star, a U or an L with equal odds; else ``((kind, weight), ...)`` of
+    :data:`OBSTACLE_KINDS`, drawn by weight.
+    """
+    if shapes is not None:
+        kinds = [k for k, _ in shapes]
+        w = np.array([float(x) for _, x in shapes])
+        name = kinds[int(rng.choice(len(kinds), p=w / w.sum()))]
+        kind = {"star": 0, "u": 1, "l": 2}.get(name)
+        if name == "spiky_star":
+            return spiky_star(rng, centre, size)
+    else:
+        kind = rng.integers(0, 3)
     angle = rng.uniform(0, 2 * math.pi)
     if kind == 0:
         return star_polygon(rng, centre, size)
@@ -124,6 +156,7 @@ def random_obstacles(
     clear_radius: float = 0.0,
     min_gap: float = 1.0,
     max_tries: int = 200,
+    shapes=None,
 ) -> list[Polygon]:
     """Up to ``count`` random obstacles inside ``bounds`` that do not overlap each other.
 
@@ -137,6 +170,8 @@ def random_obstacles(
         Regions (e.g. the goal and the start area) that obstacles keep ``clear_radius`` from.
     min_gap : float
         Smallest gap (m) between two obstacles and between an obstacle and a wall.
+    shapes : optional
+        Weighted obstacle kinds (see :func:`random_obstacle`).
     """
     xmin, ymin, xmax, ymax = bounds
     clear = [shapely.Point(c) if not hasattr(c, "geom_type") else c for c in keep_clear]
@@ -148,7 +183,7 @@ def random_obstacles(
         tries += 1
         size = rng.uniform(*size_range)
         centre = (rng.uniform(xmin, xmax), rng.uniform(ymin, ymax))
-        poly = shapely.make_valid(random_obstacle(rng, centre, size))
+        poly = shapely.make_valid(random_obstacle(rng, centre, size, shapes))
         if poly.geom_type != "Polygon" or not poly.is_valid or poly.area < 0.05 * size * size:
             continue
         if not inner.contains(poly):
@@ -173,6 +208,7 @@ def generate_random_scenario(
     n_obstacles: int = 5,
     radius: float = 0.1,
     obstacle_size: tuple[float, float] = (1.0, 2.5),
+    shapes=None,
     spacing: float | None = None,
     controller: ControllerSpec | None = None,
     dynamics: DynamicsSpec | None = None,
@@ -205,6 +241,8 @@ def generate_random_scenario(
         Vehicle radius (m).
     obstacle_size : (float, float)
         Obstacle size range (m).
+    shapes : optional
+        Weighted obstacle kinds, ``((kind, weight), ...)`` (see :func:`random_obstacle`).
     spacing : float, optional
         Start lattice pitch (m); default ``max(0.6 d, 2.5 radius)``.
     controller, dynamics, episode, reward, observation : optional
@@ -243,7 +281,7 @@ def generate_random_scenario(
         polys = random_obstacles(rng, (0.0, 0.0, size, size), n_obstacles,
                                  size_range=tuple(obstacle_size),
                                  keep_clear=[shapely.Point(goal), box(*region)], clear_radius=1.0,
-                                 min_gap=max(0.8, 4.0 * radius + 0.4))
+                                 min_gap=max(0.8, 4.0 * radius + 0.4), shapes=shapes)
         obstacles = []
         for poly in polys:
             poly = orient(shapely.set_precision(poly, 1e-6), 1.0)

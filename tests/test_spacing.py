@@ -1,0 +1,84 @@
+"""Spacing d for vehicles with a radius (issue 13, item 4), under both progress rules.
+
+The radius moves W_i's real bisectors by r (safety); the centroid is taken over the paper's cell
+of point vehicles (:func:`coverage_cells`), so the open-field formation keeps spacing d instead of
+contracting to d - r.  Checked on seeded compact random starts (not a lattice the test built),
+with the paper's Fig. 4 sensing ratio R = 1.5 d (< √3 d: see the README on R >= √3 d).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from voroflock_env.controller import ControllerParams, cell_halfplanes, coverage_cells, flock_step
+from voroflock_env.navigation import NavigationFunction
+
+D = 2.0
+
+
+@pytest.fixture(scope="module")
+def long_field():
+    return NavigationFunction((0, 0, 260, 60), (255.0, 30.0), [], resolution=0.25)
+
+
+def compact_start(rng, n, radius):
+    """n vehicles jittered on a square block at pitch 0.6 d (well below d), at least 2.5 r apart."""
+    side = int(np.ceil(np.sqrt(n)))
+    grid = np.array([(i % side, i // side) for i in range(n)], float) * (0.6 * D)
+    p = grid + rng.uniform(-0.05, 0.05, grid.shape) * D + [6.0, 25.0]
+    dist = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(n) * 1e9
+    assert dist.min() > 2.5 * radius
+    return p
+
+
+def transit_spacing(long_field, rd, progress, seed, n=24, steps=450, window=150):
+    """NN distances / d over the last `window` steps (the formation has had 300 steps to form
+    from the compressed start), the largest group count then, and the closest approach."""
+    r = rd * D
+    params = ControllerParams(d=D, R=1.5 * D, k=1.0, u_max=0.5, radius=r, progress=progress)
+    p = compact_start(np.random.default_rng(seed), n, r)
+    nn, groups, closest = [], 0, np.inf
+    for t in range(steps):
+        p = flock_step(p, long_field, params).next_positions
+        tree = cKDTree(p)
+        dist, _ = tree.query(p, 2)
+        closest = min(closest, float(dist[:, 1].min()))
+        if t >= steps - window:
+            nn.append(dist[:, 1] / D)
+            pairs = tree.query_pairs(params.R, output_type="ndarray")
+            graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+            groups = max(groups, connected_components(graph, directed=False)[0])
+    assert long_field.value(p).max() > 20.0, "still in transit at the end of the window"
+    return np.concatenate(nn), groups, closest
+
+
+@pytest.mark.parametrize("progress", ["paper", "descent"])
+@pytest.mark.parametrize("rd", [0.0, 0.05, 0.1, 0.15])
+def test_open_field_transit_spacing_is_d_for_every_radius(long_field, rd, progress):
+    seed = int(rd * 100) + (7 if progress == "descent" else 0)
+    nn, groups, closest = transit_spacing(long_field, rd, progress, seed)
+    assert abs(np.median(nn) - 1.0) <= 0.02, np.median(nn)
+    assert np.mean(np.abs(nn - 1.0) <= 0.15) >= 0.90
+    assert groups == 1
+    assert closest > 2 * rd * D  # and never a contact
+
+
+def test_coverage_cell_ignores_the_radius_and_w_i_does_not(long_field):
+    # the centroid's cell is the paper's (point vehicles, disc R/2); W_i's real bisectors move by r
+    rng = np.random.default_rng(3)
+    p = rng.uniform(20, 30, (12, 2)) + [0.0, 15.0]
+    point = ControllerParams(d=D, R=3.0, radius=0.0, safety_margin=0.0)
+    thick = ControllerParams(d=D, R=3.0, radius=0.3)
+    assert np.array_equal(coverage_cells(p, long_field, point), coverage_cells(p, long_field, thick))
+    _, b_point, *_ = cell_halfplanes(p, thick, point_vehicles=True)
+    _, b_w, nbr, *_ = cell_halfplanes(p, thick)
+    m = nbr.shape[1]
+    real = (nbr >= 0) & (b_point[:, :m] > 0.3 + thick.safety_margin)  # not clamped at 0
+    assert real.sum() > 10
+    assert np.allclose(b_point[:, :m][real] - b_w[:, :m][real], 0.3 + thick.safety_margin)
+    # mirrors are virtual: never moved, in W_i or in the coverage cell
+    assert np.array_equal(b_point[:, m:], b_w[:, m:])
