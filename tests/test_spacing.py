@@ -82,3 +82,26 @@ def test_coverage_cell_ignores_the_radius_and_w_i_does_not(long_field):
     assert np.allclose(b_point[:, :m][real] - b_w[:, :m][real], 0.3 + thick.safety_margin)
     # mirrors are virtual: never moved, in W_i or in the coverage cell
     assert np.array_equal(b_point[:, m:], b_w[:, m:])
+
+
+def test_centroid_cell_choice_and_its_scenario_default(long_field):
+    from voroflock_env.errors import ConfigError
+    from voroflock_env.scenario import load_scenario, parse_scenario
+
+    p = compact_start(np.random.default_rng(4), 15, 0.2) + [10.0, 0.0]
+    point = ControllerParams(d=D, R=3.0, radius=0.2)
+    safe = ControllerParams(d=D, R=3.0, radius=0.2, centroid_cell="safe")
+    a, b = flock_step(p, long_field, point), flock_step(p, long_field, safe)
+    assert np.array_equal(b.coverage, b.safe_sets.vertices) and not np.array_equal(a.coverage, b.coverage)
+    assert np.array_equal(a.coverage, coverage_cells(p, long_field, point))
+    # cars take the W_i centroid unless the file says otherwise; integrators the point cell
+    assert load_scenario("paper-fig6").controller_params().centroid_cell == "safe"
+    assert load_scenario("paper-fig3").controller_params().centroid_cell == "point"
+    data = load_scenario("paper-fig6").to_dict()
+    assert "centroid_cell" not in data["controller"]
+    data["controller"]["centroid_cell"] = "point"
+    sc = parse_scenario(data)
+    assert sc.controller_params().centroid_cell == "point" and parse_scenario(sc.to_dict()) == sc
+    data["controller"]["centroid_cell"] = "hull"
+    with pytest.raises(ConfigError, match=r"^c.yaml: controller.centroid_cell: expected one of point, safe, got"):
+        parse_scenario(data, "c.yaml")

@@ -113,6 +113,7 @@ from .geometry import (
 __all__ = [
     "ControllerParams",
     "PROGRESS_RULES",
+    "CENTROID_CELLS",
     "SafeSets",
     "FlockStep",
     "STALL_CAUSES",
@@ -136,6 +137,8 @@ _TWO_PI = 2.0 * math.pi
 #: Values of :attr:`ControllerParams.progress`: ``"paper"`` is the paper's problem (3) as it is;
 #: ``"descent"`` adds the stateless progress rule (see :func:`flock_step`).
 PROGRESS_RULES = ("paper", "descent")
+#: Values of :attr:`ControllerParams.centroid_cell`.
+CENTROID_CELLS = ("point", "safe")
 _GAP_TOL = 1e-9  # rad; an angular gap within this of π counts as "not inside the hull"
 
 
@@ -182,6 +185,11 @@ class ControllerParams:
         propositions hold for every g; a lattice in uniform flow still moves as one (every
         vehicle's step is scaled alike, Lemma 4.6), and g < 2 keeps the coverage iteration
         convergent.  It speeds the flock where the centroid lies less than u_max ahead.
+    centroid_cell : {"point", "safe"}
+        The cell the centroid is taken over: ``"point"`` (default) the paper's cell of point
+        vehicles (:func:`coverage_cells`: spacing d for every radius); ``"safe"`` W_i itself
+        (the centroid always lies inside W_i: the choice for cars, whose heading-blind targets
+        the Fig. 5 planner reaches less often at W_i's edge).  Both are the paper's at r = 0.
     """
 
     d: float = 1.0
@@ -196,10 +204,17 @@ class ControllerParams:
     mirror_neighbours: bool = True
     progress: str = "paper"
     step_gain: float = 1.0
+    centroid_cell: str = "point"
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "centroid_cell":
+                if not isinstance(value, str) or value not in CENTROID_CELLS:
+                    raise ConfigError(
+                        f"controller.centroid_cell: expected one of {', '.join(CENTROID_CELLS)}, got {value!r}"
+                    )
+                continue
             if f.name == "progress":
                 if not isinstance(value, str) or value not in PROGRESS_RULES:
                     raise ConfigError(
@@ -975,7 +990,7 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
         # shift by f(p_i): exp(-k (f - f_i)) cannot underflow inside W_i (|f - f_i| <= √2 R/2)
         return kk * (nav.value(q) - f0[owner])
 
-    cover = coverage_cells(p, nav, params)
+    cover = coverage_cells(p, nav, params) if params.centroid_cell == "point" else safe.vertices
     centroid, _ = fan_centroid(p, drop_collinear_vertices(cover), exponent, params.quadrature)
     # fast path: the closest point of B_{u_max}(p_i) to the target p_i + g (C - p_i)
     target = centroid if params.step_gain == 1.0 else p + params.step_gain * (centroid - p)

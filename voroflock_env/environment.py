@@ -267,7 +267,7 @@ class VoroflockEnv(ParallelEnv):
 
     @property
     def controller_params(self) -> ControllerParams:
-        return self._template.controller.params(self._template.vehicles.radius)
+        return self._template.controller_params()
 
     @property
     def scenario(self) -> Scenario:
@@ -572,7 +572,7 @@ class _World:
 
         self.scenario = scenario
         self.radius = float(scenario.vehicles.radius)
-        self.params = scenario.controller.params(self.radius)
+        self.params = scenario.controller_params()
         self.nav = scenario.navigation_function()
         self.polygons = scenario.map.polygons()
         self.obstacle_union = shapely.union_all(self.polygons) if self.polygons else shapely.Polygon()

@@ -182,6 +182,9 @@ class ControllerSpec:
     step_gain : float
         Over-relaxation g in [1, 2] of problem (3)'s target (1: the paper;
         :attr:`~voroflock_env.controller.ControllerParams.step_gain`).
+    centroid_cell : {"point", "safe"} or None
+        :attr:`~voroflock_env.controller.ControllerParams.centroid_cell`; None (default): by the
+        dynamics, ``"safe"`` for cars, ``"point"`` otherwise (see :meth:`params`).
     """
 
     d: float
@@ -194,12 +197,15 @@ class ControllerSpec:
     connectivity: int = 4
     progress: str = "paper"
     step_gain: float = 1.0
+    centroid_cell: str | None = None
 
-    def params(self, radius: float) -> ControllerParams:
-        """The :class:`ControllerParams` for vehicles of ``radius`` (m)."""
+    def params(self, radius: float, dynamics: str = "integrator") -> ControllerParams:
+        """The :class:`ControllerParams` for vehicles of ``radius`` (m) with ``dynamics`` (a
+        :data:`DYNAMICS_MODELS` name: it picks the centroid cell when the file does not)."""
+        cell = self.centroid_cell or ("safe" if dynamics == "car" else "point")
         return ControllerParams(d=self.d, R=self.R, k=self.k, epsilon=self.epsilon, u_max=self.u_max,
                                 radius=radius, n_rays=self.n_rays, progress=self.progress,
-                                step_gain=self.step_gain)
+                                step_gain=self.step_gain, centroid_cell=cell)
 
 
 @dataclass(frozen=True)
@@ -392,6 +398,8 @@ class Scenario:
             out["controller"]["progress"] = c.progress
         if c.step_gain != 1.0:
             out["controller"]["step_gain"] = float(c.step_gain)
+        if c.centroid_cell is not None:
+            out["controller"]["centroid_cell"] = c.centroid_cell
         dyn: dict[str, Any] = {"model": self.dynamics.model}
         for key in DYNAMICS_KEYS.get(self.dynamics.model, ()):
             dyn[key] = _plain(getattr(self.dynamics, key))
@@ -480,8 +488,8 @@ class Scenario:
         return self.map
 
     def controller_params(self) -> ControllerParams:
-        """``controller.params(vehicles.radius)``."""
-        return self.controller.params(self.vehicles.radius)
+        """``controller.params(vehicles.radius, dynamics.model)``."""
+        return self.controller.params(self.vehicles.radius, self.dynamics.model)
 
     def navigation_function(self) -> NavigationFunction:
         """A fresh :class:`NavigationFunction` of the map (inflated by the vehicle radius)."""

@@ -26,7 +26,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon, box
 
-from ..controller import PROGRESS_RULES
+from ..controller import CENTROID_CELLS, PROGRESS_RULES
 from ..dynamics.car_params import CAR_ACTIONS, CarParams
 from ..errors import ConfigError
 from .checks import _check_geometry, _check_grid, _check_procedural
@@ -287,7 +287,7 @@ def _parse_controller(cx: _Ctx, value, radius: float) -> ControllerSpec:
     v = cx.mapping(value, "controller")
     p = "controller"
     cx.keys(v, p, ("d", "R", "k", "u_max"), ("epsilon", "grid_resolution", "n_rays", "connectivity",
-                                                   "progress", "step_gain"))
+                                                   "progress", "step_gain", "centroid_cell"))
     d = cx.number(v["d"], "controller.d", minimum=0.0, strict=True)
     R = cx.number(v["R"], "controller.R", minimum=0.0, strict=True)
     k = cx.number(v["k"], "controller.k", minimum=0.0)
@@ -305,8 +305,12 @@ def _parse_controller(cx: _Ctx, value, radius: float) -> ControllerSpec:
     gain = cx.number(v.get("step_gain", 1.0), "controller.step_gain", minimum=1.0)
     if gain > 2.0:
         cx.fail("controller.step_gain", f"expected a number in [1, 2], got {_show(v['step_gain'])}")
+    cell = v.get("centroid_cell")
+    if cell is not None and (not isinstance(cell, str) or cell not in CENTROID_CELLS):
+        cx.fail("controller.centroid_cell", f"expected one of {', '.join(CENTROID_CELLS)}, got {_show(cell)}")
     spec = ControllerSpec(d=d, R=R, k=k, u_max=u_max, epsilon=eps, grid_resolution=h,
-                          n_rays=n_rays, connectivity=int(conn), progress=progress, step_gain=gain)
+                          n_rays=n_rays, connectivity=int(conn), progress=progress, step_gain=gain,
+                          centroid_cell=cell)
     try:
         spec.params(radius)
     except ConfigError as e:
