@@ -67,15 +67,11 @@ def episode(job):
         step_fractions.extend((step / u_max).tolist())
         saturated = step >= (1 - 1e-6) * u_max
         fast = out.fast_path[travelling]
-        # the progress rule replaced a step that lowered f by less than tau: not the fast path,
-        # and a drop of at least the rule's least decrease (2 tau)
-        limiter["saturated"] += int(saturated.sum())
-        limiter["centroid"] += int((fast & ~saturated).sum())
-        rest = ~fast & ~saturated
-        drop = (out.f_before - out.f_after)[travelling]
-        replaced = rest & (drop >= 2e-3 * u_max) & (getattr(policy, "overrides", {}).get("progress") == "descent")
+        replaced = out.progress_rule[travelling]
         limiter["progress_rule"] += int(replaced.sum())
-        limiter["constrained"] += int((rest & ~replaced).sum())
+        limiter["saturated"] += int((saturated & ~replaced).sum())
+        limiter["centroid"] += int((fast & ~saturated).sum())
+        limiter["constrained"] += int((~fast & ~saturated & ~replaced).sum())
 
     res = run_episode(env, policy, seed, on_step=on_step)
     m = res.metrics(env)

@@ -115,6 +115,7 @@ def test_descent_rule_removes_a_centroid_uphill_stall():
     assert np.linalg.norm(a.steps[i]) < tau <= np.linalg.norm(b.steps[i])
     assert b.f_after[i] < b.f_before[i] - PROGRESS_DROP * paper.u_max
     assert b.stall_cause[i] == 0
+    assert b.progress_rule[i] and not a.progress_rule.any()
     # every step that lowers f by tau or more is the paper's, bit for bit
     kept = a.f_before - a.f_after >= tau
     assert kept.sum() > 0

@@ -347,7 +347,9 @@ class FlockStep:
         The W_i used, for overlays, filters and tests.
     coverage : (N, K, 2) float array
         Vertices, relative to p_i, of the cells the centroid was taken over
-        (:func:`coverage_cells`).
+        (:func:`coverage_cells`, or W_i with ``centroid_cell="safe"``).
+    progress_rule : (N,) bool array
+        Where the ``"descent"`` progress rule replaced the paper's step (all False otherwise).
     """
 
     next_positions: np.ndarray
@@ -362,6 +364,7 @@ class FlockStep:
     stall_cause: np.ndarray
     safe_sets: SafeSets = field(repr=False)
     coverage: np.ndarray = field(repr=False, default=None)
+    progress_rule: np.ndarray = field(repr=False, default=None)
 
     @property
     def steps(self) -> np.ndarray:
@@ -935,8 +938,9 @@ def _progress(safe, nxt, feasible, fast, centroid, f0, nav, params):
     # an uphill centroid moves more than tau per step while f hardly falls (a crawl).
     progress = f0 - nav.value(nxt)
     rows = np.flatnonzero(~(progress >= tau) & (safe.extent.max(axis=1) > 0))
+    replaced = np.zeros(len(p), dtype=bool)
     if rows.size == 0:
-        return nxt, feasible, fast
+        return nxt, feasible, fast, replaced
     nxt, feasible, fast = nxt.copy(), feasible.copy(), fast.copy()
     q = np.empty((len(rows), 2))
     ok = np.zeros(len(rows), dtype=bool)
@@ -951,7 +955,8 @@ def _progress(safe, nxt, feasible, fast, centroid, f0, nav, params):
     nxt[take] = q[ok]
     feasible[take] = True
     fast[take] = False
-    return nxt, feasible, fast
+    replaced[take] = True
+    return nxt, feasible, fast, replaced
 
 
 def flock_step(positions, nav, params: ControllerParams, *, validate: bool = True) -> FlockStep:
@@ -1004,8 +1009,9 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
     f_fast = nav.value(q_fast)
     fast = (t > 0) & (t <= _usable(ext_c, params)) & (f_fast < f_limit)
     nxt, feasible = _accept_or_solve(safe, fast, q_fast, target, f_limit, nav, params)
+    replaced = np.zeros(n, dtype=bool)
     if params.progress == "descent":
-        nxt, feasible, fast = _progress(safe, nxt, feasible, fast, target, f0, nav, params)
+        nxt, feasible, fast, replaced = _progress(safe, nxt, feasible, fast, target, f0, nav, params)
     f1 = nav.value(nxt)
     return FlockStep(
         next_positions=nxt,
@@ -1020,6 +1026,7 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
         stall_cause=stall_causes(safe, nxt, feasible, target, f0, nav, params),
         safe_sets=safe,
         coverage=cover,
+        progress_rule=replaced,
     )
 
 
