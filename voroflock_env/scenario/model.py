@@ -31,6 +31,7 @@ from .lattice import _JITTER, _MAX_ROTATION, _START_TRIES, _default_spacing, _la
 
 __all__ = [
     "DYNAMICS_MODELS",
+    "OBSTACLE_KINDS",
     "DYNAMICS_KEYS",
     "ObstacleSpec",
     "MapSpec",
@@ -47,6 +48,10 @@ __all__ = [
 
 #: Vehicle dynamics models a scenario may name in ``dynamics.model``.
 DYNAMICS_MODELS: tuple[str, ...] = ("integrator", "car")
+
+#: Obstacle kinds of a procedural template's ``shapes`` mix (see
+#: :func:`~voroflock_env.scenario.procedural.random_obstacle`).
+OBSTACLE_KINDS: tuple[str, ...] = ("star", "spiky_star", "u", "l")
 #: Extra ``dynamics`` keys each model accepts (besides ``model``); extend with new models.
 DYNAMICS_KEYS: dict[str, tuple[str, ...]] = {
     "integrator": (),
@@ -310,7 +315,7 @@ class ProceduralSpec:
     obstacle_size : (float, float)
         Range of obstacle sizes (m), ``0 < lo <= hi``.
     shapes : tuple of (str, float) pairs, optional
-        Weighted mix of obstacle kinds (:data:`~voroflock_env.scenario.procedural.OBSTACLE_KINDS`:
+        Weighted mix of obstacle kinds (:data:`OBSTACLE_KINDS`:
         ``star``, ``spiky_star``, ``u``, ``l``), e.g. ``{spiky_star: 1}`` for concave pockets
         everywhere.  None (default): star, U and L with equal odds (the original ``random`` maps,
         draw for draw).

@@ -36,6 +36,7 @@ from .limits import ScenarioLimits, current_limits
 from .model import (
     DYNAMICS_KEYS,
     DYNAMICS_MODELS,
+    OBSTACLE_KINDS,
     ControllerSpec,
     DynamicsSpec,
     EpisodeSpec,
@@ -144,8 +145,6 @@ def _parse_procedural(cx: _Ctx, value) -> ProceduralSpec:
         cx.fail("procedural.obstacle_size", f"expected min <= max, got {_show(os_)}")
     shapes = None
     if "shapes" in v:
-        from .procedural import OBSTACLE_KINDS
-
         raw = cx.mapping(v["shapes"], "procedural.shapes")
         if not raw:
             cx.fail("procedural.shapes", f"expected a mapping of obstacle kinds ({', '.join(OBSTACLE_KINDS)}) "

@@ -30,6 +30,7 @@ from shapely.geometry.polygon import orient
 from ..errors import ConfigError
 from .lattice import _default_spacing, _start_region_side
 from .model import (
+    OBSTACLE_KINDS,
     ControllerSpec,
     DynamicsSpec,
     EpisodeSpec,
@@ -46,9 +47,6 @@ from .parse import parse_scenario
 
 __all__ = ["OBSTACLE_KINDS", "star_polygon", "spiky_star", "u_shape", "l_shape", "random_obstacle",
            "random_obstacles", "generate_random_scenario"]
-
-#: Obstacle kinds of ``procedural.shapes`` (a weighted mix; see :func:`random_obstacle`).
-OBSTACLE_KINDS = ("star", "spiky_star", "u", "l")
 
 
 # ============================================================================ obstacles
