@@ -105,3 +105,32 @@ def test_centroid_cell_choice_and_its_scenario_default(long_field):
     data["controller"]["centroid_cell"] = "hull"
     with pytest.raises(ConfigError, match=r"^c.yaml: controller.centroid_cell: expected one of point, safe, got"):
         parse_scenario(data, "c.yaml")
+
+
+def test_centroid_stays_inside_w_i_in_a_pressed_crowd(long_field):
+    # a steep density (k = 5) over a dense crowd: point-cell centroids would reach past W_i's
+    # moved bisectors; those rows take W_i's own centroid, so every target lies inside W_i
+    from voroflock_env.controller import ray_extent
+
+    p = compact_start(np.random.default_rng(9), 20, 0.25) + [230.0, 0.0]
+    params = ControllerParams(d=1.2, R=3.5, k=5.0, u_max=0.5, radius=0.25)
+    out = flock_step(p, long_field, params)
+    rel = out.centroid - p
+    dist = np.linalg.norm(rel, axis=1)
+    ext = ray_extent(out.safe_sets, np.arange(len(p)), (rel / dist[:, None])[:, None, :], long_field, params)[:, 0]
+    assert np.all(dist < ext)
+    point_cells = coverage_cells(p, long_field, params)
+    swapped = [i for i in range(len(p)) if not np.array_equal(out.coverage[i, : point_cells.shape[1]], point_cells[i])]
+    assert swapped, "no centroid fell outside W_i: the case does not test the fallback"
+
+
+def test_integrators_on_the_fig6_map_gather():
+    # the crowd at the goal used to jam at 2r with point-cell centroids (gap report, issue 13)
+    import voroflock_env
+    from baselines.evaluation.episode import run_episode
+    from baselines.evaluation.gap_report import as_dynamics
+    from baselines.policies.scripted import VoronoiPolicy
+
+    env = voroflock_env.parallel_env(as_dynamics("paper-fig6", "integrator"))
+    m = run_episode(env, VoronoiPolicy(), 0).metrics(env)
+    assert m["gathered"] and m["collisions"] == 0 and m["nav_increases"] == 0

@@ -770,6 +770,15 @@ def coverage_cells(positions, nav, params: ControllerParams) -> np.ndarray:
     return directions * np.maximum(extent, 0.0)[:, :, None]
 
 
+def _pad_rays(vertices: np.ndarray, width: int) -> np.ndarray:
+    """(n, K, 2) polar vertices padded to ``width`` >= K rays by repeating the last one (zero-area
+    fan triangles, as in :func:`compute_safe_sets`)."""
+    k = vertices.shape[1]
+    if k == width:
+        return vertices
+    return np.concatenate([vertices, np.repeat(vertices[:, -1:], width - k, axis=1)], axis=1)
+
+
 def _in_contact(offsets: np.ndarray) -> np.ndarray:
     """(N,) whether a vehicle is closer than 2r to a neighbour (a negative half-plane offset)."""
     return (offsets < 0.0).any(axis=1)
@@ -995,8 +1004,28 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
         # shift by f(p_i): exp(-k (f - f_i)) cannot underflow inside W_i (|f - f_i| <= √2 R/2)
         return kk * (nav.value(q) - f0[owner])
 
-    cover = coverage_cells(p, nav, params) if params.centroid_cell == "point" else safe.vertices
-    centroid, _ = fan_centroid(p, drop_collinear_vertices(cover), exponent, params.quadrature)
+    if params.centroid_cell == "point":
+        cover = coverage_cells(p, nav, params)
+        centroid, _ = fan_centroid(p, drop_collinear_vertices(cover), exponent, params.quadrature)
+        # A point-cell centroid outside W_i (a crowd pressed together by a steep density, where
+        # the point cells reach r past W_i's bisectors) would send the vehicle to W_i's edge,
+        # step after step, until the crowd packs at 2r and jams: there the centroid of W_i itself
+        # is taken (always inside W_i, as in the paper, whose W_i is the whole cell).
+        rel = centroid - p
+        dist = np.linalg.norm(rel, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            udir = np.where(dist[:, None] > 0, rel / dist[:, None], [1.0, 0.0])
+        outside = np.flatnonzero(~(dist < ray_extent(safe, np.arange(n), udir[:, None, :], nav, params)[:, 0]))
+        if outside.size:
+            own, _ = fan_centroid(p[outside], drop_collinear_vertices(safe.vertices[outside]),
+                                  lambda q, owner: exponent(q, outside[owner]), params.quadrature)
+            centroid[outside] = own
+            width = max(cover.shape[1], safe.vertices.shape[1])
+            cover = _pad_rays(cover, width)
+            cover[outside] = _pad_rays(safe.vertices[outside], width)
+    else:
+        cover = safe.vertices
+        centroid, _ = fan_centroid(p, drop_collinear_vertices(cover), exponent, params.quadrature)
     # fast path: the closest point of B_{u_max}(p_i) to the target p_i + g (C - p_i)
     target = centroid if params.step_gain == 1.0 else p + params.step_gain * (centroid - p)
     c_rel = target - p
