@@ -66,8 +66,11 @@ The paper's vehicles are points.  A radius r moves W_i's real bisectors by r (so
 sets stay 2r apart: Prop. 4.1 for discs), but the centroid is taken over the paper's cell of
 point vehicles, ``V_i ∩ S_i ∩ B_{R/2}`` with unmoved bisectors (:func:`coverage_cells`): were it
 taken over W_i, every cell of a lattice would shrink by r and the formation contract to d - r.
-Mirror neighbours are virtual and never moved.  At r = 0 (and no safety margin) both cells are
-the paper's W_i.
+Mirror neighbours are virtual and never moved.  Where the point-cell centroid falls outside W_i
+(a crowd pressed together by a steep density: the point cells reach r past W_i's bisectors),
+W_i's own centroid is taken, which always lies inside W_i; otherwise the vehicle would go to
+W_i's edge step after step until the crowd packs at 2r and jams.  At r = 0 (and no safety
+margin) both cells are the paper's W_i.
 
 Over-relaxation (``ControllerParams.step_gain``)
 -----------------------------------------------
@@ -753,6 +756,7 @@ def coverage_cells(positions, nav, params: ControllerParams) -> np.ndarray:
     as well would make every cell of a lattice shrink by r and the formation contract to
     spacing d - r (and with mirrors, vehicles on the flock's edge lean inwards).  Taken over
     this cell, the centroid is the paper's, and the lattice spacing is d for every radius.
+    (:func:`flock_step` falls back to W_i's centroid where this one lies outside W_i.)
 
     Parameters
     ----------
