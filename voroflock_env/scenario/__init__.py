@@ -22,7 +22,8 @@ A scenario is a YAML mapping with these sections (lengths in metres)::
                  epsilon: 1.0e-9, grid_resolution: 0.1,       # optional, these defaults
                  n_rays: 64, connectivity: 4,
                  progress: paper,                   # or descent: the stall-free rule
-                 step_gain: 1.0}                    # in [1, 2]: over-relaxed target (1: the paper)
+                 step_gain: 1.0,                    # in [1, 2]: over-relaxed target (1: the paper)
+                 centroid_cell: point}              # or safe (W_i); unset: safe for cars
     dynamics: {model: integrator}       # one of DYNAMICS_MODELS
     episode: {max_steps: 600, goal_radius: 3.0}
     reward: {progress: 1.0, formation: 0.1, collision: 1.0, goal: 10.0, effort: 0.01}  # optional
