@@ -542,8 +542,14 @@ def cell_halfplanes(positions: np.ndarray, params: ControllerParams, *, point_ve
     count : (N,) int array
     mirrored : (N,) bool array
     """
+    normals, safe_off, point_off, nbr, count, mirrored = _halfplanes(positions, params)
+    return normals, (point_off if point_vehicles else safe_off), nbr, count, mirrored
+
+
+def _halfplanes(positions, params):
+    """Both offset sets of :func:`cell_halfplanes` from one neighbour query: (normals, W_i's
+    offsets, the point-vehicle offsets, neighbours, count, mirrored)."""
     nbr, count = find_neighbours(positions, params.R)
-    n, m = nbr.shape
     mask = nbr >= 0
     rel = positions[np.where(mask, nbr, 0)] - positions[:, None, :]
     rel = np.where(mask[..., None], rel, 0.0)
@@ -551,21 +557,17 @@ def cell_halfplanes(positions: np.ndarray, params: ControllerParams, *, point_ve
     dist = np.linalg.norm(rel, axis=2)
     with np.errstate(divide="ignore", invalid="ignore"):
         unit = np.where(mask[..., None], rel / dist[..., None], 0.0)
-    if point_vehicles:
-        real_off = 0.5 * dist
-    else:
-        # Moved by r + the safety margin: safe sets stay 2 (r + margin) apart, so moves ending
-        # anywhere inside them (not only a margin inside along their ray) never touch.  Closer
-        # than that but not in contact: b = 0, the vehicle may move away or along, never
-        # closer; in contact (< 2r, cars): b < 0, no safe set at all.
-        half = 0.5 * dist - params.radius
-        real_off = np.where(half >= 0.0, np.maximum(half - params.safety_margin, 0.0), half - params.safety_margin)
-    real_off = np.where(mask, real_off, np.inf)
-    mirror_mask = mask & mirrored[:, None]
-    mirror_off = np.where(mirror_mask, 0.5 * params.d, np.inf)
+    # Moved by r + the safety margin: safe sets stay 2 (r + margin) apart, so moves ending
+    # anywhere inside them (not only a margin inside along their ray) never touch.  Closer than
+    # that but not in contact: b = 0, the vehicle may move away or along, never closer; in
+    # contact (< 2r, cars): b < 0, no safe set at all.
+    half = 0.5 * dist - params.radius
+    safe_real = np.where(half >= 0.0, np.maximum(half - params.safety_margin, 0.0), half - params.safety_margin)
+    mirror_off = np.where(mask & mirrored[:, None], 0.5 * params.d, np.inf)
     normals = np.concatenate([unit, -unit], axis=1)
-    offsets = np.concatenate([real_off, mirror_off], axis=1)
-    return normals, offsets, nbr, count, mirrored
+    safe_off = np.concatenate([np.where(mask, safe_real, np.inf), mirror_off], axis=1)
+    point_off = np.concatenate([np.where(mask, 0.5 * dist, np.inf), mirror_off], axis=1)
+    return normals, safe_off, point_off, nbr, count, mirrored
 
 
 def _crossings(which, normals, offsets, disc):
@@ -711,7 +713,7 @@ def _polar_cells(positions, normals, offsets, disc, nav, n_rays):
     return angles, directions, extent, normals, offsets, near
 
 
-def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
+def compute_safe_sets(positions, nav, params: ControllerParams, *, halfplanes=None) -> SafeSets:
     """W_i = V_i ∩ S_i ∩ B_{R/2 - r}(p_i) for every vehicle, in polar form.
 
     Parameters
@@ -721,12 +723,16 @@ def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
     nav : NavigationFunction
         Supplies the motion obstacle (its grid of valid cells) for S_i.
     params : ControllerParams
+    halfplanes : optional
+        :func:`cell_halfplanes`' result at these positions, when the caller already has it.
 
     Returns
     -------
     SafeSets
     """
-    normals, offsets, nbr, count, mirrored = cell_halfplanes(positions, params)
+    if halfplanes is None:
+        halfplanes = cell_halfplanes(positions, params)
+    normals, offsets, nbr, count, mirrored = halfplanes
     angles, directions, extent, normals, offsets, near = _polar_cells(
         positions, normals, offsets, params.disc_radius, nav, params.n_rays
     )
@@ -747,7 +753,7 @@ def compute_safe_sets(positions, nav, params: ControllerParams) -> SafeSets:
     )
 
 
-def coverage_cells(positions, nav, params: ControllerParams) -> np.ndarray:
+def coverage_cells(positions, nav, params: ControllerParams, *, halfplanes=None) -> np.ndarray:
     """The cells the weighted centroid is taken over: the paper's ``V_i ∩ S_i ∩ B_{R/2}(p_i)``
     of *point* vehicles (bisectors not moved by the radius nor the safety margin, disc R/2).
 
@@ -763,15 +769,30 @@ def coverage_cells(positions, nav, params: ControllerParams) -> np.ndarray:
     positions : (N, 2) float array
     nav : NavigationFunction
     params : ControllerParams
+    halfplanes : optional
+        ``cell_halfplanes(positions, params, point_vehicles=True)``, when the caller has it.
 
     Returns
     -------
     (N, K, 2) float array
         Star-polygon vertices relative to p_i (as :attr:`SafeSets.vertices`).
     """
-    normals, offsets, *_ = cell_halfplanes(positions, params, point_vehicles=True)
+    if halfplanes is None:
+        halfplanes = cell_halfplanes(positions, params, point_vehicles=True)
+    normals, offsets, *_ = halfplanes
     _, directions, extent, *_ = _polar_cells(positions, normals, offsets, 0.5 * params.R, nav, params.n_rays)
     return directions * np.maximum(extent, 0.0)[:, :, None]
+
+
+def _towards(safe, points, nav, params, rows=None):
+    """Distance, unit direction and exact W_i extent from p_i towards ``points[rows]``:
+    ((n,), (n, 2), (n,)); a zero distance gets the direction (1, 0)."""
+    rows = np.arange(len(points)) if rows is None else rows
+    rel = points[rows] - safe.positions[rows]
+    dist = np.linalg.norm(rel, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        udir = np.where(dist[:, None] > 0, rel / dist[:, None], [1.0, 0.0])
+    return dist, udir, ray_extent(safe, rows, udir[:, None, :], nav, params)[:, 0]
 
 
 def _pad_rays(vertices: np.ndarray, width: int) -> np.ndarray:
@@ -999,7 +1020,8 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
     else:
         p = np.asarray(positions, dtype=float)
     n = len(p)
-    safe = compute_safe_sets(p, nav, params)
+    normals, safe_off, point_off, nbr, count, mirrored = _halfplanes(p, params)
+    safe = compute_safe_sets(p, nav, params, halfplanes=(normals, safe_off, nbr, count, mirrored))
     f0 = nav.value(p)
     f_limit = f0 - params.epsilon
     kk = float(params.k)
@@ -1009,17 +1031,17 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
         return kk * (nav.value(q) - f0[owner])
 
     if params.centroid_cell == "point":
-        cover = coverage_cells(p, nav, params)
-        centroid, _ = fan_centroid(p, drop_collinear_vertices(cover), exponent, params.quadrature)
+        cover = coverage_cells(p, nav, params, halfplanes=(normals, point_off, nbr, count, mirrored))
+    else:
+        cover = safe.vertices
+    centroid, _ = fan_centroid(p, drop_collinear_vertices(cover), exponent, params.quadrature)
+    cdist, cdir, ext_c = _towards(safe, centroid, nav, params)
+    if params.centroid_cell == "point":
         # A point-cell centroid outside W_i (a crowd pressed together by a steep density, where
         # the point cells reach r past W_i's bisectors) would send the vehicle to W_i's edge,
         # step after step, until the crowd packs at 2r and jams: there the centroid of W_i itself
         # is taken (always inside W_i, as in the paper, whose W_i is the whole cell).
-        rel = centroid - p
-        dist = np.linalg.norm(rel, axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            udir = np.where(dist[:, None] > 0, rel / dist[:, None], [1.0, 0.0])
-        outside = np.flatnonzero(~(dist < ray_extent(safe, np.arange(n), udir[:, None, :], nav, params)[:, 0]))
+        outside = np.flatnonzero(~(cdist < ext_c))
         if outside.size:
             own, _ = fan_centroid(p[outside], drop_collinear_vertices(safe.vertices[outside]),
                                   lambda q, owner: exponent(q, outside[owner]), params.quadrature)
@@ -1027,17 +1049,15 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
             width = max(cover.shape[1], safe.vertices.shape[1])
             cover = _pad_rays(cover, width)
             cover[outside] = _pad_rays(safe.vertices[outside], width)
+            cdist[outside], cdir[outside], ext_c[outside] = _towards(safe, centroid, nav, params, outside)
+    # fast path: the closest point of B_{u_max}(p_i) to the target p_i + g (C - p_i); with g = 1
+    # that is the centroid, whose ray was just cast
+    if params.step_gain == 1.0:
+        target = centroid
     else:
-        cover = safe.vertices
-        centroid, _ = fan_centroid(p, drop_collinear_vertices(cover), exponent, params.quadrature)
-    # fast path: the closest point of B_{u_max}(p_i) to the target p_i + g (C - p_i)
-    target = centroid if params.step_gain == 1.0 else p + params.step_gain * (centroid - p)
-    c_rel = target - p
-    cdist = np.linalg.norm(c_rel, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cdir = np.where(cdist[:, None] > 0, c_rel / cdist[:, None], [1.0, 0.0])
+        target = p + params.step_gain * (centroid - p)
+        cdist, cdir, ext_c = _towards(safe, target, nav, params)
     t = np.minimum(cdist, params.u_max)
-    ext_c = ray_extent(safe, np.arange(n), cdir[:, None, :], nav, params)[:, 0]
     q_fast = p + t[:, None] * cdir
     f_fast = nav.value(q_fast)
     fast = (t > 0) & (t <= _usable(ext_c, params)) & (f_fast < f_limit)
