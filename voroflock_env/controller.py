@@ -291,6 +291,9 @@ class SafeSets:
         padding has ``b = inf``.
     visible_limited : (N,) bool array
         Whether obstacles were within reach (visibility rays were cast).
+    maps : (N,) int array or None
+        Each vehicle's map slot in a :class:`~voroflock_env.navigation.NavigationStack` (the
+        batched controller of a vector env); None for one navigation function.
     """
 
     positions: np.ndarray
@@ -303,6 +306,7 @@ class SafeSets:
     normals: np.ndarray
     offsets: np.ndarray
     visible_limited: np.ndarray
+    maps: np.ndarray | None = None
 
     @property
     def vertices(self) -> np.ndarray:
@@ -399,7 +403,64 @@ _CAUSE = {name: code for code, name in enumerate(STALL_CAUSES)}
 # steps 1–2: neighbours and mirrors
 
 
-def validate_positions(positions, nav=None, radius: float = 0.0) -> np.ndarray:
+class _Terrain:
+    """The controller's map queries for a batch of rows: one NavigationFunction, or a
+    NavigationStack with a map slot per vehicle (``maps``).  ``rows`` names the vehicle of each
+    leading-axis entry of the points (None: all vehicles, in order); the other axes broadcast.
+    With one map the calls are exactly the NavigationFunction's (the E = 1 case)."""
+
+    __slots__ = ("nav", "maps")
+
+    def __init__(self, nav, maps=None) -> None:
+        if isinstance(nav, _Terrain):
+            nav, maps = nav.nav, nav.maps if maps is None else maps
+        if maps is None and not hasattr(nav, "valid_cells"):
+            raise ConfigurationError("a NavigationStack needs maps=: the map slot of every vehicle")
+        self.nav = nav
+        self.maps = None if maps is None else np.asarray(maps, dtype=np.intp)
+
+    def _slots(self, rows, shape):
+        m = self.maps if rows is None else self.maps[rows]
+        return np.broadcast_to(m.reshape(m.shape + (1,) * (len(shape) - 1)), shape).ravel()
+
+    def value(self, points, rows=None) -> np.ndarray:
+        pts = np.asarray(points, dtype=float)
+        shape = pts.shape[:-1]
+        flat = pts.reshape(-1, 2)
+        if self.maps is None:
+            return self.nav.value(flat).reshape(shape)
+        return self.nav.value(flat, self._slots(rows, shape)).reshape(shape)
+
+    def value_and_gradient(self, points, rows=None):
+        pts = np.asarray(points, dtype=float)
+        if self.maps is None:
+            return self.nav.value_and_gradient(pts)
+        return self.nav.value_and_gradient(pts, self._slots(rows, pts.shape[:-1]))
+
+    def is_admissible(self, points) -> np.ndarray:
+        if self.maps is None:
+            return self.nav.is_admissible(points)
+        return self.nav.is_admissible(points, self.maps)
+
+    def clearance(self, positions) -> np.ndarray:
+        if self.maps is None:
+            i, j = self.nav.cell_index(positions)
+            return self.nav.clearance_grid[i, j]
+        return self.nav.clearance(positions, self.maps)
+
+    def ray_cast(self, origins, dirs, t_max, ray_rows) -> np.ndarray:
+        """Visibility along rays; ``ray_rows`` (n,): the vehicle of each ray."""
+        nav = self.nav
+        if self.maps is None:
+            return grid_ray_cast(origins, dirs, t_max, nav.valid_cells, nav.origin, nav.resolution)
+        return nav.ray_cast(origins, dirs, t_max, self.maps[ray_rows])
+
+    @property
+    def resolution(self) -> float:
+        return self.nav.resolution
+
+
+def validate_positions(positions, nav=None, radius: float = 0.0, *, maps=None, groups=None) -> np.ndarray:
     """Check a configuration and return it as an (N, 2) float64 array.
 
     Raises
@@ -409,6 +470,9 @@ def validate_positions(positions, nav=None, radius: float = 0.0) -> np.ndarray:
         point), or a vehicle outside the navigation function's admissible region (inside or
         too close to an obstacle, or outside the map).  The message names the vehicle index and
         its value.
+
+    ``maps`` (with a NavigationStack for ``nav``) and ``groups`` as in :func:`flock_step`:
+    vehicles of different groups never meet.
     """
     p = np.asarray(positions, dtype=float)
     if p.ndim != 2 or p.shape[1] != 2:
@@ -418,8 +482,7 @@ def validate_positions(positions, nav=None, radius: float = 0.0) -> np.ndarray:
         i = int(np.flatnonzero(bad)[0])
         raise ConfigurationError(f"positions[{i}] = {p[i].tolist()}: expected finite coordinates")
     if len(p) > 1:
-        tree = cKDTree(p)
-        pairs = tree.query_pairs(max(2.0 * radius, 0.0), output_type="ndarray")
+        pairs = _candidate_pairs(p, max(2.0 * radius, 0.0), groups)
         if len(pairs):
             dist = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
             tooclose = (dist <= 2.0 * radius) if radius > 0 else (dist == 0.0)
@@ -431,7 +494,7 @@ def validate_positions(positions, nav=None, radius: float = 0.0) -> np.ndarray:
                     f"(at {p[i].tolist()}): expected more than 2·radius = {2 * radius:g} m"
                 )
     if nav is not None:
-        ok = nav.is_admissible(p)
+        ok = _Terrain(nav, maps).is_admissible(p)
         if not ok.all():
             i = int(np.flatnonzero(~ok)[0])
             raise ConfigurationError(
@@ -441,7 +504,26 @@ def validate_positions(positions, nav=None, radius: float = 0.0) -> np.ndarray:
     return p
 
 
-def find_neighbours(positions: np.ndarray, R: float) -> tuple[np.ndarray, np.ndarray]:
+def _candidate_pairs(positions: np.ndarray, reach: float, groups=None) -> np.ndarray:
+    """(P, 2) index pairs i < j of the same group that may be within ``reach`` (cKDTree's closed
+    disc): a superset of the pairs whose exact distance is < reach, from one tree over all
+    groups.  Each group is moved along x, clear of the others, for the query only; the callers
+    measure distances from the unmoved positions, so a group's pairs and their distances are
+    those it has alone."""
+    if groups is None:
+        return cKDTree(positions).query_pairs(reach, output_type="ndarray")
+    g = np.asarray(groups, dtype=float)
+    span = float(np.ptp(positions[:, 0])) + 2.0 * reach + 1.0
+    shifted = positions + np.stack([g * span, np.zeros_like(g)], axis=1)
+    # the shift rounds positions by ~1e-16 of their size: widen the query by far more than that
+    slack = 1e-9 * (1.0 + float(np.abs(shifted).max(initial=0.0)))
+    pairs = cKDTree(shifted).query_pairs(reach + slack, output_type="ndarray")
+    if len(pairs):
+        pairs = pairs[groups[pairs[:, 0]] == groups[pairs[:, 1]]]
+    return pairs
+
+
+def find_neighbours(positions: np.ndarray, R: float, groups=None) -> tuple[np.ndarray, np.ndarray]:
     """Neighbours within the open disc of radius R, by cKDTree.
 
     Parameters
@@ -449,6 +531,8 @@ def find_neighbours(positions: np.ndarray, R: float) -> tuple[np.ndarray, np.nda
     positions : (N, 2) float array
     R : float
         Sensing radius (m).
+    groups : (N,) int array, optional
+        Flock of each vehicle (a vector env's copies): neighbours never cross groups.
 
     Returns
     -------
@@ -459,7 +543,7 @@ def find_neighbours(positions: np.ndarray, R: float) -> tuple[np.ndarray, np.nda
     n = len(positions)
     if n < 2:
         return np.full((n, 0), -1, dtype=np.intp), np.zeros(n, dtype=np.intp)
-    pairs = cKDTree(positions).query_pairs(R, output_type="ndarray")
+    pairs = _candidate_pairs(positions, R, groups)
     if len(pairs):
         dist = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
         pairs = pairs[dist < R]  # the paper's disc is open; cKDTree's is closed
@@ -546,10 +630,10 @@ def cell_halfplanes(positions: np.ndarray, params: ControllerParams, *, point_ve
     return normals, (point_off if point_vehicles else safe_off), nbr, count, mirrored
 
 
-def _halfplanes(positions, params):
+def _halfplanes(positions, params, groups=None):
     """Both offset sets of :func:`cell_halfplanes` from one neighbour query: (normals, W_i's
     offsets, the point-vehicle offsets, neighbours, count, mirrored)."""
-    nbr, count = find_neighbours(positions, params.R)
+    nbr, count = find_neighbours(positions, params.R, groups)
     mask = nbr >= 0
     rel = positions[np.where(mask, nbr, 0)] - positions[:, None, :]
     rel = np.where(mask[..., None], rel, 0.0)
@@ -646,23 +730,22 @@ def _prune_constraints(directions, angles, normals, offsets, disc):
     return normals[:, :keep], offsets[:, :keep]
 
 
-def _obstacle_extent(positions, directions, limit, nav, rows=None):
-    """Visibility ray lengths among the motion obstacle, (n, K); inf where clear to ``limit``."""
+def _obstacle_extent(positions, directions, limit, nav, rows=None, owners=None):
+    """Visibility ray lengths among the motion obstacle, (n, K); inf where clear to ``limit``.
+    ``owners``: the vehicle of each of ``rows`` (for its map), when rows index a sub-batch."""
     n, k = directions.shape[:2]
     if rows is None:
         rows = np.arange(n)
     origins = np.repeat(positions[rows], k, axis=0)
     dirs = directions[rows].reshape(-1, 2)
     t_max = np.full(len(origins), limit)
-    hit = grid_ray_cast(origins, dirs, t_max, nav.valid_cells, nav.origin, nav.resolution)
+    hit = nav.ray_cast(origins, dirs, t_max, np.repeat(rows if owners is None else owners, k))
     return hit.reshape(len(rows), k)
 
 
 def _near_obstacles(positions, nav, reach):
     """(N,) bool: whether the motion obstacle may be within ``reach`` of each vehicle."""
-    i, j = nav.cell_index(positions)
-    clearance = nav.clearance_grid[i, j]
-    return clearance <= reach + 2.0 * nav.resolution
+    return nav.clearance(positions) <= reach + 2.0 * nav.resolution
 
 
 def _polar_cells(positions, normals, offsets, disc, nav, n_rays):
@@ -713,7 +796,8 @@ def _polar_cells(positions, normals, offsets, disc, nav, n_rays):
     return angles, directions, extent, normals, offsets, near
 
 
-def compute_safe_sets(positions, nav, params: ControllerParams, *, halfplanes=None) -> SafeSets:
+def compute_safe_sets(positions, nav, params: ControllerParams, *, halfplanes=None, maps=None,
+                      groups=None) -> SafeSets:
     """W_i = V_i ∩ S_i ∩ B_{R/2 - r}(p_i) for every vehicle, in polar form.
 
     Parameters
@@ -725,13 +809,17 @@ def compute_safe_sets(positions, nav, params: ControllerParams, *, halfplanes=No
     params : ControllerParams
     halfplanes : optional
         :func:`cell_halfplanes`' result at these positions, when the caller already has it.
+    maps, groups : optional
+        As in :func:`flock_step` (a vector env's flocks in one call).
 
     Returns
     -------
     SafeSets
     """
+    nav = _Terrain(nav, maps)
     if halfplanes is None:
-        halfplanes = cell_halfplanes(positions, params)
+        halfplanes = _halfplanes(positions, params, groups)
+        halfplanes = halfplanes[:2] + halfplanes[3:]
     normals, offsets, nbr, count, mirrored = halfplanes
     angles, directions, extent, normals, offsets, near = _polar_cells(
         positions, normals, offsets, params.disc_radius, nav, params.n_rays
@@ -750,10 +838,12 @@ def compute_safe_sets(positions, nav, params: ControllerParams, *, halfplanes=No
         normals=normals,
         offsets=offsets,
         visible_limited=near,
+        maps=nav.maps,
     )
 
 
-def coverage_cells(positions, nav, params: ControllerParams, *, halfplanes=None) -> np.ndarray:
+def coverage_cells(positions, nav, params: ControllerParams, *, halfplanes=None, maps=None,
+                   groups=None) -> np.ndarray:
     """The cells the weighted centroid is taken over: the paper's ``V_i ∩ S_i ∩ B_{R/2}(p_i)``
     of *point* vehicles (bisectors not moved by the radius nor the safety margin, disc R/2).
 
@@ -777,8 +867,10 @@ def coverage_cells(positions, nav, params: ControllerParams, *, halfplanes=None)
     (N, K, 2) float array
         Star-polygon vertices relative to p_i (as :attr:`SafeSets.vertices`).
     """
+    nav = _Terrain(nav, maps)
     if halfplanes is None:
-        halfplanes = cell_halfplanes(positions, params, point_vehicles=True)
+        normals, _, point_off, nbr, count, mirrored = _halfplanes(positions, params, groups)
+        halfplanes = (normals, point_off, nbr, count, mirrored)
     normals, offsets, *_ = halfplanes
     _, directions, extent, *_ = _polar_cells(positions, normals, offsets, 0.5 * params.R, nav, params.n_rays)
     return directions * np.maximum(extent, 0.0)[:, :, None]
@@ -823,12 +915,13 @@ def ray_extent(safe: SafeSets, rows: np.ndarray, directions: np.ndarray, nav, pa
     -------
     (n, J) float array of ray lengths (m).
     """
+    nav = _Terrain(nav, safe.maps)
     ext = halfplane_extent(directions, safe.normals[rows], safe.offsets[rows])
     ext = np.minimum(ext, params.disc_radius)
     near = safe.visible_limited[rows]
     if near.any():
         sub = np.flatnonzero(near)
-        vis = _obstacle_extent(safe.positions[rows], directions, params.disc_radius, nav, sub)
+        vis = _obstacle_extent(safe.positions[rows], directions, params.disc_radius, nav, sub, owners=rows[sub])
         ext[sub] = np.minimum(ext[sub], vis)
     ext = np.where(_in_contact(safe.offsets[rows])[:, None], 0.0, ext)
     return np.maximum(ext, 0.0)
@@ -852,10 +945,11 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
     """The point of W_i ∩ B_{u_max}(p_i) with f < f_limit nearest to ``centroid[rows]``, by
     candidates on rays and a feasible pattern search (problem (3) when the fast path failed,
     and the safety filter's projection).  Returns (points, feasible)."""
+    nav = _Terrain(nav, safe.maps)
     p = safe.positions[rows]
     c_rel = centroid[rows] - p
     n = len(rows)
-    _, grad = nav.value_and_gradient(p)
+    _, grad = nav.value_and_gradient(p, rows)
     gnorm = np.linalg.norm(grad, axis=1, keepdims=True)
     descent = np.where(gnorm > 0, -grad / np.where(gnorm > 0, gnorm, 1.0), [1.0, 0.0])
     cnorm = np.linalg.norm(c_rel, axis=1, keepdims=True)
@@ -869,7 +963,7 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
 
     def feasible_at(dirs, ts):
         pts = p[:, None, None, :] + ts[..., None] * dirs[:, :, None, :]
-        fv = nav.value(pts.reshape(-1, 2)).reshape(ts.shape)
+        fv = nav.value(pts, rows)
         return pts, (ts > 0) & (fv < f_limit[:, None, None])
 
     def best_on_rays(dirs, ext, fractions):
@@ -929,7 +1023,7 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
                 tdir = np.where(dist[..., None] > 0, rel / dist[..., None], [1.0, 0.0])
             t_ext = ray_extent(safe, rows[sub], tdir, nav, params)
             inside = (dist > 0) & (dist <= _usable(t_ext, params))
-            fv_t = nav.value(trial.reshape(-1, 2)).reshape(dist.shape)
+            fv_t = nav.value(trial, rows[sub])
             good = inside & (fv_t < lim_s[:, None])
             d2_t = np.where(good, np.sum((trial - c_s[:, None, :]) ** 2, axis=2), np.inf)
             j = np.argmin(d2_t, axis=1)
@@ -970,7 +1064,7 @@ def _progress(safe, nxt, feasible, fast, centroid, f0, nav, params):
     tau = STALL_FRACTION * params.u_max
     # Progress, not step length: a vehicle that slides along its descent set's boundary towards
     # an uphill centroid moves more than tau per step while f hardly falls (a crawl).
-    progress = f0 - nav.value(nxt)
+    progress = f0 - _Terrain(nav, safe.maps).value(nxt)
     rows = np.flatnonzero(~(progress >= tau) & (safe.extent.max(axis=1) > 0))
     replaced = np.zeros(len(p), dtype=bool)
     if rows.size == 0:
@@ -993,18 +1087,26 @@ def _progress(safe, nxt, feasible, fast, centroid, f0, nav, params):
     return nxt, feasible, fast, replaced
 
 
-def flock_step(positions, nav, params: ControllerParams, *, validate: bool = True) -> FlockStep:
+def flock_step(positions, nav, params: ControllerParams, *, validate: bool = True, maps=None,
+               groups=None) -> FlockStep:
     """One synchronous update of the coordination algorithm for the whole flock.
 
     Parameters
     ----------
     positions : (N, 2) array_like
         Current positions p_i(k) (m).
-    nav : NavigationFunction
-        The navigation function f (its grid also gives the motion obstacle for S_i).
+    nav : NavigationFunction or NavigationStack
+        The navigation function f (its grid also gives the motion obstacle for S_i); a
+        :class:`~voroflock_env.navigation.NavigationStack` with ``maps`` for several maps.
     params : ControllerParams
     validate : bool
         Check the configuration first (see :func:`validate_positions`).
+    maps : (N,) int array, optional
+        Each vehicle's map slot in the NavigationStack ``nav``.
+    groups : (N,) int array, optional
+        Each vehicle's flock: several independent flocks (a vector env's copies, on one map or
+        on a stack) in one call.  Neighbours never cross groups, so every vehicle's result is
+        the one its flock gets alone, bit for bit: the decentralised algorithm, batched.
 
     With ``params.progress == "descent"`` stalled steps are replaced by the progress rule (see
     the module docstring); ``fast_path`` is then False for them and ``stall_cause`` describes
@@ -1015,12 +1117,13 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
     FlockStep
         Next positions and per-vehicle diagnostics.
     """
+    nav = _Terrain(nav, maps)
     if validate:
-        p = validate_positions(positions, nav, params.radius)
+        p = validate_positions(positions, nav.nav, params.radius, maps=nav.maps, groups=groups)
     else:
         p = np.asarray(positions, dtype=float)
     n = len(p)
-    normals, safe_off, point_off, nbr, count, mirrored = _halfplanes(p, params)
+    normals, safe_off, point_off, nbr, count, mirrored = _halfplanes(p, params, groups)
     safe = compute_safe_sets(p, nav, params, halfplanes=(normals, safe_off, nbr, count, mirrored))
     f0 = nav.value(p)
     f_limit = f0 - params.epsilon
@@ -1028,7 +1131,7 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
 
     def exponent(q, owner):
         # shift by f(p_i): exp(-k (f - f_i)) cannot underflow inside W_i (|f - f_i| <= √2 R/2)
-        return kk * (nav.value(q) - f0[owner])
+        return kk * (nav.value(q, owner) - f0[owner])
 
     if params.centroid_cell == "point":
         cover = coverage_cells(p, nav, params, halfplanes=(normals, point_off, nbr, count, mirrored))
@@ -1107,6 +1210,7 @@ def nearest_safe_points(safe: SafeSets, proposals, nav, params: ControllerParams
     feasible : (N,) bool array
         False where no point satisfied the constraints (the vehicle stands still).
     """
+    nav = _Terrain(nav, safe.maps)
     p = safe.positions
     q = np.asarray(proposals, dtype=float)
     n = len(p)
@@ -1164,6 +1268,7 @@ def stall_causes(safe: SafeSets, next_positions, feasible, centroid, f_before, n
     -------
     (N,) int8 array
     """
+    nav = _Terrain(nav, safe.maps)
     p = safe.positions
     tau = STALL_FRACTION * params.u_max
     step = np.linalg.norm(np.asarray(next_positions, float) - p, axis=1)
@@ -1181,18 +1286,18 @@ def stall_causes(safe: SafeSets, next_positions, feasible, centroid, f_before, n
     # on the steepest usable ray by f's gradient (one f per vehicle), then, where that fails, on
     # every ray.  There a ray *descends* if f(p_i + tau u) < lim, or, where f is inf (the point
     # is in an obstacle, and the ray must still count), if it does to first order.
-    _, grad = nav.value_and_gradient(p[rows])
+    _, grad = nav.value_and_gradient(p[rows], rows)
     with np.errstate(invalid="ignore"):
         slope = np.einsum("skc,sc->sk", dirs, grad)
     descends = slope * tau < -params.epsilon
     usable_ok = usable >= tau
     first = np.argmin(np.where(usable_ok & descends, slope, np.inf), axis=1)
     first_dir = np.take_along_axis(dirs, first[:, None, None], axis=1)[:, 0]
-    has_open = (usable_ok & descends).any(axis=1) & (nav.value(p[rows] + tau * first_dir) < lim)
+    has_open = (usable_ok & descends).any(axis=1) & (nav.value(p[rows] + tau * first_dir, rows) < lim)
     retry = np.flatnonzero(~has_open & ~sliver)
     if retry.size:
         pts = p[rows[retry], None, :] + tau * dirs[retry]
-        f_tau = nav.value(pts.reshape(-1, 2)).reshape(pts.shape[:2])
+        f_tau = nav.value(pts, rows[retry])
         exact = f_tau < lim[retry, None]
         has_open[retry] = (usable_ok[retry] & exact).any(axis=1)
         descends[retry] = np.where(np.isfinite(f_tau), exact, descends[retry])
@@ -1210,7 +1315,7 @@ def stall_causes(safe: SafeSets, next_positions, feasible, centroid, f_before, n
     c = np.asarray(centroid, float)[rows]
     with np.errstate(invalid="ignore"):
         at_vehicle = np.linalg.norm(c - p[rows], axis=1) < tau
-        uphill = ~(nav.value(c) < lim)
+        uphill = ~(nav.value(c, rows) < lim)
     conditions = [
         f0 <= params.u_max,
         ~np.asarray(feasible, bool)[rows],

@@ -130,6 +130,7 @@ def grid_ray_cast(
     free_cells: np.ndarray,
     grid_origin: tuple[float, float],
     h: float,
+    cells=None,
 ) -> np.ndarray:
     """Distance along rays to the first non-free cell of a uniform grid (vectorized DDA).
 
@@ -151,6 +152,11 @@ def grid_ray_cast(
         Position (m) of the lower-left corner of cell (0, 0).
     h : float
         Cell size (m).
+    cells : optional (base, nx, ny), each (n,) int arrays
+        Several grids at once (:class:`~voroflock_env.navigation.NavigationStack`): then
+        ``free_cells`` is flat, ray k's grid has ``nx[k] × ny[k]`` cells starting at
+        ``base[k]``, and ``grid_origin`` is (n, 2).  The same walk, so a ray gives the same
+        distance as on its own grid.
 
     Returns
     -------
@@ -162,11 +168,17 @@ def grid_ray_cast(
     hit = np.full(n, np.inf)
     if n == 0:
         return hit
-    nx, ny = free_cells.shape
+    if cells is None:
+        nx, ny = free_cells.shape
+        base = None
+        x0, y0 = grid_origin[0], grid_origin[1]
+    else:
+        base, nx, ny = cells
+        x0, y0 = grid_origin[:, 0], grid_origin[:, 1]
     dx = directions[:, 0]
     dy = directions[:, 1]
-    gx = (origins[:, 0] - grid_origin[0]) / h
-    gy = (origins[:, 1] - grid_origin[1]) / h
+    gx = (origins[:, 0] - x0) / h
+    gy = (origins[:, 1] - y0) / h
     # The start cell is the one the ray enters first: nudging along the ray decides ties on
     # cell boundaries in the ray's favour only when the cell it moves into is free.
     ci = np.floor(gx + 1e-9 * dx).astype(np.intp)
@@ -183,10 +195,17 @@ def grid_ray_cast(
     delta_x = h * inv_dx
     delta_y = h * inv_dy
 
-    def blocked(i: np.ndarray, j: np.ndarray) -> np.ndarray:
-        inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+    def blocked(i: np.ndarray, j: np.ndarray, rays: np.ndarray | None = None) -> np.ndarray:
+        if base is None:
+            inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+            out = ~inside
+            out[inside] = ~free_cells[i[inside], j[inside]]
+            return out
+        gnx, gny = (nx, ny) if rays is None else (nx[rays], ny[rays])
+        inside = (i >= 0) & (i < gnx) & (j >= 0) & (j < gny)
         out = ~inside
-        out[inside] = ~free_cells[i[inside], j[inside]]
+        b = base if rays is None else base[rays]
+        out[inside] = ~free_cells[(b + i * gny + j)[inside]]
         return out
 
     start_blocked = blocked(ci, cj)
@@ -203,7 +222,7 @@ def grid_ray_cast(
         cj = np.where(step_along_x, cj, cj + step_j[active])
         next_x = np.where(step_along_x, next_x + delta_x[active], next_x)
         next_y = np.where(step_along_x, next_y, next_y + delta_y[active])
-        stop = going & blocked(ci, cj)
+        stop = going & blocked(ci, cj, active)
         hit[active[stop]] = t_cross[stop]
         keep = going & ~stop
         active, ci, cj = active[keep], ci[keep], cj[keep]

@@ -135,6 +135,75 @@ def _as_polygon_list(obstacles: Iterable[Any], what: str = "obstacles") -> list:
     return out
 
 
+def _grid_local(P, gx, gy, gi, gj, nx, ny, h):
+    """Grid coordinates of points P (n, 2): clipped cell indices, fractional offsets and the
+    inside mask.  The grid's parameters are scalars (one map) or (n,) arrays (a map per point,
+    :class:`NavigationStack`): the same arithmetic either way, so a stacked map evaluates bit for
+    bit like its own NavigationFunction."""
+    inv_h = 1.0 / h
+    u = P[:, 0] - gx
+    u *= inv_h
+    u += gi
+    v = P[:, 1] - gy
+    v *= inv_h
+    v += gj
+    inside = (u >= 0.0) & (u <= nx - 1) & (v >= 0.0) & (v <= ny - 1)
+    i = np.fmin(np.fmax(u, 0.0), nx - 2).astype(np.intp)
+    j = np.fmin(np.fmax(v, 0.0), ny - 2).astype(np.intp)
+    u -= i
+    v -= j
+    return i, j, u, v, inside
+
+
+def _grid_eval(P, corners, base, gx, gy, gi, gj, nx, ny, h, connectivity, want_grad):
+    """f (and its gradient) at P (n, 2) from a corner table; ``base`` is the index of the map's
+    first cell in ``corners`` (0, or (n,) for a stack).  See :func:`_grid_local`."""
+    n = P.shape[0]
+    i, j, s, t, inside = _grid_local(P, gx, gy, gi, gj, nx, ny, h)
+    kc = i * (ny - 1)
+    kc += j
+    kc += base
+    if connectivity == 4:
+        C = corners.take(kc, axis=0)          # (n, 4) fresh copy
+        s *= h                                # a = s h, b = t h (in m)
+        t *= h
+        ab = s + t
+        amb = s - t
+        C[:, 0] += ab
+        C[:, 1] += h - amb
+        C[:, 2] += h + amb
+        ab -= 2.0 * h
+        C[:, 3] -= ab
+        k = C.argmin(axis=1)
+        f = C[np.arange(n), k]
+        f[~inside] = np.inf
+        if not want_grad:
+            return f, None
+        g = _CORNER_GRAD.take(k, axis=0)
+        g[~np.isfinite(f)] = np.nan
+        return f, g
+    # 8-connectivity: bilinear over finite corners
+    C = corners.take(kc, axis=0)
+    fin = np.isfinite(C)
+    Cz = np.where(fin, C, 0.0)
+    s1, t1 = 1.0 - s, 1.0 - t
+    w = np.stack([s1 * t1, s * t1, s1 * t, s * t], axis=1) * fin
+    ws = np.stack([-t1, t1, -t, t], axis=1) * fin
+    wt = np.stack([-s1, -s, s1, s], axis=1) * fin
+    D = w.sum(axis=1)
+    N = (w * Cz).sum(axis=1)
+    ok = inside & (D > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(ok, N / D, np.inf)
+        if not want_grad:
+            return f, None
+        Ds, Dt = ws.sum(axis=1), wt.sum(axis=1)
+        Ns, Nt = (ws * Cz).sum(axis=1), (wt * Cz).sum(axis=1)
+        g = np.stack([(Ns * D - N * Ds) / (D * D), (Nt * D - N * Dt) / (D * D)], axis=1) / h
+    g[~ok] = np.nan
+    return f, g
+
+
 class NavigationFunction:
     r"""Grid navigation function with min-plus L1 interpolation (see the module docstring).
 
@@ -481,67 +550,13 @@ class NavigationFunction:
 
     def _local(self, P: np.ndarray):
         """Grid coordinates: clipped cell indices, fractional offsets and the inside mask."""
-        nx, ny = self.shape
-        inv_h = 1.0 / self.resolution
-        u = P[:, 0] - self.goal[0]
-        u *= inv_h
-        u += self.goal_index[0]
-        v = P[:, 1] - self.goal[1]
-        v *= inv_h
-        v += self.goal_index[1]
-        inside = (u >= 0.0) & (u <= nx - 1) & (v >= 0.0) & (v <= ny - 1)
-        i = np.fmin(np.fmax(u, 0.0), nx - 2).astype(np.intp)
-        j = np.fmin(np.fmax(v, 0.0), ny - 2).astype(np.intp)
-        u -= i
-        v -= j
-        return i, j, u, v, inside
+        return _grid_local(P, self.goal[0], self.goal[1], self.goal_index[0], self.goal_index[1],
+                           self.shape[0], self.shape[1], self.resolution)
 
     def _eval(self, P: np.ndarray, want_grad: bool):
-        n = P.shape[0]
-        h = self.resolution
-        ny1 = self.shape[1] - 1
-        i, j, s, t, inside = self._local(P)
-        kc = i * ny1
-        kc += j
-        if self.connectivity == 4:
-            C = self._corners.take(kc, axis=0)          # (n, 4) fresh copy
-            s *= h                                        # a = s h, b = t h (in m)
-            t *= h
-            ab = s + t
-            amb = s - t
-            C[:, 0] += ab
-            C[:, 1] += h - amb
-            C[:, 2] += h + amb
-            ab -= 2.0 * h
-            C[:, 3] -= ab
-            k = C.argmin(axis=1)
-            f = C[np.arange(n), k]
-            f[~inside] = np.inf
-            if not want_grad:
-                return f, None
-            g = _CORNER_GRAD.take(k, axis=0)
-            g[~np.isfinite(f)] = np.nan
-            return f, g
-        # 8-connectivity: bilinear over finite corners
-        C = self._corners.take(kc, axis=0)
-        fin = np.isfinite(C)
-        Cz = np.where(fin, C, 0.0)
-        s1, t1 = 1.0 - s, 1.0 - t
-        w = np.stack([s1 * t1, s * t1, s1 * t, s * t], axis=1) * fin
-        ws = np.stack([-t1, t1, -t, t], axis=1) * fin
-        wt = np.stack([-s1, -s, s1, s], axis=1) * fin
-        D = w.sum(axis=1)
-        N = (w * Cz).sum(axis=1)
-        ok = inside & (D > 0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            f = np.where(ok, N / D, np.inf)
-            if not want_grad:
-                return f, None
-            Ds, Dt = ws.sum(axis=1), wt.sum(axis=1)
-            Ns, Nt = (ws * Cz).sum(axis=1), (wt * Cz).sum(axis=1)
-            g = np.stack([(Ns * D - N * Ds) / (D * D), (Nt * D - N * Dt) / (D * D)], axis=1) / h
-        g[~ok] = np.nan
-        return f, g
+        return _grid_eval(P, self._corners, 0, self.goal[0], self.goal[1], self.goal_index[0],
+                          self.goal_index[1], self.shape[0], self.shape[1], self.resolution,
+                          self.connectivity, want_grad)
 
     def value(self, points) -> np.ndarray:
         """Navigation function ``f`` at ``points``.
@@ -719,3 +734,137 @@ class NavigationFunction:
                 f"{self.goal[1]:g}), resolution={self.resolution:g}, inflation={self.inflation:g}, "
                 f"connectivity={self.connectivity}, shape={self.shape}, "
                 f"obstacles={len(self._obstacle_list)})")
+
+
+class NavigationStack:
+    """Several navigation functions (the maps of a vector env) evaluated as one array program.
+
+    Every query takes, beside the points, the index of each point's map (its *slot*).  The grid
+    arithmetic is that of :class:`NavigationFunction` with the map's parameters gathered per
+    point (:func:`_grid_eval`), so a point evaluates bit for bit as on its own map.  Maps must
+    share the resolution and connectivity (one scenario template); their shapes may differ.
+    Each slot's tables live in a fixed-capacity row of a 2-D array, so :meth:`set` replaces one
+    map (an auto-reset of a procedural scenario) without touching the others.
+
+    Parameters
+    ----------
+    navs : sequence of NavigationFunction
+        The maps, slot 0 first.
+    """
+
+    def __init__(self, navs) -> None:
+        navs = list(navs)
+        if not navs:
+            raise ConfigError("NavigationStack: expected at least one navigation function")
+        self.resolution = navs[0].resolution
+        self.connectivity = navs[0].connectivity
+        m = len(navs)
+        self.goal = np.zeros((m, 2))
+        self.goal_index = np.zeros((m, 2), dtype=np.intp)
+        self.shape = np.zeros((m, 2), dtype=np.intp)
+        self.origin = np.zeros((m, 2))
+        self._cap = 0
+        self._pcap = 0
+        self._alloc(m, max((nx - 1) * (ny - 1) for nx, ny in (n.shape for n in navs)),
+                    max((nx + 1) * (ny + 1) for nx, ny in (n.shape for n in navs)))
+        for slot, nav in enumerate(navs):
+            self.set(slot, nav)
+
+    def __len__(self) -> int:
+        return len(self.goal)
+
+    def _alloc(self, m: int, cap: int, pcap: int) -> None:
+        """(Re)allocate the per-slot tables with room for ``cap`` cells, keeping their rows."""
+        old = getattr(self, "_corners", None)
+        corners = np.full((m, cap, 4), np.inf)
+        valid = np.zeros((m, cap), dtype=bool)
+        clearance = np.zeros((m, cap))
+        padded = np.zeros((m, pcap), dtype=bool)
+        if old is not None:
+            corners[:, :self._cap] = self._corners
+            valid[:, :self._cap] = self._valid
+            clearance[:, :self._cap] = self._clearance
+            padded[:, :self._pcap] = self._padded
+        self._corners, self._valid, self._clearance, self._padded = corners, valid, clearance, padded
+        self._cap, self._pcap = cap, pcap
+
+    def set(self, slot: int, nav: "NavigationFunction") -> None:
+        """Put ``nav`` in ``slot`` (same resolution and connectivity as the stack)."""
+        if nav.resolution != self.resolution or nav.connectivity != self.connectivity:
+            raise ConfigError(
+                f"NavigationStack: every map needs resolution {self.resolution:g} and connectivity "
+                f"{self.connectivity}, got {nav.resolution:g} and {nav.connectivity}")
+        nx, ny = nav.shape
+        cells, pcells = (nx - 1) * (ny - 1), (nx + 1) * (ny + 1)
+        if cells > self._cap or pcells > self._pcap:
+            self._alloc(len(self), max(cells, self._cap), max(pcells, self._pcap))
+        self.goal[slot] = nav.goal
+        self.goal_index[slot] = nav.goal_index
+        self.shape[slot] = nav.shape
+        self.origin[slot] = nav.origin
+        self._corners[slot, :cells] = nav._corners
+        self._valid[slot, :cells] = nav.valid_cells.ravel()
+        self._clearance[slot, :cells] = nav.clearance_grid.ravel()
+        self._padded[slot, :pcells] = nav._valid_padded.ravel()
+
+    # ------------------------------------------------------------------ queries
+    def _params(self, maps):
+        m = np.asarray(maps, dtype=np.intp)
+        return (self.goal[m, 0], self.goal[m, 1], self.goal_index[m, 0], self.goal_index[m, 1],
+                self.shape[m, 0], self.shape[m, 1], m)
+
+    def _eval(self, points, maps, want_grad):
+        P = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        gx, gy, gi, gj, nx, ny, m = self._params(maps)
+        return _grid_eval(P, self._corners.reshape(-1, 4), m * self._cap, gx, gy, gi, gj, nx, ny,
+                          self.resolution, self.connectivity, want_grad)
+
+    def value(self, points, maps) -> np.ndarray:
+        """f (m) at points (n, 2) on maps (n,) (slot indices); see :meth:`NavigationFunction.value`."""
+        return self._eval(points, maps, False)[0]
+
+    def value_and_gradient(self, points, maps):
+        """(f (n,), ∇f (n, 2)) at points (n, 2) on maps (n,)."""
+        return self._eval(points, maps, True)
+
+    def cell(self, points, maps) -> np.ndarray:
+        """(n,) flat index of the cell holding each point (clipped to its grid), into the
+        tables of :meth:`clearance` and the ray cast."""
+        P = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        gx, gy, gi, gj, nx, ny, m = self._params(maps)
+        i, j, *_ = _grid_local(P, gx, gy, gi, gj, nx, ny, self.resolution)
+        return m * self._cap + i * (ny - 1) + j
+
+    def clearance(self, points, maps) -> np.ndarray:
+        """(n,) :attr:`NavigationFunction.clearance_grid` of each point's cell (m)."""
+        return self._clearance.reshape(-1)[self.cell(points, maps)]
+
+    def is_admissible(self, points, maps) -> np.ndarray:
+        """(n,) bool; see :meth:`NavigationFunction.is_admissible`."""
+        P = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        gx, gy, gi, gj, nx, ny, m = self._params(maps)
+        inv_h = 1.0 / self.resolution
+        u = (P[:, 0] - gx) * inv_h + gi
+        v = (P[:, 1] - gy) * inv_h + gj
+        inside = (u >= 0.0) & (u <= nx - 1) & (v >= 0.0) & (v <= ny - 1)
+        u = np.where(inside, u, 0.5)
+        v = np.where(inside, v, 0.5)
+        vp = self._padded.reshape(-1)
+        row = m * self._pcap
+        width = ny + 1
+        ia = np.floor(u).astype(np.intp) + 1
+        ib = np.ceil(u).astype(np.intp)
+        ja = np.floor(v).astype(np.intp) + 1
+        jb = np.ceil(v).astype(np.intp)
+        ok = (vp[row + ia * width + ja] | vp[row + ia * width + jb] | vp[row + ib * width + ja]
+              | vp[row + ib * width + jb])
+        ok &= inside
+        return ok
+
+    def ray_cast(self, origins, directions, t_max, maps) -> np.ndarray:
+        """Grid ray cast among each map's valid cells (see :func:`geometry.grid_ray_cast`)."""
+        from .geometry import grid_ray_cast
+
+        m = np.asarray(maps, dtype=np.intp)
+        return grid_ray_cast(origins, directions, t_max, self._valid.reshape(-1), self.origin[m],
+                             self.resolution, cells=(m * self._cap, self.shape[m, 0] - 1, self.shape[m, 1] - 1))
