@@ -101,10 +101,10 @@ import math
 from dataclasses import dataclass, field, fields
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .errors import ConfigError, ConfigurationError
 from .geometry import (
+    candidate_pairs,
     TRIANGLE_RULES,
     drop_collinear_vertices,
     fan_centroid,
@@ -403,7 +403,7 @@ _CAUSE = {name: code for code, name in enumerate(STALL_CAUSES)}
 # steps 1–2: neighbours and mirrors
 
 
-class _Terrain:
+class Terrain:
     """The controller's map queries for a batch of rows: one NavigationFunction, or a
     NavigationStack with a map slot per vehicle (``maps``).  ``rows`` names the vehicle of each
     leading-axis entry of the points (None: all vehicles, in order); the other axes broadcast.
@@ -412,7 +412,7 @@ class _Terrain:
     __slots__ = ("nav", "maps")
 
     def __init__(self, nav, maps=None) -> None:
-        if isinstance(nav, _Terrain):
+        if isinstance(nav, Terrain):
             nav, maps = nav.nav, nav.maps if maps is None else maps
         if maps is None and not hasattr(nav, "valid_cells"):
             raise ConfigurationError("a NavigationStack needs maps=: the map slot of every vehicle")
@@ -482,7 +482,7 @@ def validate_positions(positions, nav=None, radius: float = 0.0, *, maps=None, g
         i = int(np.flatnonzero(bad)[0])
         raise ConfigurationError(f"positions[{i}] = {p[i].tolist()}: expected finite coordinates")
     if len(p) > 1:
-        pairs = _candidate_pairs(p, max(2.0 * radius, 0.0), groups)
+        pairs = candidate_pairs(p, max(2.0 * radius, 0.0), groups)
         if len(pairs):
             dist = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
             tooclose = (dist <= 2.0 * radius) if radius > 0 else (dist == 0.0)
@@ -494,7 +494,7 @@ def validate_positions(positions, nav=None, radius: float = 0.0, *, maps=None, g
                     f"(at {p[i].tolist()}): expected more than 2·radius = {2 * radius:g} m"
                 )
     if nav is not None:
-        ok = _Terrain(nav, maps).is_admissible(p)
+        ok = Terrain(nav, maps).is_admissible(p)
         if not ok.all():
             i = int(np.flatnonzero(~ok)[0])
             raise ConfigurationError(
@@ -502,25 +502,6 @@ def validate_positions(positions, nav=None, radius: float = 0.0, *, maps=None, g
                 f"the navigation grid's margin (about 1.5 cells) of an obstacle or wall"
             )
     return p
-
-
-def _candidate_pairs(positions: np.ndarray, reach: float, groups=None) -> np.ndarray:
-    """(P, 2) index pairs i < j of the same group that may be within ``reach`` (cKDTree's closed
-    disc): a superset of the pairs whose exact distance is < reach, from one tree over all
-    groups.  Each group is moved along x, clear of the others, for the query only; the callers
-    measure distances from the unmoved positions, so a group's pairs and their distances are
-    those it has alone."""
-    if groups is None:
-        return cKDTree(positions).query_pairs(reach, output_type="ndarray")
-    g = np.asarray(groups, dtype=float)
-    span = float(np.ptp(positions[:, 0])) + 2.0 * reach + 1.0
-    shifted = positions + np.stack([g * span, np.zeros_like(g)], axis=1)
-    # the shift rounds positions by ~1e-16 of their size: widen the query by far more than that
-    slack = 1e-9 * (1.0 + float(np.abs(shifted).max(initial=0.0)))
-    pairs = cKDTree(shifted).query_pairs(reach + slack, output_type="ndarray")
-    if len(pairs):
-        pairs = pairs[groups[pairs[:, 0]] == groups[pairs[:, 1]]]
-    return pairs
 
 
 def find_neighbours(positions: np.ndarray, R: float, groups=None) -> tuple[np.ndarray, np.ndarray]:
@@ -543,7 +524,7 @@ def find_neighbours(positions: np.ndarray, R: float, groups=None) -> tuple[np.nd
     n = len(positions)
     if n < 2:
         return np.full((n, 0), -1, dtype=np.intp), np.zeros(n, dtype=np.intp)
-    pairs = _candidate_pairs(positions, R, groups)
+    pairs = candidate_pairs(positions, R, groups)
     if len(pairs):
         dist = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
         pairs = pairs[dist < R]  # the paper's disc is open; cKDTree's is closed
@@ -816,7 +797,7 @@ def compute_safe_sets(positions, nav, params: ControllerParams, *, halfplanes=No
     -------
     SafeSets
     """
-    nav = _Terrain(nav, maps)
+    nav = Terrain(nav, maps)
     if halfplanes is None:
         halfplanes = _halfplanes(positions, params, groups)
         halfplanes = halfplanes[:2] + halfplanes[3:]
@@ -867,7 +848,7 @@ def coverage_cells(positions, nav, params: ControllerParams, *, halfplanes=None,
     (N, K, 2) float array
         Star-polygon vertices relative to p_i (as :attr:`SafeSets.vertices`).
     """
-    nav = _Terrain(nav, maps)
+    nav = Terrain(nav, maps)
     if halfplanes is None:
         normals, _, point_off, nbr, count, mirrored = _halfplanes(positions, params, groups)
         halfplanes = (normals, point_off, nbr, count, mirrored)
@@ -915,7 +896,7 @@ def ray_extent(safe: SafeSets, rows: np.ndarray, directions: np.ndarray, nav, pa
     -------
     (n, J) float array of ray lengths (m).
     """
-    nav = _Terrain(nav, safe.maps)
+    nav = Terrain(nav, safe.maps)
     ext = halfplane_extent(directions, safe.normals[rows], safe.offsets[rows])
     ext = np.minimum(ext, params.disc_radius)
     near = safe.visible_limited[rows]
@@ -945,7 +926,7 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
     """The point of W_i ∩ B_{u_max}(p_i) with f < f_limit nearest to ``centroid[rows]``, by
     candidates on rays and a feasible pattern search (problem (3) when the fast path failed,
     and the safety filter's projection).  Returns (points, feasible)."""
-    nav = _Terrain(nav, safe.maps)
+    nav = Terrain(nav, safe.maps)
     p = safe.positions[rows]
     c_rel = centroid[rows] - p
     n = len(rows)
@@ -1064,7 +1045,7 @@ def _progress(safe, nxt, feasible, fast, centroid, f0, nav, params):
     tau = STALL_FRACTION * params.u_max
     # Progress, not step length: a vehicle that slides along its descent set's boundary towards
     # an uphill centroid moves more than tau per step while f hardly falls (a crawl).
-    progress = f0 - _Terrain(nav, safe.maps).value(nxt)
+    progress = f0 - Terrain(nav, safe.maps).value(nxt)
     rows = np.flatnonzero(~(progress >= tau) & (safe.extent.max(axis=1) > 0))
     replaced = np.zeros(len(p), dtype=bool)
     if rows.size == 0:
@@ -1117,7 +1098,7 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
     FlockStep
         Next positions and per-vehicle diagnostics.
     """
-    nav = _Terrain(nav, maps)
+    nav = Terrain(nav, maps)
     if validate:
         p = validate_positions(positions, nav.nav, params.radius, maps=nav.maps, groups=groups)
     else:
@@ -1210,7 +1191,7 @@ def nearest_safe_points(safe: SafeSets, proposals, nav, params: ControllerParams
     feasible : (N,) bool array
         False where no point satisfied the constraints (the vehicle stands still).
     """
-    nav = _Terrain(nav, safe.maps)
+    nav = Terrain(nav, safe.maps)
     p = safe.positions
     q = np.asarray(proposals, dtype=float)
     n = len(p)
@@ -1268,7 +1249,7 @@ def stall_causes(safe: SafeSets, next_positions, feasible, centroid, f_before, n
     -------
     (N,) int8 array
     """
-    nav = _Terrain(nav, safe.maps)
+    nav = Terrain(nav, safe.maps)
     p = safe.positions
     tau = STALL_FRACTION * params.u_max
     step = np.linalg.norm(np.asarray(next_positions, float) - p, axis=1)

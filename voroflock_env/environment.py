@@ -127,7 +127,6 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseWrapper
-from scipy.spatial import cKDTree
 
 from .actions import ActionError, actions_to_array, clip_to_unit_disc
 from .controller import ControllerParams
@@ -135,6 +134,7 @@ from .dynamics.integrator import Walls, resolve_moves
 from .errors import ConfigError, EnvStateError
 from .observation import ObservationLayout
 from .scenario import Scenario, load_scenario
+from .sensing import formation_terms, nearest_neighbours, neighbour_pairs, observation_fields
 
 __all__ = ["VoroflockEnv", "parallel_env", "env", "raw_env", "ActionError", "INFO_KEYS", "CAR_INFO_KEYS",
            "WAYPOINT_INFO_KEYS", "REWARD_TERMS", "STATE_FIELDS", "CAR_STATE_FIELDS"]
@@ -321,9 +321,9 @@ class VoroflockEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         f = w.nav.value(self._positions)
         self._f = f
-        tree = cKDTree(self._positions)
-        nbr_count, _ = self._formation_terms(tree)
-        obs = self._observe(tree)
+        pairs = neighbour_pairs(self._positions, w.params.R)
+        nbr_count, _ = formation_terms(n, pairs[0], pairs[2], w.params.d)
+        obs = self._observe(pairs)
         zero_i = np.zeros(n, dtype=np.intp)
         columns = {"collisions": zero_i, "collisions_obstacle": zero_i, "collisions_vehicle": zero_i,
                    "collisions_total": zero_i, "f": f, "neighbours": nbr_count,
@@ -377,8 +377,8 @@ class VoroflockEnv(ParallelEnv):
         crashed = self._cars.crashed if car_info is not None else np.zeros(n, dtype=bool)
         survivors = ~crashed
         gathered = bool(survivors.any() and inside[survivors].all())  # crashed cars cannot gather
-        tree = cKDTree(self._positions)  # shared by the formation term and the observation
-        nbr_count, formation = self._formation_terms(tree)
+        pairs = neighbour_pairs(self._positions, w.params.R)  # the formation term's and the observation's
+        nbr_count, formation = formation_terms(n, pairs[0], pairs[2], w.params.d)
         with np.errstate(invalid="ignore"):
             progress = np.where(np.isfinite(old_f) & np.isfinite(f), old_f - f, 0.0)
         terms = {
@@ -391,7 +391,7 @@ class VoroflockEnv(ParallelEnv):
         rw = w.scenario.reward
         reward = sum(getattr(rw, name) * value for name, value in terms.items())
         truncated = self._step >= w.max_steps and not gathered
-        obs = self._observe(tree)
+        obs = self._observe(pairs)
         columns = {"collisions": collided, "collisions_obstacle": hit_obstacle, "collisions_vehicle": hit_vehicle,
                    "collisions_total": self._collisions_total, "f": f, "neighbours": nbr_count,
                    "gathered": np.full(n, gathered), **{f"reward_{t}": terms[t] for t in REWARD_TERMS}}
@@ -447,49 +447,14 @@ class VoroflockEnv(ParallelEnv):
         return np.concatenate([goal, np.concatenate(cols, axis=1).ravel()]).astype(np.float32)
 
     # ---------------------------------------------------------------- observation & reward
-    def _formation_terms(self, tree):
-        w = self._world
-        p = self._positions
-        n = len(p)
-        count = np.zeros(n, dtype=np.intp)
-        err = np.zeros(n)
-        if n > 1:
-            pairs = tree.query_pairs(w.params.R, output_type="ndarray")
-            if len(pairs):
-                dist = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
-                keep = dist < w.params.R
-                pairs, dist = pairs[keep], dist[keep]
-                e = np.abs(dist - w.params.d) / w.params.d
-                for col in (0, 1):
-                    np.add.at(err, pairs[:, col], e)
-                    np.add.at(count, pairs[:, col], 1)
-        return count, np.where(count > 0, err / np.maximum(count, 1), 0.0)
-
-    def _observe(self, tree=None) -> dict:
+    def _observe(self, pairs) -> dict:
         w = self._world
         p = self._positions
         n = len(p)
         lay = self.layout
         f, grad = w.nav.value_and_gradient(p)
-        to_goal = w.goal - p
-        gdist = np.sqrt(np.einsum("ij,ij->i", to_goal, to_goal))[:, None]
-        grad = np.where(np.isfinite(grad), grad, 0.0)
-        gnorm = np.sqrt(np.einsum("ij,ij->i", grad, grad))[:, None]
-        away = (gnorm > 0) & (gdist > 0)  # -∇f is zero at the goal itself
-        descent = np.where(away, grad * (-1.0 / np.where(away, gnorm, 1.0)), 0.0)
-        gdir = np.where(gdist > 0, to_goal / np.where(gdist > 0, gdist, 1.0), 0.0)
-        k = lay.neighbours
-        rel = np.zeros((n, k, 2))
-        mask = np.zeros((n, k))
-        if n > 1 and k > 0:
-            kk = min(k + 1, n)
-            d, idx = (tree if tree is not None else cKDTree(p)).query(p, k=kk)
-            d, idx = d[:, 1:], idx[:, 1:]  # drop self
-            valid = d < w.params.R
-            cols = d.shape[1]
-            r = (p[np.where(valid, idx, 0)] - p[:, None, :]) / w.params.R
-            rel[:, :cols] = np.where(valid[..., None], r, 0.0)
-            mask[:, :cols] = valid
+        fields = observation_fields(p, self._velocity, f, grad, w.goal, w.f_max, w.diagonal, w.params.u_max)
+        rel, mask = nearest_neighbours(p, pairs[0], pairs[1], lay.neighbours, w.params.R)
         m = lay.rays
         ranges = np.ones((n, m))
         if m > 0:
@@ -505,11 +470,7 @@ class VoroflockEnv(ParallelEnv):
         obs = lay.pack(
             n,
             **extra,
-            velocity=np.clip(self._velocity / w.params.u_max, -1, 1),
-            nav_value=np.clip(np.where(np.isfinite(f), f, w.f_max) / w.f_max, 0, 1),
-            nav_descent=descent,
-            goal_direction=gdir,
-            goal_distance=np.clip(gdist / w.diagonal, 0, 1),
+            **fields,
             neighbours=np.clip(rel, -1, 1),
             neighbour_mask=mask,
             ranges=ranges,

@@ -423,6 +423,21 @@ def fan_centroid(
     return centres + rel, mass
 
 
+def _entering_hits(segments, origins, directions):
+    """Entering-crossing distances (P, M) of rays from origins (P, 2) along directions
+    (P or 1, M, 2) with segments (P, 2, 2) (blocked side on the left of a -> b), inf where none."""
+    a = segments[:, 0]
+    e = segments[:, 1] - a
+    w = a - origins
+    ux, uy = directions[..., 0], directions[..., 1]
+    denom = ux * e[:, 1:2] - uy * e[:, 0:1]  # cross(u, e) < 0: moving into the left side
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[:, 0:1] * e[:, 1:2] - w[:, 1:2] * e[:, 0:1]) / denom
+        s = (w[:, 0:1] * uy - w[:, 1:2] * ux) / denom
+    ok = (denom < 0) & (s >= 0) & (s <= 1) & (t >= 0)
+    return np.where(ok, t, np.inf)
+
+
 class SegmentRayCaster:
     """Exact ray casting against a fixed set of segments, for range sensors.
 
@@ -497,16 +512,7 @@ class SegmentRayCaster:
 
     def _hits(self, origins, directions, segs):
         """Entering-crossing distances, (P, M): origins (P, 2), directions (P or 1, M, 2)."""
-        a = self.segments[segs, 0]
-        e = self.segments[segs, 1] - a
-        w = a - origins
-        ux, uy = directions[..., 0], directions[..., 1]
-        denom = ux * e[:, 1:2] - uy * e[:, 0:1]  # cross(u, e) < 0: moving into the left side
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (w[:, 0:1] * e[:, 1:2] - w[:, 1:2] * e[:, 0:1]) / denom
-            s = (w[:, 0:1] * uy - w[:, 1:2] * ux) / denom
-        ok = (denom < 0) & (s >= 0) & (s <= 1) & (t >= 0)
-        return np.where(ok, t, np.inf)
+        return _entering_hits(self.segments[segs], origins, directions)
 
     def cast_each(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
         """Distance to the first entering crossing along one ray per origin.
@@ -536,3 +542,147 @@ class SegmentRayCaster:
         t = np.where(t <= lengths[pts], t, np.inf)
         np.minimum.at(out, pts, t)
         return out
+
+
+class SegmentStack:
+    """The segment sets of several maps (a vector env's copies) cast as one array program.
+
+    Every query takes each origin's map slot.  A ray meets only its own map's segments and the
+    distances are :class:`SegmentRayCaster`'s arithmetic on the same segments, so a ray gives
+    the same distance, bit for bit, as on its own map's caster.
+
+    One STRtree holds every slot's segments, each slot moved along x clear of the others (for
+    the tree only; hits are computed from the unmoved segments).  :meth:`replace` replaces slots
+    (an auto-reset drew a new map): the new segments go into a small second tree and the old
+    ones are masked out, and the big tree is rebuilt only once a quarter of the slots changed,
+    so replacing a map costs about its own segments, not the stack's.
+
+    Parameters
+    ----------
+    casters : sequence of SegmentRayCaster
+        Slot 0 first.
+    reach : float
+        The longest query distance (m) that will be asked (range or move length): slots are
+        kept that far apart.
+    """
+
+    def __init__(self, casters, reach: float) -> None:
+        self._slots = [np.asarray(c.segments, dtype=float).reshape(-1, 2, 2) for c in casters]
+        self._reach = float(reach)
+        self._span = None
+        self._rebuild()
+
+    def __len__(self) -> int:
+        return len(self._slots)
+
+    def _tree(self, slots):
+        """(tree or None, segments (S, 2, 2), slot of each segment (S,)) over ``slots``."""
+        import shapely
+
+        parts = [self._slots[s] for s in slots]
+        segs = np.concatenate(parts) if parts else np.zeros((0, 2, 2))
+        owner = np.repeat(np.asarray(slots, dtype=np.intp), [len(p) for p in parts]).astype(np.intp)
+        if len(segs) == 0:
+            return None, segs, owner
+        shifted = segs.copy()
+        shifted[..., 0] += (owner * self._span)[:, None]
+        return shapely.STRtree(shapely.linestrings(shifted)), segs, owner
+
+    def _rebuild(self) -> None:
+        lo = [s[..., 0].min() for s in self._slots if len(s)]
+        hi = [s[..., 0].max() for s in self._slots if len(s)]
+        self._lo, self._hi = (min(lo), max(hi)) if lo else (0.0, 0.0)
+        self._span = (self._hi - self._lo) + 2.0 * self._reach + 1.0
+        self._main = self._tree(range(len(self._slots)))
+        self._stale = np.zeros(len(self._slots), dtype=bool)  # slots whose main-tree segments are old
+        self._fresh = (None, np.zeros((0, 2, 2)), np.zeros(0, dtype=np.intp))
+
+    def replace(self, items) -> None:
+        """Replace slots' segments: ``items`` is a sequence of (slot, SegmentRayCaster)."""
+        fits = True
+        for slot, caster in items:
+            segs = np.asarray(caster.segments, dtype=float).reshape(-1, 2, 2)
+            self._slots[slot] = segs
+            self._stale[slot] = True
+            if len(segs):
+                fits &= bool(segs[..., 0].min() >= self._lo and segs[..., 0].max() <= self._hi)
+        if not fits or self._stale.sum() * 4 > len(self._slots):
+            self._rebuild()
+        else:
+            self._fresh = self._tree(np.flatnonzero(self._stale))
+
+    def _pairs(self, origins, maps, distance):
+        """Candidate (origin, segment end points a (P, 2), edge e (P, 2)) of each origin's own
+        map within ``distance`` (a superset: the query is widened by the shift's rounding)."""
+        import shapely
+
+        shifted = origins.copy()
+        shifted[:, 0] += maps * self._span
+        slack = 1e-9 * (1.0 + float(np.abs(shifted).max(initial=0.0)))
+        query = shapely.points(shifted)
+        pts_all, seg_all = [], []
+        for (tree, segs, owner), live in ((self._main, ~self._stale), (self._fresh, None)):
+            if tree is None:
+                continue
+            pts, idx = tree.query(query, predicate="dwithin", distance=distance + slack)
+            keep = owner[idx] == maps[pts]
+            if live is not None:
+                keep &= live[owner[idx]]
+            pts_all.append(pts[keep])
+            seg_all.append(segs[idx[keep]])
+        if not pts_all:
+            return np.zeros(0, dtype=np.intp), np.zeros((0, 2, 2))
+        return np.concatenate(pts_all), np.concatenate(seg_all)
+
+    def cast(self, origins, directions, max_range: float, maps) -> np.ndarray:
+        """(n, M) distances along M shared directions; see :meth:`SegmentRayCaster.cast`."""
+        origins = np.asarray(origins, dtype=float)
+        maps = np.asarray(maps, dtype=np.intp)
+        out = np.full((len(origins), len(directions)), float(max_range))
+        pts, segs = self._pairs(origins, maps, float(max_range))
+        if len(pts) == 0:
+            return out
+        t = _entering_hits(segs, origins[pts], directions[None, :, :])
+        order = np.argsort(pts, kind="stable")
+        pts, t = pts[order], t[order]
+        starts = np.flatnonzero(np.r_[True, pts[1:] != pts[:-1]])
+        best = np.minimum.reduceat(t, starts, axis=0)
+        out[pts[starts]] = np.minimum(best, max_range)
+        return out
+
+    def cast_each(self, origins, directions, lengths, maps) -> np.ndarray:
+        """(n,) distance along one ray per origin; see :meth:`SegmentRayCaster.cast_each`."""
+        origins = np.asarray(origins, dtype=float)
+        maps = np.asarray(maps, dtype=np.intp)
+        out = np.full(len(origins), np.inf)
+        if len(origins) == 0:
+            return out
+        pts, segs = self._pairs(origins, maps, float(np.max(lengths, initial=0.0)))
+        if len(pts) == 0:
+            return out
+        t = _entering_hits(segs, origins[pts], directions[pts][:, None, :])[:, 0]
+        t = np.where(t <= lengths[pts], t, np.inf)
+        np.minimum.at(out, pts, t)
+        return out
+
+
+def candidate_pairs(positions: np.ndarray, reach: float, groups=None) -> np.ndarray:
+    """(P, 2) index pairs i < j of the same group that may be within ``reach`` (cKDTree's closed
+    disc): a superset of the pairs whose exact distance is < reach, from one tree over all
+    groups.  Each group is moved along x, clear of the others, for the query only; the callers
+    measure distances from the unmoved positions, so a group's pairs and their distances are
+    those it has alone."""
+    from scipy.spatial import cKDTree
+
+    if groups is None:
+        return cKDTree(positions).query_pairs(reach, output_type="ndarray")
+    groups = np.asarray(groups)
+    g = groups.astype(float)
+    span = float(np.ptp(positions[:, 0])) + 2.0 * reach + 1.0
+    shifted = positions + np.stack([g * span, np.zeros_like(g)], axis=1)
+    # the shift rounds positions by ~1e-16 of their size: widen the query by far more than that
+    slack = 1e-9 * (1.0 + float(np.abs(shifted).max(initial=0.0)))
+    pairs = cKDTree(shifted).query_pairs(reach + slack, output_type="ndarray")
+    if len(pairs):
+        pairs = pairs[groups[pairs[:, 0]] == groups[pairs[:, 1]]]
+    return pairs

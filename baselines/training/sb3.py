@@ -60,6 +60,7 @@ from ..policies.learned import PPOPolicy
 from .config import TRAIN_MODES, CommonTrainConfig, check_int, check_known, check_number, read_config_file
 from .run import TrainingInterrupted, eval_envs, evaluate_policy, finish_run, prepare_run
 from .sb3_vec_env import make_vec_env
+from .sb3_vector import make_vector_vec_env
 
 __all__ = ["TrainConfig", "load_config", "train", "TRAIN_MODES"]
 
@@ -94,6 +95,10 @@ class TrainConfig(CommonTrainConfig):
     """Env copies stepped together; sub-envs = copies × vehicles."""
     subprocess: bool = False
     """Step each copy in a worker process (see :mod:`baselines.training.sb3_vec_env`)."""
+    vector_env: bool | None = None
+    """Step the copies as one vector env (:mod:`baselines.training.sb3_vector`: the same
+    transitions bit for bit, the Voronoi action and the filter batched across copies); null:
+    yes for integrator scenarios, no for cars (per-copy envs, which cars need)."""
     bc_demos: str | None = None
     """Path of a ``voroflock demos`` npz: behaviour-cloning warm start of the policy mean; null: none."""
     bc_epochs: int = 10
@@ -116,6 +121,11 @@ class TrainConfig(CommonTrainConfig):
         check_int(source, "bc_epochs", self.bc_epochs, 0)
         if not isinstance(self.subprocess, bool):
             raise ConfigError(f"{source}: subprocess: expected true or false, got {self.subprocess!r}")
+        if self.vector_env is not None and not isinstance(self.vector_env, bool):
+            raise ConfigError(f"{source}: vector_env: expected true, false or null, got {self.vector_env!r}")
+        if self.vector_env and self.subprocess:
+            raise ConfigError(f"{source}: vector_env and subprocess: expected at most one of them true "
+                              "(the vector env steps every copy in one array program)")
         check_number(source, "bc_learning_rate", self.bc_learning_rate)
         if self.bc_demos is not None:
             if not isinstance(self.bc_demos, str):
@@ -277,13 +287,19 @@ def train(config: TrainConfig, out_dir) -> Path:
     np.random.seed(cfg.seed)
     torch.manual_seed(cfg.seed)
 
-    venv = make_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
-                        filter_penalty=cfg.filter_penalty, subprocess=cfg.subprocess)
+    probe = parallel_env(cfg.scenario, **cfg.overrides)
+    layout, car = probe.layout, probe.scenario.dynamics.model == "car"
+    use_vector = (not car and not cfg.subprocess) if cfg.vector_env is None else cfg.vector_env
+    if use_vector and car:
+        raise ConfigError(f"config: vector_env: true, but {cfg.scenario!r} has car dynamics (pymunk spaces are "
+                          "per env): set vector_env: false or null")
+    if use_vector:
+        venv = make_vector_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
+                                   filter_penalty=cfg.filter_penalty)
+    else:
+        venv = make_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
+                            filter_penalty=cfg.filter_penalty, subprocess=cfg.subprocess)
     try:
-        if cfg.subprocess:
-            layout = parallel_env(cfg.scenario, **cfg.overrides).layout
-        else:
-            layout = venv.copy_envs[0].unwrapped.layout
         evaluation_envs = eval_envs(cfg, layout) if cfg.eval_episodes > 0 else []
         model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **_sb3_ppo_kwargs(cfg))
         model.set_logger(configure(str(out_dir), ["csv", "tensorboard"]))
@@ -321,6 +337,7 @@ def train(config: TrainConfig, out_dir) -> Path:
             "agent_transitions_per_s_excluding_eval": steps / train_s,
             "torch_threads": cfg.torch_threads,
             "subprocess": cfg.subprocess,
+            "vector_env": bool(use_vector),
             "behaviour_cloning": bc,
             "final_eval": history[-1] if history else None,
             "eval_history": history,

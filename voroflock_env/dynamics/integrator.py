@@ -21,11 +21,10 @@ Every cut or cancelled move is a collision event for that vehicle.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from ..geometry import SegmentRayCaster
+from ..geometry import SegmentRayCaster, candidate_pairs
 
-__all__ = ["resolve_moves", "Walls"]
+__all__ = ["resolve_moves", "Walls", "WallStack"]
 
 
 class Walls:
@@ -39,28 +38,50 @@ class Walls:
     def __init__(self, nav) -> None:
         self.caster = SegmentRayCaster.from_geometry(nav.motion_obstacle())
 
-    def cut(self, p: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def cut(self, p: np.ndarray, u: np.ndarray, maps=None) -> np.ndarray:
         """Largest fraction t in [0, 1] of each move (n, 2) that stays admissible."""
-        length = np.linalg.norm(u, axis=1)
-        t = np.ones(len(p))
-        idx = np.flatnonzero(length > 0)
-        if idx.size == 0:
-            return t
-        dirs = u[idx] / length[idx, None]
-        hit = self.caster.cast_each(p[idx], dirs, length[idx])
-        blocked = np.isfinite(hit)
-        stop_at = np.maximum(hit * (1.0 - 1e-12) - 1e-9, 0.0)
-        t[idx] = np.where(blocked, np.minimum(stop_at / length[idx], 1.0), 1.0)
+        return _cut(p, u, lambda idx, *ray: self.caster.cast_each(*ray))
+
+
+class WallStack:
+    """:class:`Walls` of several maps (a vector env): ``cut`` takes each vehicle's map slot.
+
+    Parameters
+    ----------
+    stack : voroflock_env.geometry.SegmentStack
+        The maps' motion-obstacle outlines.
+    """
+
+    def __init__(self, stack) -> None:
+        self.caster = stack
+
+    def cut(self, p: np.ndarray, u: np.ndarray, maps=None) -> np.ndarray:
+        return _cut(p, u, lambda idx, *ray: self.caster.cast_each(*ray, maps[idx]))
+
+
+def _cut(p, u, cast_each):
+    """Largest fraction t in [0, 1] of each move (n, 2) that stays admissible, by
+    ``cast_each(rows, origins, unit directions, lengths)`` -> first crossing or inf."""
+    length = np.linalg.norm(u, axis=1)
+    t = np.ones(len(p))
+    idx = np.flatnonzero(length > 0)
+    if idx.size == 0:
         return t
+    dirs = u[idx] / length[idx, None]
+    hit = cast_each(idx, p[idx], dirs, length[idx])
+    blocked = np.isfinite(hit)
+    stop_at = np.maximum(hit * (1.0 - 1e-12) - 1e-9, 0.0)
+    t[idx] = np.where(blocked, np.minimum(stop_at / length[idx], 1.0), 1.0)
+    return t
 
 
-def _conflicts(p, u, radius):
+def _conflicts(p, u, radius, groups=None):
     """Pairs (i, j) whose discs come closer than 2r during the simultaneous linear moves."""
     n = len(p)
     if n < 2:
         return np.zeros((0, 2), dtype=np.intp)
     reach = 2 * radius + 2 * float(np.max(np.linalg.norm(u, axis=1), initial=0.0)) + 1e-12
-    pairs = cKDTree(p).query_pairs(reach, output_type="ndarray")
+    pairs = candidate_pairs(p, reach, groups)
     if len(pairs) == 0:
         return pairs
     dp = p[pairs[:, 0]] - p[pairs[:, 1]]
@@ -74,7 +95,8 @@ def _conflicts(p, u, radius):
     return pairs[dmin < 2 * radius]
 
 
-def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls: Walls):
+def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls: Walls, *, maps=None,
+                  groups=None):
     """Execute proposed moves without any overlap.
 
     Parameters
@@ -85,8 +107,11 @@ def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls
         Proposed displacements (m).
     radius : float
         Vehicle radius (m).
-    walls : Walls
-        The map's motion obstacle.
+    walls : Walls or WallStack
+        The map's motion obstacle (a WallStack with ``maps``: each vehicle's map slot).
+    groups : (N,) int array, optional
+        Each vehicle's flock (a vector env's copies): vehicles of different groups never meet.
+        Each group's result is the one it gets alone, bit for bit.
 
     Returns
     -------
@@ -101,12 +126,12 @@ def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls
     u = np.asarray(moves, float).copy()
     hit_obstacle = np.zeros(len(p), dtype=np.intp)
     collided = np.zeros(len(p), dtype=np.intp)
-    t = walls.cut(p, u)
+    t = walls.cut(p, u, maps)
     cut = t < 1.0
     u[cut] *= t[cut, None]
     hit_obstacle[cut] = 1
     while True:
-        pairs = _conflicts(p, u, radius)
+        pairs = _conflicts(p, u, radius, groups)
         if len(pairs) == 0:
             break
         stop = np.unique(pairs.ravel())

@@ -1,0 +1,197 @@
+"""The vector env (voroflock_env.vector) and the controller batched across flocks.
+
+The property that matters: copy e of a vector env *is* a ParallelEnv seeded with seed + e, bit
+for bit, through episode ends and auto-resets, with and without the filter, on procedural maps
+and maps with non-convex obstacles; the batched controller gives every flock the step it gets
+alone; the SB3 adapter feeds PPO the same transitions as the per-copy adapter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import voroflock_env
+from voroflock_env.actions import ActionError
+from voroflock_env.controller import compute_safe_sets, flock_step
+from voroflock_env.errors import ConfigError, EnvStateError
+from voroflock_env.navigation import NavigationStack
+from voroflock_env.safety import SafetyFilter
+from voroflock_env.scenario import load_scenario
+from voroflock_env.vector import LoopVectorEnv, VectorEnv, vector_env
+
+E = 3
+
+
+def _assert_copy_equals(venv, k, obs_dict, info_dict, obs, infos, what):
+    for i, agent in enumerate(venv.possible_agents):
+        assert np.array_equal(obs_dict[agent], obs[k, i]), f"{what}: copy {k} {agent} observation"
+        for key in venv.info_keys:
+            assert info_dict[agent][key] == infos[key][k, i], f"{what}: copy {k} {agent} info {key}"
+
+
+@pytest.mark.parametrize("scenario, filt, policy", [
+    ("paper-fig3", None, "random"),   # fixed map, non-convex obstacles
+    ("random", None, "voronoi"),      # a procedural map per copy and per episode
+    ("random", "safe", "random"),
+    ("stars", "safe+progress", "random"),  # spiky non-convex obstacles, the descent filter
+    ("two-gaps", "safe", "voronoi"),
+])
+def test_each_copy_is_its_parallel_env(scenario, filt, policy):
+    """Observations, rewards, terminations, truncations, infos and positions of every copy equal
+    a ParallelEnv seeded with seed + e, bit for bit, across auto-resets (episodes of 12 steps)."""
+    over = {"max_cycles": 12}
+    venv = vector_env(scenario, E, filter=filt, **over)
+    envs = [voroflock_env.parallel_env(scenario, **over) for _ in range(E)]
+    if filt:
+        envs = [SafetyFilter(env, filt) for env in envs]
+    obs, infos = venv.reset(seed=11)
+    assert obs.shape == (E, venv.num_agents, venv.layout.size) and obs.dtype == np.float32
+    assert venv.observation_space.contains(obs)
+    for k, env in enumerate(envs):
+        o, i = env.reset(seed=11 + k)
+        _assert_copy_equals(venv, k, o, i, obs, infos, "reset")
+    rng = np.random.default_rng(3)
+    agents = venv.possible_agents
+    resets = 0
+    for t in range(30):
+        if policy == "random":
+            act = rng.uniform(-1.2, 1.2, (E, len(agents), 2)).astype(np.float32)
+        else:
+            act = venv.voronoi_actions()
+        obs, rew, term, trunc, infos = venv.step(act)
+        assert rew.shape == term.shape == trunc.shape == (E, len(agents))
+        for k, env in enumerate(envs):
+            base = env.unwrapped
+            o, r, te, tr, inf = env.step({a: act[k, i] for i, a in enumerate(agents)})
+            ended = not base.agents
+            assert bool(infos["_final_obs"][k]) == ended
+            _assert_copy_equals(venv, k, o, inf, infos["final_obs"] if ended else obs, infos, f"step {t}")
+            for i, a in enumerate(agents):
+                assert r[a] == rew[k, i] and te[a] == term[k, i] and tr[a] == trunc[k, i]
+            if ended:
+                resets += 1
+                assert infos["episode_length"][k] == base.step_count
+                o, _ = env.reset()
+                for i, a in enumerate(agents):
+                    assert np.array_equal(o[a], obs[k, i]), "the auto-reset observation"
+            assert np.array_equal(base.positions, venv.positions[k])
+    assert resets >= E  # every copy went through at least one auto-reset
+
+
+def test_batched_controller_is_each_flocks_own_step():
+    """flock_step over a NavigationStack with groups: each flock's next positions, centroids and
+    diagnostics equal its own flock_step, bit for bit, for 25 steps on random maps (both rules)."""
+    for progress in ("paper", "descent"):
+        tpl = load_scenario("random").with_overrides({"controller.progress": progress})
+        worlds, starts = [], []
+        for k in range(E):
+            rng = np.random.default_rng(100 + k)
+            s = tpl.realize(rng)
+            worlds.append(s)
+            starts.append(np.asarray(s.sample_start(rng), float))
+        navs = [s.navigation_function() for s in worlds]
+        params = worlds[0].controller_params()
+        n = len(starts[0])
+        maps = np.repeat(np.arange(E), n)
+        stack = NavigationStack(navs)
+        batch, alone = np.concatenate(starts), [p.copy() for p in starts]
+        for _ in range(25):
+            b = flock_step(batch, stack, params, maps=maps, groups=maps)
+            for k in range(E):
+                s = flock_step(alone[k], navs[k], params)
+                rows = slice(k * n, (k + 1) * n)
+                for field in ("next_positions", "centroid", "feasible", "f_after", "stall_cause", "progress_rule"):
+                    assert np.array_equal(getattr(b, field)[rows], getattr(s, field)), field
+                alone[k] = s.next_positions
+            batch = b.next_positions
+
+
+def test_flocks_on_one_map_never_see_each_other():
+    """Two flocks on the same map at the same place (groups 0 and 1): each gets the safe sets
+    it has alone, though the vehicles overlap across groups."""
+    s = load_scenario("paper-fig3")
+    nav, params = s.navigation_function(), s.controller_params()
+    p = np.asarray(s.sample_start(np.random.default_rng(0)), float)
+    both = np.concatenate([p, p + 1e-3])
+    groups = np.repeat([0, 1], len(p))
+    safe = compute_safe_sets(both, nav, params, groups=groups)
+    alone = compute_safe_sets(p, nav, params)
+    assert np.array_equal(safe.neighbour_count[: len(p)], alone.neighbour_count)
+    assert np.array_equal(safe.extent[: len(p), : alone.extent.shape[1]], alone.extent)
+
+
+def test_vector_env_is_deterministic():
+    a, b = vector_env("random", 2), vector_env("random", 2)
+    oa, _ = a.reset(seed=5)
+    ob, _ = b.reset(seed=5)
+    for _ in range(5):
+        oa, ra, *_ = a.step(a.voronoi_actions())
+        ob, rb, *_ = b.step(b.voronoi_actions())
+    assert np.array_equal(oa, ob) and np.array_equal(ra, rb)
+    assert np.array_equal(a.positions, b.positions)
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ConfigError, match="num_envs"):
+        vector_env("paper-fig3", 0)
+    with pytest.raises(ConfigError, match="filter"):
+        vector_env("paper-fig3", 2, filter="unsafe")
+    venv = vector_env("paper-fig3", 2)
+    n = venv.num_agents
+    with pytest.raises(EnvStateError):
+        venv.step(np.zeros((2, n, 2), np.float32))
+    with pytest.raises(EnvStateError):
+        _ = venv.positions
+    venv.reset(seed=0)
+    with pytest.raises(ActionError, match="shape"):
+        venv.step(np.zeros((2, n), np.float32))
+    with pytest.raises(ActionError, match="floats"):
+        venv.step(np.zeros((2, n, 2), np.int64))
+    bad = np.zeros((2, n, 2), np.float32)
+    bad[1, 3, 0] = np.nan
+    with pytest.raises(ActionError, match="copy 1, vehicle_3"):
+        venv.step(bad)
+    venv.close()
+    with pytest.raises(EnvStateError, match="close"):
+        venv.reset()
+
+
+def test_cars_get_the_looped_vector_env():
+    venv = vector_env("paper-fig6", 2, max_cycles=3)
+    assert isinstance(venv, LoopVectorEnv)
+    env = voroflock_env.parallel_env("paper-fig6", max_cycles=3)
+    obs, _ = venv.reset(seed=4)
+    o, _ = env.reset(seed=5)
+    assert np.array_equal(obs[1, 0], o["vehicle_0"])
+    act = venv.voronoi_actions()
+    obs, rew, term, trunc, infos = venv.step(act)
+    o, r, *_ = env.step({a: act[1, i] for i, a in enumerate(env.possible_agents)})
+    assert np.array_equal(obs[1, 0], o["vehicle_0"]) and rew[1, 0] == r["vehicle_0"]
+
+
+def test_integrators_get_the_array_program():
+    assert isinstance(vector_env("random", 2), VectorEnv)
+
+
+@pytest.mark.parametrize("mode", ["none", "filter", "residual"])
+def test_sb3_adapter_trains_like_the_per_copy_adapter(mode):
+    """PPO on the vector env's SB3 adapter and on the per-copy adapter, same seeds: the same
+    weights after two updates (the same transitions, bit for bit), episode ends included."""
+    torch = pytest.importorskip("torch")
+    from stable_baselines3 import PPO
+
+    from baselines.training.sb3_vec_env import make_vec_env
+    from baselines.training.sb3_vector import make_vector_vec_env
+
+    over = {"vehicles": {"count": 4}, "max_cycles": 10}
+    weights = []
+    for make in (make_vec_env, make_vector_vec_env):
+        venv = make("random", copies=2, overrides=over, mode=mode, filter_penalty=0.5)
+        torch.manual_seed(0)
+        model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
+        model.learn(total_timesteps=2 * 16 * venv.num_envs)
+        weights.append([p.detach().clone() for p in model.policy.parameters()])
+        venv.close()
+    for a, b in zip(*weights):
+        assert torch.equal(a, b)

@@ -1,0 +1,106 @@
+"""What the vehicles sense and are scored on, as pure functions on (n, 2) arrays.
+
+Shared by :class:`~voroflock_env.VoroflockEnv` (one flock) and
+:class:`~voroflock_env.vector.VectorEnv` (E flocks in one call, told apart by ``groups``): the
+same arithmetic on the same rows, so a vector env's copy observes, bit for bit, what its own
+ParallelEnv observes.  Neighbour pairs come from one cKDTree query for all flocks
+(:func:`~voroflock_env.geometry.candidate_pairs`), with exact distances from the unmoved
+positions and a deterministic order (nearest first, then by index), so ties never depend on the
+tree or on the other flocks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import candidate_pairs
+
+__all__ = ["neighbour_pairs", "formation_terms", "nearest_neighbours", "observation_fields"]
+
+
+def neighbour_pairs(positions: np.ndarray, R: float, groups=None):
+    """Every ordered pair of vehicles closer than R (the open disc), in one array program.
+
+    Parameters
+    ----------
+    positions : (n, 2) float array
+    R : float
+        Sensing radius (m).
+    groups : (n,) int array, optional
+        Flock of each vehicle: pairs never cross flocks.
+
+    Returns
+    -------
+    src, dst : (P,) int arrays
+        Sorted by ``src``, then by distance, then by ``dst``.
+    dist : (P,) float array
+        ``|p_dst - p_src|`` (m).
+    """
+    n = len(positions)
+    if n < 2:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty, np.zeros(0)
+    pairs = candidate_pairs(positions, R, groups)
+    if len(pairs) == 0:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty, np.zeros(0)
+    src = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    dist = np.linalg.norm(positions[dst] - positions[src], axis=1)
+    keep = dist < R
+    src, dst, dist = src[keep], dst[keep], dist[keep]
+    order = np.lexsort((dst, dist, src))
+    return src[order], dst[order], dist[order]
+
+
+def formation_terms(n: int, src, dist, d: float):
+    """(count (n,) int, mean |distance − d| / d over the neighbours (n,), 0 without any)."""
+    count = np.bincount(src, minlength=n).astype(np.intp)
+    err = np.bincount(src, weights=np.abs(dist - d) / d, minlength=n)
+    return count, np.where(count > 0, err / np.maximum(count, 1), 0.0)
+
+
+def nearest_neighbours(positions: np.ndarray, src, dst, k: int, R: float):
+    """The K nearest neighbours of each vehicle, from :func:`neighbour_pairs`' output.
+
+    Returns
+    -------
+    relative : (n, K, 2) float array
+        ``(p_j - p_i) / R``, nearest first; zero where a slot is empty.
+    mask : (n, K) float array
+        1 where a slot is filled.
+    """
+    n = len(positions)
+    rel = np.zeros((n, k, 2))
+    mask = np.zeros((n, k))
+    if k == 0 or len(src) == 0:
+        return rel, mask
+    start = np.searchsorted(src, np.arange(n))
+    slot = np.arange(len(src)) - start[src]
+    take = slot < k
+    s, t, c = src[take], dst[take], slot[take]
+    rel[s, c] = (positions[t] - positions[s]) / R
+    mask[s, c] = 1.0
+    return rel, mask
+
+
+def observation_fields(positions, velocity, f, grad, goal, f_max, diagonal, u_max):
+    """The map- and motion-derived observation fields of every vehicle (rows broadcast with the
+    per-vehicle ``goal`` (n, 2) or (2,), ``f_max`` and ``diagonal``): a dict of
+    :class:`~voroflock_env.observation.ObservationLayout` field name -> array."""
+    to_goal = goal - positions
+    gdist = np.sqrt(np.einsum("ij,ij->i", to_goal, to_goal))[:, None]
+    grad = np.where(np.isfinite(grad), grad, 0.0)
+    gnorm = np.sqrt(np.einsum("ij,ij->i", grad, grad))[:, None]
+    away = (gnorm > 0) & (gdist > 0)  # -∇f is zero at the goal itself
+    descent = np.where(away, grad * (-1.0 / np.where(away, gnorm, 1.0)), 0.0)
+    gdir = np.where(gdist > 0, to_goal / np.where(gdist > 0, gdist, 1.0), 0.0)
+    f_max = np.asarray(f_max, dtype=float)
+    diagonal = np.asarray(diagonal, dtype=float)
+    return {
+        "velocity": np.clip(velocity / u_max, -1, 1),
+        "nav_value": np.clip(np.where(np.isfinite(f), f, f_max) / f_max, 0, 1),
+        "nav_descent": descent,
+        "goal_direction": gdir,
+        "goal_distance": np.clip(gdist / (diagonal[:, None] if diagonal.ndim else diagonal), 0, 1),
+    }
