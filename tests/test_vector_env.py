@@ -195,3 +195,33 @@ def test_sb3_adapter_trains_like_the_per_copy_adapter(mode):
         venv.close()
     for a, b in zip(*weights):
         assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("scenario", ["stars", "random", "paper-fig3"])
+def test_culled_range_cast_equals_testing_every_direction(scenario):
+    """The range sensor tests each (origin, segment) pair only against the directions inside
+    the segment's angle: the distances equal those of testing every direction, bit for bit,
+    for origins anywhere, on segments, at their end points and 1e-13 m off them, and for
+    uniform, axis and random direction sets."""
+    import shapely
+
+    from voroflock_env.geometry import SegmentRayCaster, _entering_hits
+
+    rng = np.random.default_rng(7)
+    s = load_scenario(scenario)
+    s = s.realize(rng) if s.procedural is not None else s
+    caster = SegmentRayCaster.from_geometry(s.navigation_function().motion_obstacle())
+    segs = caster.segments[rng.choice(len(caster.segments), 300)]
+    xmin, ymin, xmax, ymax = s.map.bounds
+    origins = np.concatenate([segs[:, 0], 0.5 * (segs[:, 0] + segs[:, 1]),
+                              segs[:, 1] + 1e-13 * rng.normal(size=(len(segs), 2)),
+                              rng.uniform([xmin, ymin], [xmax, ymax], (600, 2))])
+    ang16 = np.arange(16) * (2 * np.pi / 16)
+    random_dirs = rng.normal(size=(9, 2))
+    for dirs in (np.stack([np.cos(ang16), np.sin(ang16)], 1), np.array([[1.0, 0], [0, 1], [-1, 0], [0, -1]]),
+                 random_dirs / np.linalg.norm(random_dirs, axis=1, keepdims=True)):
+        got = caster.cast(origins, dirs, 3.0)
+        want = np.full((len(origins), len(dirs)), 3.0)
+        pts, idx = caster._tree.query(shapely.points(origins), predicate="dwithin", distance=3.0)
+        np.minimum.at(want, pts, _entering_hits(caster.segments[idx], origins[pts], dirs[None]))
+        assert np.array_equal(got, np.minimum(want, 3.0))

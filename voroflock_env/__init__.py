@@ -11,7 +11,8 @@ The algorithm is a library of pure functions on arrays:
 * :func:`simulate` — the paper's integrator loop p(k+1) = p(k) + u(k).
 
 The environment: :func:`parallel_env` (PettingZoo ParallelEnv, registered as ``voroflock_v0``)
-and :func:`env` (its AEC form), over scenario files (:mod:`voroflock_env.scenario`).
+and :func:`env` (its AEC form), over scenario files (:mod:`voroflock_env.scenario`);
+:func:`vector_env` steps E copies as one array program (:mod:`voroflock_env.vector`).
 
 The names below are imported on first use, so ``import voroflock_env.geometry`` (or
 navigation, controller) loads numpy, scipy and shapely only: no PettingZoo, pymunk, YAML or
@@ -48,6 +49,10 @@ _EXPORTS = {
     "SafetyFilter": "safety",
     "Rollout": "simulate",
     "simulate": "simulate",
+    "NavigationStack": "navigation",
+    "VectorEnv": "vector",
+    "LoopVectorEnv": "vector",
+    "vector_env": "vector",
 }
 
 __all__ = sorted(_EXPORTS) + ["register_with_pettingzoo"]

@@ -113,6 +113,12 @@ same rollout bit for bit.  Procedural scenarios (``random``) draw a new map at e
 Every agent has its own space objects (seeding one agent's action space leaves the others').
 The env pickles and deep-copies at any point; a copy continues the episode like the original.
 
+Vector env
+----------
+``voroflock_env.vector_env(scenario, num_envs=E)`` steps E copies of this env as one array
+program (observations (E, N, D), actions (E, N, 2)); copy e equals this env reset with seed
+``seed + e``, bit for bit, auto-resets included (:mod:`voroflock_env.vector`).
+
 Version history
 ---------------
 * v0: first release (integrator dynamics).  Later in v0: flat infos (``reward_<term>`` instead

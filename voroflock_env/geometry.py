@@ -438,6 +438,52 @@ def _entering_hits(segments, origins, directions):
     return np.where(ok, t, np.inf)
 
 
+#: Angular slack (rad) of the fan cast's culling, far above the rounding of the angles.
+_FAN_SLACK = 1e-7
+
+
+def _fan_cast(out, origins, directions, max_range, pts, segments):
+    """Fill ``out`` (n, M) with the first entering crossing along M shared directions, from
+    candidate (origin ``pts``, ``segments`` (P, 2, 2)) pairs.
+
+    A ray can only meet a segment inside the angle the segment subtends from the origin, so each
+    pair is tested only against the directions in that angle (plus a slack), usually one or two
+    of the M (measured: 16 rays, 3x less work than testing all of them); the tests are
+    :func:`_entering_hits`' arithmetic on the same numbers, so the distances are the same bits.
+    """
+    m = len(directions)
+    a = segments[:, 0] - origins[pts]
+    b = segments[:, 1] - origins[pts]
+    th_a = np.arctan2(a[:, 1], a[:, 0])
+    th_b = np.arctan2(b[:, 1], b[:, 0])
+    lo = np.minimum(th_a, th_b)
+    width = np.abs(th_a - th_b)
+    wrap = width > np.pi  # the short arc crosses ±π: it runs from the larger angle up
+    lo = np.where(wrap, np.maximum(th_a, th_b), lo)
+    width = np.where(wrap, 2.0 * np.pi - width, width)
+    # Test every direction where the angle says nothing: the origin on the segment or its line
+    # (a ray may then enter the blocked side at t = 0, at any angle), near-π arcs, anything odd.
+    la = np.hypot(a[:, 0], a[:, 1])
+    lb = np.hypot(b[:, 0], b[:, 1])
+    cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    full = ~((width < np.pi - 1e-6) & (np.abs(cross) > 1e-9 * la * lb) & (np.minimum(la, lb) > 1e-12))
+    phi = np.mod(np.arctan2(directions[:, 1], directions[:, 0]), 2.0 * np.pi)
+    order = np.argsort(phi, kind="stable")
+    phi_sorted = np.concatenate([phi[order], phi[order] + 2.0 * np.pi])
+    start_angle = np.mod(lo - _FAN_SLACK, 2.0 * np.pi)
+    first = np.searchsorted(phi_sorted, start_angle, side="left")
+    last = np.searchsorted(phi_sorted, start_angle + width + 2.0 * _FAN_SLACK, side="right")
+    count = np.where(full, m, np.minimum(last - first, m))
+    first = np.where(full, 0, first)
+    pair = np.repeat(np.arange(len(pts)), count)
+    offset = np.arange(len(pair)) - np.repeat(np.cumsum(count) - count, count)
+    k = order[(first[pair] + offset) % m]
+    t = _entering_hits(segments[pair], origins[pts[pair]], directions[k][:, None, :])[:, 0]
+    flat = out.reshape(-1)
+    np.minimum.at(flat, pts[pair] * m + k, t)
+    return np.minimum(out, max_range, out=out)
+
+
 class SegmentRayCaster:
     """Exact ray casting against a fixed set of segments, for range sensors.
 
@@ -502,13 +548,7 @@ class SegmentRayCaster:
         pts, segs = self._tree.query(shapely.points(origins), predicate="dwithin", distance=max_range)
         if len(pts) == 0:
             return out
-        t = self._hits(origins[pts], directions[None, :, :], segs)
-        order = np.argsort(pts, kind="stable")
-        pts, t = pts[order], t[order]
-        starts = np.flatnonzero(np.r_[True, pts[1:] != pts[:-1]])
-        best = np.minimum.reduceat(t, starts, axis=0)
-        out[pts[starts]] = np.minimum(best, max_range)
-        return out
+        return _fan_cast(out, origins, directions, max_range, pts, self.segments[segs])
 
     def _hits(self, origins, directions, segs):
         """Entering-crossing distances, (P, M): origins (P, 2), directions (P or 1, M, 2)."""
@@ -642,13 +682,7 @@ class SegmentStack:
         pts, segs = self._pairs(origins, maps, float(max_range))
         if len(pts) == 0:
             return out
-        t = _entering_hits(segs, origins[pts], directions[None, :, :])
-        order = np.argsort(pts, kind="stable")
-        pts, t = pts[order], t[order]
-        starts = np.flatnonzero(np.r_[True, pts[1:] != pts[:-1]])
-        best = np.minimum.reduceat(t, starts, axis=0)
-        out[pts[starts]] = np.minimum(best, max_range)
-        return out
+        return _fan_cast(out, origins, directions, max_range, pts, segs)
 
     def cast_each(self, origins, directions, lengths, maps) -> np.ndarray:
         """(n,) distance along one ray per origin; see :meth:`SegmentRayCaster.cast_each`."""
@@ -666,12 +700,28 @@ class SegmentStack:
         return out
 
 
+#: Flocks of at most this many vehicles get their pairs from a dense distance table instead of
+#: a cKDTree (measured: at N = 20 the table is ~4x faster than the tree for 1 to 1024 flocks).
+DENSE_PAIRS_MAX = 64
+
+
 def candidate_pairs(positions: np.ndarray, reach: float, groups=None) -> np.ndarray:
-    """(P, 2) index pairs i < j of the same group that may be within ``reach`` (cKDTree's closed
-    disc): a superset of the pairs whose exact distance is < reach, from one tree over all
-    groups.  Each group is moved along x, clear of the others, for the query only; the callers
-    measure distances from the unmoved positions, so a group's pairs and their distances are
-    those it has alone."""
+    """(P, 2) index pairs i < j of the same group that may be within ``reach``: a superset of
+    the pairs whose exact distance is < reach (callers measure it), never crossing groups.
+
+    Small flocks (contiguous groups of one size <= :data:`DENSE_PAIRS_MAX`, as a vector env
+    lays them out) use a dense (G, S, S) distance table; otherwise one cKDTree over all groups,
+    each moved along x clear of the others for the query only.  Either way the callers compute
+    distances from the unmoved positions, so a group's pairs are those it has alone.
+    """
+    n = len(positions)
+    size = _block_size(n, groups)
+    if size is not None and size <= DENSE_PAIRS_MAX:
+        p = positions.reshape(-1, size, 2)
+        dist = np.linalg.norm(p[:, None, :, :] - p[:, :, None, :], axis=-1)  # (G, S, S)
+        i, j = np.triu_indices(size, 1)
+        g, k = np.nonzero(dist[:, i, j] <= reach * (1.0 + 1e-12) + 1e-12)
+        return np.stack([g * size + i[k], g * size + j[k]], axis=1).astype(np.intp)
     from scipy.spatial import cKDTree
 
     if groups is None:
@@ -686,3 +736,19 @@ def candidate_pairs(positions: np.ndarray, reach: float, groups=None) -> np.ndar
     if len(pairs):
         pairs = pairs[groups[pairs[:, 0]] == groups[pairs[:, 1]]]
     return pairs
+
+
+def _block_size(n: int, groups) -> int | None:
+    """S when the n rows are contiguous groups of S (one group when ``groups`` is None), else None."""
+    if n == 0:
+        return None
+    if groups is None:
+        return n
+    groups = np.asarray(groups)
+    count = int(groups[-1]) + 1
+    if count <= 0 or n % count:
+        return None
+    size = n // count
+    if groups[0] != 0 or not np.array_equal(groups, np.repeat(np.arange(count), size)):
+        return None
+    return size
