@@ -225,3 +225,44 @@ def test_culled_range_cast_equals_testing_every_direction(scenario):
         pts, idx = caster._tree.query(shapely.points(origins), predicate="dwithin", distance=3.0)
         np.minimum.at(want, pts, _entering_hits(caster.segments[idx], origins[pts], dirs[None]))
         assert np.array_equal(got, np.minimum(want, 3.0))
+
+
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_navigation_stack_evaluates_like_each_map(connectivity):
+    """f, ∇f, admissibility, clearance and visibility rays of a NavigationStack equal each map's
+    own NavigationFunction, bit for bit, for maps of different grid shapes and goals, and slots
+    replaced after construction."""
+    from voroflock_env.geometry import grid_ray_cast
+
+    rng = np.random.default_rng(2)
+    tpl = load_scenario("random")
+    navs = []
+    for k in range(4):
+        s = tpl.with_overrides({"procedural.size": 14.0 + 3 * k}).realize(rng)
+        navs.append(voroflock_env.NavigationFunction(s.map.bounds, s.map.goal, s.map.polygons(), resolution=0.1,
+                                                     inflation=0.1, connectivity=connectivity))
+    assert len({nav.shape for nav in navs}) > 1
+    stack = NavigationStack(navs[:2])
+    stack.set(0, navs[2])  # a bigger map into a smaller slot: the tables grow
+    stack.set(1, navs[3])
+    on = [navs[2], navs[3]]
+    maps = rng.integers(0, 2, 4000)
+    pts = rng.uniform(-1, 25, (4000, 2))
+    dirs = rng.normal(size=(4000, 2))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    f, g = stack.value_and_gradient(pts, maps)
+    rows_f = stack.value_rows(pts.reshape(400, 10, 2), maps[::10])
+    ray = stack.ray_cast(pts, dirs, np.full(4000, 2.0), maps)
+    for k, nav in enumerate(on):
+        sel = maps == k
+        fk, gk = nav.value_and_gradient(pts[sel])
+        assert np.array_equal(f[sel], fk)
+        assert np.array_equal(g[sel], gk, equal_nan=True)
+        assert np.array_equal(stack.is_admissible(pts[sel], maps[sel]), nav.is_admissible(pts[sel]))
+        i, j = nav.cell_index(pts[sel])
+        assert np.array_equal(stack.clearance(pts[sel], maps[sel]), nav.clearance_grid[i, j])
+        want = grid_ray_cast(pts[sel], dirs[sel], np.full(int(sel.sum()), 2.0), nav.valid_cells, nav.origin,
+                             nav.resolution)
+        assert np.array_equal(ray[sel], want)
+        row_sel = maps[::10] == k
+        assert np.array_equal(rows_f.reshape(400, 10)[row_sel], nav.value(pts.reshape(400, 10, 2)[row_sel].reshape(-1, 2)).reshape(-1, 10))

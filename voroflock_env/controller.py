@@ -419,23 +419,18 @@ class Terrain:
         self.nav = nav
         self.maps = None if maps is None else np.asarray(maps, dtype=np.intp)
 
-    def _slots(self, rows, shape):
-        m = self.maps if rows is None else self.maps[rows]
-        return np.broadcast_to(m.reshape(m.shape + (1,) * (len(shape) - 1)), shape).ravel()
-
     def value(self, points, rows=None) -> np.ndarray:
         pts = np.asarray(points, dtype=float)
         shape = pts.shape[:-1]
-        flat = pts.reshape(-1, 2)
         if self.maps is None:
-            return self.nav.value(flat).reshape(shape)
-        return self.nav.value(flat, self._slots(rows, shape)).reshape(shape)
+            return self.nav.value(pts.reshape(-1, 2)).reshape(shape)
+        return self.nav.value_rows(pts, self.maps if rows is None else self.maps[rows]).reshape(shape)
 
     def value_and_gradient(self, points, rows=None):
         pts = np.asarray(points, dtype=float)
         if self.maps is None:
             return self.nav.value_and_gradient(pts)
-        return self.nav.value_and_gradient(pts, self._slots(rows, pts.shape[:-1]))
+        return self.nav.value_rows(pts, self.maps if rows is None else self.maps[rows], want_grad=True)
 
     def is_admissible(self, points) -> np.ndarray:
         if self.maps is None:
@@ -452,7 +447,9 @@ class Terrain:
         """Visibility along rays; ``ray_rows`` (n,): the vehicle of each ray."""
         nav = self.nav
         if self.maps is None:
-            return grid_ray_cast(origins, dirs, t_max, nav.valid_cells, nav.origin, nav.resolution)
+            nx, ny = nav.valid_cells.shape
+            return grid_ray_cast(origins, dirs, t_max, None, nav.origin, nav.resolution,
+                                 padded=(nav._valid_padded.reshape(-1), 0, nx, ny))
         return nav.ray_cast(origins, dirs, t_max, self.maps[ray_rows])
 
     @property
@@ -947,8 +944,8 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
         fv = nav.value(pts, rows)
         return pts, (ts > 0) & (fv < f_limit[:, None, None])
 
-    def best_on_rays(dirs, ext, fractions):
-        """Per ray, the feasible point closest to C's projection (then bisected towards it)."""
+    def candidates_on_rays(dirs, ext, fractions):
+        """Per ray, the feasible sample closest to C's projection: (t_best, proj, found)."""
         t_cap = np.maximum(_usable(ext, params), 0.0)  # (n, J)
         proj = np.clip(np.einsum("njc,nc->nj", dirs, c_rel), 0.0, t_cap)
         ts = np.concatenate([proj[..., None], t_cap[..., None] * fractions], axis=2)
@@ -957,25 +954,47 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
         pick = np.argmin(gap, axis=2)
         t_best = np.take_along_axis(ts, pick[..., None], axis=2)[..., 0]
         found = np.isfinite(np.take_along_axis(gap, pick[..., None], axis=2)[..., 0])
-        # bisection between the feasible t_best (lo) and the projection (hi): lo stays feasible
-        lo, hi = t_best, np.where(found, proj, t_best)
-        for _ in range(_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            _, ok_mid = feasible_at(dirs, mid[..., None])
-            ok_mid = ok_mid[..., 0]
-            lo = np.where(ok_mid, mid, lo)
-            hi = np.where(ok_mid, hi, mid)
-        pts = p[:, None, :] + lo[..., None] * dirs
-        d2 = np.sum((pts - c_abs[:, None, :]) ** 2, axis=2)
-        return pts, np.where(found, d2, np.inf)
+        return t_best, proj, found
 
     # W_i's own rays sampled uniformly; the descent and axis rays also with a geometric ladder,
     # so that a descent step is found however short it must be (f falls at rate >= 1 along an
     # axis direction).
-    pts_a, d2_a = best_on_rays(safe.directions[rows], safe.extent[rows], _UNIFORM)
-    pts_b, d2_b = best_on_rays(extra_dirs, extra_ext, _LONG_LADDER)
-    pts = np.concatenate([pts_a, pts_b], axis=1)
-    dist2 = np.concatenate([d2_a, d2_b], axis=1)
+    dirs = np.concatenate([safe.directions[rows], extra_dirs], axis=1)
+    ta, pa, fa = candidates_on_rays(safe.directions[rows], safe.extent[rows], _UNIFORM)
+    tb, pb, fb = candidates_on_rays(extra_dirs, extra_ext, _LONG_LADDER)
+    t_best, proj, found = (np.concatenate(pair, axis=1) for pair in ((ta, tb), (pa, pb), (fa, fb)))
+
+    def d2_at(t, dirs_, rows_):
+        pts_ = p[rows_, None, :] + t[..., None] * dirs_ if t.ndim == 2 else p[rows_] + t[:, None] * dirs_
+        return pts_, np.sum((pts_ - c_abs[rows_] if t.ndim == 1 else pts_ - c_abs[rows_, None, :]) ** 2, axis=-1)
+
+    # Each ray's point is then bisected from its feasible sample (lo) towards the projection
+    # (hi), lo staying feasible.  Only rays that can still win are bisected: a ray's final
+    # distance to C is at least its projection's (LB) and at most its sample's (UB), so a ray
+    # whose LB exceeds the row's smallest UB (with a margin far above rounding) cannot be the
+    # nearest; skipping it leaves the chosen point the same, bit for bit, at a fraction of the
+    # cost (the bisection evaluated f on every ray of every row 24 times).
+    everyone = np.arange(n)
+    _, ub = d2_at(t_best, dirs, everyone)
+    ub = np.where(found, ub, np.inf)
+    _, lb = d2_at(proj, dirs, everyone)
+    row_best = ub.min(axis=1, initial=np.inf)
+    live_r, live_j = np.nonzero(found & ~(lb > row_best[:, None] + 1e-12 * (1.0 + row_best[:, None])))
+    lo = t_best[live_r, live_j]
+    hi = proj[live_r, live_j]
+    live_dirs = dirs[live_r, live_j]
+    live_p = p[live_r]
+    live_lim = f_limit[live_r]
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        ok_mid = (mid > 0) & (nav.value(live_p + mid[:, None] * live_dirs, rows[live_r]) < live_lim)
+        lo = np.where(ok_mid, mid, lo)
+        hi = np.where(ok_mid, hi, mid)
+    live_pts, live_d2 = d2_at(lo, live_dirs, live_r)
+    dist2 = np.full(found.shape, np.inf)
+    dist2[live_r, live_j] = live_d2
+    pts = np.zeros(found.shape + (2,))
+    pts[live_r, live_j] = live_pts
     best = np.argmin(dist2, axis=1)
     feasible = np.isfinite(dist2[np.arange(n), best])
     q = pts[np.arange(n), best]

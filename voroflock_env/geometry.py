@@ -130,7 +130,7 @@ def grid_ray_cast(
     free_cells: np.ndarray,
     grid_origin: tuple[float, float],
     h: float,
-    cells=None,
+    padded=None,
 ) -> np.ndarray:
     """Distance along rays to the first non-free cell of a uniform grid (vectorized DDA).
 
@@ -152,11 +152,13 @@ def grid_ray_cast(
         Position (m) of the lower-left corner of cell (0, 0).
     h : float
         Cell size (m).
-    cells : optional (base, nx, ny), each (n,) int arrays
-        Several grids at once (:class:`~voroflock_env.navigation.NavigationStack`): then
-        ``free_cells`` is flat, ray k's grid has ``nx[k] × ny[k]`` cells starting at
-        ``base[k]``, and ``grid_origin`` is (n, 2).  The same walk, so a ray gives the same
-        distance as on its own grid.
+    padded : optional (table, base, nx, ny)
+        The grid as a flat table with a blocked border, ``table[base + (i + 1) (ny + 2) + j + 1]``
+        = cell (i, j) (:attr:`NavigationFunction._valid_padded`, raveled), so the walk needs no
+        bounds checks; ``base``, ``nx``, ``ny`` may be (n,) arrays, one grid per ray (a
+        :class:`~voroflock_env.navigation.NavigationStack`, then ``grid_origin`` is (n, 2) and
+        ``free_cells`` is ignored).  The same walk and arithmetic, so a ray gives the same
+        distance on its own grid.
 
     Returns
     -------
@@ -168,13 +170,14 @@ def grid_ray_cast(
     hit = np.full(n, np.inf)
     if n == 0:
         return hit
-    if cells is None:
+    if padded is None:
         nx, ny = free_cells.shape
-        base = None
+        table = np.pad(free_cells, 1).reshape(-1)
+        base = 0
         x0, y0 = grid_origin[0], grid_origin[1]
     else:
-        base, nx, ny = cells
-        x0, y0 = grid_origin[:, 0], grid_origin[:, 1]
+        table, base, nx, ny = padded
+        x0, y0 = (grid_origin[:, 0], grid_origin[:, 1]) if np.ndim(grid_origin) == 2 else grid_origin
     dx = directions[:, 0]
     dy = directions[:, 1]
     gx = (origins[:, 0] - x0) / h
@@ -183,8 +186,6 @@ def grid_ray_cast(
     # cell boundaries in the ray's favour only when the cell it moves into is free.
     ci = np.floor(gx + 1e-9 * dx).astype(np.intp)
     cj = np.floor(gy + 1e-9 * dy).astype(np.intp)
-    step_i = np.where(dx > 0, 1, -1)
-    step_j = np.where(dy > 0, 1, -1)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_dx = np.where(dx != 0, 1.0 / np.abs(dx), np.inf)
         inv_dy = np.where(dy != 0, 1.0 / np.abs(dy), np.inf)
@@ -194,39 +195,35 @@ def grid_ray_cast(
     next_y = np.where(np.isnan(next_y), np.inf, next_y)
     delta_x = h * inv_dx
     delta_y = h * inv_dy
-
-    def blocked(i: np.ndarray, j: np.ndarray, rays: np.ndarray | None = None) -> np.ndarray:
-        if base is None:
-            inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
-            out = ~inside
-            out[inside] = ~free_cells[i[inside], j[inside]]
-            return out
-        gnx, gny = (nx, ny) if rays is None else (nx[rays], ny[rays])
-        inside = (i >= 0) & (i < gnx) & (j >= 0) & (j < gny)
-        out = ~inside
-        b = base if rays is None else base[rays]
-        out[inside] = ~free_cells[(b + i * gny + j)[inside]]
-        return out
-
-    start_blocked = blocked(ci, cj)
-    hit[start_blocked] = 0.0
-    active = np.flatnonzero(~start_blocked)
-    ci, cj = ci[active], cj[active]
+    width = ny + 2
+    inside = (ci >= 0) & (ci < nx) & (cj >= 0) & (cj < ny)
+    cell = base + (np.where(inside, ci, -1) + 1) * width + np.where(inside, cj, -1) + 1
+    start_free = inside & table[cell]
+    hit[~start_free] = 0.0
+    active = np.flatnonzero(start_free)
+    # Per live ray: its flat cell, the flat steps along x and y, the crossing distances.  The
+    # border of the table is blocked, so a ray stops on it at the latest: no bounds checks.
+    cell = cell[active]
+    step_x = np.where(dx > 0, 1, -1)[active] * (width if np.ndim(width) == 0 else width[active])
+    step_y = np.where(dy > 0, 1, -1)[active]
     next_x, next_y = next_x[active], next_y[active]
+    delta_x, delta_y = delta_x[active], delta_y[active]
     tm = t_max[active]
     while active.size:
-        step_along_x = next_x <= next_y
-        t_cross = np.where(step_along_x, next_x, next_y)
+        along_x = next_x <= next_y
+        t_cross = np.where(along_x, next_x, next_y)
+        cell = cell + np.where(along_x, step_x, step_y)
+        next_x = np.where(along_x, next_x + delta_x, next_x)
+        next_y = np.where(along_x, next_y, next_y + delta_y)
         going = t_cross < tm
-        ci = np.where(step_along_x, ci + step_i[active], ci)
-        cj = np.where(step_along_x, cj, cj + step_j[active])
-        next_x = np.where(step_along_x, next_x + delta_x[active], next_x)
-        next_y = np.where(step_along_x, next_y, next_y + delta_y[active])
-        stop = going & blocked(ci, cj, active)
+        free = table[cell]
+        stop = going & ~free
         hit[active[stop]] = t_cross[stop]
-        keep = going & ~stop
-        active, ci, cj = active[keep], ci[keep], cj[keep]
-        next_x, next_y, tm = next_x[keep], next_y[keep], tm[keep]
+        keep = np.flatnonzero(going & free)
+        if keep.size == active.size:
+            continue
+        active, cell, next_x, next_y, tm = active[keep], cell[keep], next_x[keep], next_y[keep], tm[keep]
+        step_x, step_y, delta_x, delta_y = step_x[keep], step_y[keep], delta_x[keep], delta_y[keep]
     return hit
 
 

@@ -136,15 +136,15 @@ def _as_polygon_list(obstacles: Iterable[Any], what: str = "obstacles") -> list:
 
 
 def _grid_local(P, gx, gy, gi, gj, nx, ny, h):
-    """Grid coordinates of points P (n, 2): clipped cell indices, fractional offsets and the
-    inside mask.  The grid's parameters are scalars (one map) or (n,) arrays (a map per point,
-    :class:`NavigationStack`): the same arithmetic either way, so a stacked map evaluates bit for
-    bit like its own NavigationFunction."""
+    """Grid coordinates of points P (..., 2): clipped cell indices, fractional offsets and the
+    inside mask.  The grid's parameters are scalars (one map) or arrays broadcasting against
+    P[..., 0] (a map per point or per row, :class:`NavigationStack`): the same arithmetic either
+    way, so a stacked map evaluates bit for bit like its own NavigationFunction."""
     inv_h = 1.0 / h
-    u = P[:, 0] - gx
+    u = P[..., 0] - gx
     u *= inv_h
     u += gi
-    v = P[:, 1] - gy
+    v = P[..., 1] - gy
     v *= inv_h
     v += gj
     inside = (u >= 0.0) & (u <= nx - 1) & (v >= 0.0) & (v <= ny - 1)
@@ -156,13 +156,16 @@ def _grid_local(P, gx, gy, gi, gj, nx, ny, h):
 
 
 def _grid_eval(P, corners, base, gx, gy, gi, gj, nx, ny, h, connectivity, want_grad):
-    """f (and its gradient) at P (n, 2) from a corner table; ``base`` is the index of the map's
-    first cell in ``corners`` (0, or (n,) for a stack).  See :func:`_grid_local`."""
-    n = P.shape[0]
+    """f (and its gradient) at P (..., 2) from a corner table, flat: (P.size / 2,); ``base`` is
+    the index of the map's first cell in ``corners`` (0, or an array broadcasting against
+    P[..., 0] for a stack, like the other grid parameters).  See :func:`_grid_local`."""
     i, j, s, t, inside = _grid_local(P, gx, gy, gi, gj, nx, ny, h)
     kc = i * (ny - 1)
     kc += j
     kc += base
+    if kc.ndim != 1:
+        kc, s, t, inside = kc.ravel(), s.ravel(), t.ravel(), inside.ravel()
+    n = kc.shape[0]
     if connectivity == 4:
         C = corners.take(kc, axis=0)          # (n, 4) fresh copy
         s *= h                                # a = s h, b = t h (in m)
@@ -827,6 +830,18 @@ class NavigationStack:
         """(f (n,), ∇f (n, 2)) at points (n, 2) on maps (n,)."""
         return self._eval(points, maps, True)
 
+    def value_rows(self, points, maps, want_grad: bool = False):
+        """f at points (n, ..., 2) whose row k lies on map ``maps[k]`` ((n,)), flat (n·…,):
+        the grid parameters are gathered once per row and broadcast, not once per point (the
+        controller's calls: many points per vehicle).  Same arithmetic as :meth:`value`.  With
+        ``want_grad``, (f, ∇f (n·…, 2))."""
+        P = np.asarray(points, dtype=np.float64)
+        m = np.asarray(maps, dtype=np.intp).reshape((-1,) + (1,) * (P.ndim - 2))
+        gx, gy, gi, gj, nx, ny, m = self._params(m)
+        f, g = _grid_eval(P, self._corners.reshape(-1, 4), m * self._cap, gx, gy, gi, gj, nx, ny,
+                          self.resolution, self.connectivity, want_grad)
+        return (f, g) if want_grad else f
+
     def cell(self, points, maps) -> np.ndarray:
         """(n,) flat index of the cell holding each point (clipped to its grid), into the
         tables of :meth:`clearance` and the ray cast."""
@@ -866,5 +881,6 @@ class NavigationStack:
         from .geometry import grid_ray_cast
 
         m = np.asarray(maps, dtype=np.intp)
-        return grid_ray_cast(origins, directions, t_max, self._valid.reshape(-1), self.origin[m],
-                             self.resolution, cells=(m * self._cap, self.shape[m, 0] - 1, self.shape[m, 1] - 1))
+        return grid_ray_cast(origins, directions, t_max, None, self.origin[m], self.resolution,
+                             padded=(self._padded.reshape(-1), m * self._pcap, self.shape[m, 0] - 1,
+                                     self.shape[m, 1] - 1))

@@ -26,21 +26,13 @@ TensorBoard event file (SB3's logger; ``eval/*`` rows included), ``checkpoints/m
 ``train_summary.json`` (wall time, timesteps, agent-transitions per second, evaluations).
 Exit status 2 and one line for a bad config or flag; Ctrl-C saves the model so far (status 130).
 
-Throughput (agent-transitions/s, whole ``learn`` loop, ``random`` scenario with 10 vehicles,
-n_steps 256, batch 256, 5 epochs, one torch thread; the 2-core development machine while other
-jobs ran, so ±20 %):
-
-=========  ========  ========  ==========================
-mode       copies 1  copies 2  copies 2, subprocess=True
-=========  ========  ========  ==========================
-none       4900      5800      4400
-filter     1100      1350      1170
-residual   725-940   770-830   600 (loaded machine)
-=========  ========  ========  ==========================
-
-The PPO update costs about the same per transition in every mode; the filter (safe sets of the
-whole flock) and the Voronoi controller dominate their steps.  Worker processes did not pay on
-2 cores: the update keeps one core busy and the pipes cost more than the overlap gains.
+Env stepping: for integrator scenarios the copies are one vector env
+(:mod:`baselines.training.sb3_vector`, ``vector_env: null`` or ``true``): the same transitions as
+the per-copy adapter, bit for bit, with the Voronoi action (residual) and the filter batched
+across copies; cars keep the per-copy adapter (:mod:`baselines.training.sb3_vec_env`).
+Throughput per mode is measured by ``python benchmarks/vector_speed.py`` (section 3; table in the
+README's "Fast path" section).  Worker processes (``subprocess: true``, per-copy adapter only)
+did not pay on 2 cores: the update keeps one core busy and the pipes cost more than the overlap.
 """
 
 from __future__ import annotations

@@ -20,16 +20,16 @@
 # the filter (a few vehicle contacts per episode early on, penalised by the reward).
 scenario: random
 overrides: {}
-copies: 32                     # one vector env: 32 copies x 10 vehicles = 320 sub-envs
+copies: 2
 subprocess: false
-vector_env: true               # every copy in one array program (baselines/training/sb3_vector.py)
+vector_env: true               # both copies in one array program: the same transitions as two ParallelEnvs
 total_timesteps: 1228800       # agent-transitions (vehicle-steps): 240 PPO iterations
-seed: 0                        # training env seeds 0 .. 31 (copies), then each copy's own generator
+seed: 0                        # training env seeds 0 and 1 (copies), then each copy's own generator
 mode: residual
 bc_demos: null                 # behaviour cloning is meaningless for a residual (its target is 0)
 ppo:
   learning_rate: 3.0e-4
-  n_steps: 16                  # per sub-env: 16 x 320 sub-envs = 5120 transitions per iteration
+  n_steps: 256                 # per sub-env: 256 x 20 vehicles = 5120 transitions per iteration
   batch_size: 512
   n_epochs: 5
   gamma: 0.99
