@@ -18,7 +18,10 @@ calls named, actions drawn before it starts):
    residual): agent-transitions/s of ``model.learn`` without evaluation, on ``random`` (10
    vehicles), the vector env's adapter with ``--ppo-copies`` copies beside the per-copy adapter
    with 2 copies (the shipped config before the vector env).
-4. ``--memory``: RSS (MiB) while stepping ``--memory-steps`` env-steps (E = 256, ``paper-fig3``,
+4. **Cars** (``LoopVectorEnv``: one pymunk space per copy, stepped in a loop): control steps/s
+   of ``paper-fig6`` (20 cars, waypoint mode, the Voronoi policy) for E in 1, 4, against one
+   ParallelEnv.
+5. ``--memory``: RSS (MiB) while stepping ``--memory-steps`` env-steps (E = 256, ``paper-fig3``,
    random actions), sampled ten times: flat means no leak.
 
 Usage::
@@ -163,7 +166,7 @@ def main(argv=None) -> int:
     ap.add_argument("--policy-copies", type=int, nargs="+", default=[1, 64, 256])
     ap.add_argument("--ppo-copies", type=int, default=32)
     ap.add_argument("--ppo-timesteps", type=int, default=30720)
-    ap.add_argument("--memory", action="store_true", help="also the RSS run (section 4)")
+    ap.add_argument("--memory", action="store_true", help="also the RSS run (section 5)")
     ap.add_argument("--memory-steps", type=int, default=1_000_000, help="env-steps of the RSS run")
     ap.add_argument("--quick", action="store_true", help="smoke test: tiny sizes, no PPO, no VMAS")
     args = ap.parse_args(argv)
@@ -205,9 +208,26 @@ def main(argv=None) -> int:
             new = ppo_throughput(mode, True, args.ppo_copies, args.ppo_timesteps)
             print(f"{mode:>9} {old:28.0f} {new:24.0f}")
 
+    print("\n4. cars, LoopVectorEnv (paper-fig6, 20 cars, waypoint mode, Voronoi actions): env-steps/s")
+    for e in (1, 4) if not args.quick else (1,):
+        steps = 2 if args.quick else 6
+        venv = vector_env("paper-fig6", e)
+        venv.reset(seed=0)
+        venv.step(venv.voronoi_actions())
+
+        def once(venv=venv, e=e, steps=steps):
+            t = time.perf_counter()
+            for _ in range(steps):
+                venv.step(venv.voronoi_actions())
+            return e * steps / (time.perf_counter() - t)
+
+        rate = _median_rate(once, args.repeats)
+        print(f"{e:6d} {rate:10.2f} env-steps/s ({1e3 / rate:.0f} ms per env-step)")
+        venv.close()
+
     if args.memory:
         total = args.memory_steps if not args.quick else 2000
-        print(f"\n4. RSS while stepping {total:,} env-steps (E = 256, paper-fig3, N = 20, random actions)")
+        print(f"\n5. RSS while stepping {total:,} env-steps (E = 256, paper-fig3, N = 20, random actions)")
         for done, mib in memory_run(total):
             print(f"{done:>12,} env-steps  {mib:8.1f} MiB")
     return 0

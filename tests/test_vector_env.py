@@ -266,3 +266,28 @@ def test_navigation_stack_evaluates_like_each_map(connectivity):
         assert np.array_equal(ray[sel], want)
         row_sel = maps[::10] == k
         assert np.array_equal(rows_f.reshape(400, 10)[row_sel], nav.value(pts.reshape(400, 10, 2)[row_sel].reshape(-1, 2)).reshape(-1, 10))
+
+
+def test_dense_and_tree_pair_queries_agree(monkeypatch):
+    """Small flocks take a dense distance table, big ones a cKDTree: the same pairs, distances
+    and order (nearest first, ties by index), exact ties included, one flock or many."""
+    from voroflock_env import geometry, sensing
+
+    rng = np.random.default_rng(1)
+    cases = []
+    for trial in range(30):
+        g, s = int(rng.integers(1, 30)), int(rng.integers(2, 25))
+        p = rng.uniform(0, rng.uniform(1, 8), (g * s, 2))
+        if trial % 3 == 0:
+            p = np.round(p * 2) / 2  # lattice points: many equal distances
+        cases.append((p, np.repeat(np.arange(g), s) if g > 1 else None))
+    dense = [sensing.neighbour_pairs(p, 1.5, groups) for p, groups in cases]
+    dense_c = [geometry.candidate_pairs(p, 1.5, groups) for p, groups in cases]
+    monkeypatch.setattr(sensing, "DENSE_PAIRS_MAX", 0)
+    monkeypatch.setattr(geometry, "DENSE_PAIRS_MAX", 0)
+    for (p, groups), want, cand in zip(cases, dense, dense_c):
+        got = sensing.neighbour_pairs(p, 1.5, groups)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want))
+        tree = geometry.candidate_pairs(p, 1.5, groups)
+        exact = lambda c: {(int(i), int(j)) for i, j in c if np.linalg.norm(p[i] - p[j]) < 1.5}
+        assert exact(tree) == exact(cand)

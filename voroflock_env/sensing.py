@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import candidate_pairs
+from .geometry import DENSE_PAIRS_MAX, _block_size, candidate_pairs
 
 __all__ = ["neighbour_pairs", "formation_terms", "nearest_neighbours", "observation_fields"]
 
@@ -40,6 +40,19 @@ def neighbour_pairs(positions: np.ndarray, R: float, groups=None):
     if n < 2:
         empty = np.zeros(0, dtype=np.intp)
         return empty, empty, np.zeros(0)
+    size = _block_size(n, groups)
+    if size is not None and size <= DENSE_PAIRS_MAX:
+        # small flocks: one (G, S, S) distance table, each row sorted by distance (a stable sort:
+        # ties by index), the same numbers and order as the sparse path below
+        p = positions.reshape(-1, size, 2)
+        dist = np.linalg.norm(p[:, None, :, :] - p[:, :, None, :], axis=-1).reshape(n, size)
+        within = dist < R
+        within[np.arange(n), np.arange(n) % size] = False
+        order = np.argsort(np.where(within, dist, np.inf), axis=1, kind="stable")
+        keep = np.take_along_axis(within, order, axis=1)
+        src = np.repeat(np.arange(n), keep.sum(axis=1))
+        dst = (np.arange(n) // size * size)[:, None] + order
+        return src, dst[keep], np.take_along_axis(dist, order, axis=1)[keep]
     pairs = candidate_pairs(positions, R, groups)
     if len(pairs) == 0:
         empty = np.zeros(0, dtype=np.intp)
