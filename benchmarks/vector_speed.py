@@ -168,10 +168,15 @@ def main(argv=None) -> int:
     ap.add_argument("--ppo-timesteps", type=int, default=30720)
     ap.add_argument("--memory", action="store_true", help="also the RSS run (section 5)")
     ap.add_argument("--memory-steps", type=int, default=1_000_000, help="env-steps of the RSS run")
+    ap.add_argument("--memory-only", action="store_true", help=argparse.SUPPRESS)  # the RSS run's own process
     ap.add_argument("--quick", action="store_true", help="smoke test: tiny sizes, no PPO, no VMAS")
     args = ap.parse_args(argv)
     if args.quick:
         args.repeats, args.copies, args.policy_copies = 1, [1, 4], [1, 4]
+    if args.memory_only:
+        for done, mib in memory_run(args.memory_steps):
+            print(f"{done:>12,} env-steps  {mib:8.1f} MiB")
+        return 0
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {platform.python_version()}, numpy {np.__version__}")
 
@@ -227,9 +232,11 @@ def main(argv=None) -> int:
 
     if args.memory:
         total = args.memory_steps if not args.quick else 2000
-        print(f"\n5. RSS while stepping {total:,} env-steps (E = 256, paper-fig3, N = 20, random actions)")
-        for done, mib in memory_run(total):
-            print(f"{done:>12,} env-steps  {mib:8.1f} MiB")
+        print(f"\n5. RSS while stepping {total:,} env-steps (E = 256, paper-fig3, N = 20, random actions; "
+              "a fresh process)", flush=True)
+        import subprocess
+
+        subprocess.run([sys.executable, __file__, "--memory-only", "--memory-steps", str(total)], check=True)
     return 0
 
 

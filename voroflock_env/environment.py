@@ -464,7 +464,10 @@ class VoroflockEnv(ParallelEnv):
         m = lay.rays
         ranges = np.ones((n, m))
         if m > 0:
-            ranges = w.range_sensor.cast(p, w.ray_directions(m), w.params.R) / w.params.R
+            # vehicles farther than R from every wall (by the grid's clearance) read 1 on every ray
+            near = np.flatnonzero(~(w.walls.clearance(p) > w.params.R))
+            if near.size:
+                ranges[near] = w.range_sensor.cast(p[near], w.ray_directions(m), w.params.R) / w.params.R
         extra = {}
         if self._cars is not None:
             c = self._cars

@@ -165,6 +165,7 @@ class VectorEnv(_Spaces):
     """
 
     metadata = {"name": "voroflock_vector_v0", "autoreset_mode": "same-step"}
+    render_mode = None  # no rendering: render one copy through its ParallelEnv
 
     def __init__(self, template: Scenario, num_envs: int, filter: str | None = None) -> None:
         _check_common(num_envs, filter)
@@ -211,7 +212,7 @@ class VectorEnv(_Spaces):
         if self._nav is None:
             self._nav = NavigationStack([w.nav for w in worlds])
             self._caster = SegmentStack([w.walls.caster for w in worlds], reach=max(self.params.R, self.params.u_max))
-            self._walls = WallStack(self._caster)
+            self._walls = WallStack(self._caster, self._nav)
             self._maps = self._groups.copy()
             self._goal = np.zeros((self.num_envs, 2))
             self._f_max = np.ones(self.num_envs)
@@ -416,10 +417,13 @@ class VectorEnv(_Spaces):
         m = lay.rays
         ranges = np.ones((len(rows), m))
         if m > 0:
-            if self._maps is None:
-                ranges = self._caster.cast(p, self._ray_dirs, params.R) / params.R
-            else:
-                ranges = self._caster.cast(p, self._ray_dirs, params.R, self._maps[rows]) / params.R
+            # vehicles farther than R from every wall (by the grid's clearance) read 1 on every ray
+            near = np.flatnonzero(~(self._walls.clearance(p, None if self._maps is None else self._maps[rows])
+                                    > params.R))
+            if near.size and self._maps is None:
+                ranges[near] = self._caster.cast(p[near], self._ray_dirs, params.R) / params.R
+            elif near.size:
+                ranges[near] = self._caster.cast(p[near], self._ray_dirs, params.R, self._maps[rows][near]) / params.R
         return lay.pack(len(rows), **fields, neighbours=np.clip(rel, -1, 1), neighbour_mask=mask, ranges=ranges)
 
     # ---------------------------------------------------------------- the analytic policy, batched

@@ -7,10 +7,11 @@
 #   voroflock train configs/train/ppo_integrator.yaml --out baselines/models/ppo_integrator
 #
 # Throughput on the 2-core development machine (one torch thread; other jobs running, +-20 %):
-# residual, 2 copies in one process: ~800 agent-transitions/s (the Voronoi controller is ~90 %
-# of an env step); 1 843 200 agent-transitions = 360 PPO iterations take ~38 min of training plus
-# ~2 min of evaluation: ~40 min in all; the shipped run uses 1 228 800 (240 iterations, ~26 min
-# + evaluation).  Worker processes did not pay on 2 cores (subprocess off).
+# the two copies are one vector env (vector_env: true, the same transitions as two ParallelEnvs);
+# 1 228 800 agent-transitions (240 PPO iterations) took 21 min with evaluation (978/s) on the
+# code of issue 14; the shipped model was trained before issue 13 at 719/s (28.6 min), so this
+# config no longer reproduces it bit for bit (the Voronoi action it is a residual on changed).
+# configs/train/ppo_integrator_fast.yaml is the same recipe on 32 copies (13.6 min).
 #
 # Why residual rather than the filter in the loop: in 60k-transition pilots (3 evaluation maps,
 # 400 steps) the residual policy gathered 3/3 with return 23-25 from 25k transitions on (Voronoi

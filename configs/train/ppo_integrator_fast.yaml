@@ -1,16 +1,16 @@
-# The shipped PPO policy: integrator vehicles on the procedural `random` scenario (10 vehicles,
-# a new 20 m x 20 m map with 5 non-convex obstacles at every reset), trained as a residual on
-# the Voronoi policy (executed action = Voronoi action + policy action, norm clipped to 1; the
-# observation is the env's).  Evaluated the same way; `ppo:PATH+filter` in the benchmark adds
-# the safety filter on top (zero collisions by construction).
+# The shipped recipe (configs/train/ppo_integrator.yaml) on 32 env copies of one vector env:
+# residual PPO on the procedural `random` scenario (10 vehicles, a new map at every reset), the
+# same 5120 transitions per PPO iteration (16 steps x 320 sub-envs instead of 256 x 20), the
+# Voronoi action of all 320 vehicles batched in one flock_step call.
 #
-#   voroflock train configs/train/ppo_integrator.yaml --out baselines/models/ppo_integrator
+#   voroflock train configs/train/ppo_integrator_fast.yaml --out runs/ppo_integrator_fast
 #
-# Throughput on the 2-core development machine (one torch thread; other jobs running, +-20 %):
-# residual, 2 copies in one process: ~800 agent-transitions/s (the Voronoi controller is ~90 %
-# of an env step); 1 843 200 agent-transitions = 360 PPO iterations take ~38 min of training plus
-# ~2 min of evaluation: ~40 min in all; the shipped run uses 1 228 800 (240 iterations, ~26 min
-# + evaluation).  Worker processes did not pay on 2 cores (subprocess off).
+# Measured on the 2-core development machine (other jobs running): 1 228 800 agent-transitions
+# in 13.6 min, 1 511 agent-transitions/s with evaluation (the 2-copy recipe on the same code:
+# 21 min, 978/s); final evaluation success 1.00, return 31.4.  Over 10 seed-matched episodes
+# with the filter it gathers on `stars` 0.70 [0.35, 1.00] (the 2-copy recipe retrained on the same
+# code: 0.90 [0.67, 1.00]) and on `corridor` 1.00 in 81.8 steps (86.5), both 0.00 on `two-gaps`:
+# no better policy, a faster run.  It is not the shipped `ppo` (see the README).
 #
 # Why residual rather than the filter in the loop: in 60k-transition pilots (3 evaluation maps,
 # 400 steps) the residual policy gathered 3/3 with return 23-25 from 25k transitions on (Voronoi

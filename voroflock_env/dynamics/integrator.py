@@ -37,10 +37,16 @@ class Walls:
 
     def __init__(self, nav) -> None:
         self.caster = SegmentRayCaster.from_geometry(nav.motion_obstacle())
+        self.nav = nav
+
+    def clearance(self, p: np.ndarray, maps=None) -> np.ndarray:
+        """(n,) a lower bound (m) of each point's distance to the outline (the grid's clearance)."""
+        i, j = self.nav.cell_index(p)
+        return self.nav.clearance_grid[i, j]
 
     def cut(self, p: np.ndarray, u: np.ndarray, maps=None) -> np.ndarray:
         """Largest fraction t in [0, 1] of each move (n, 2) that stays admissible."""
-        return _cut(p, u, lambda idx, *ray: self.caster.cast_each(*ray))
+        return _cut(p, u, self.clearance(p), lambda idx, *ray: self.caster.cast_each(*ray))
 
 
 class WallStack:
@@ -50,21 +56,29 @@ class WallStack:
     ----------
     stack : voroflock_env.geometry.SegmentStack
         The maps' motion-obstacle outlines.
+    navs : voroflock_env.navigation.NavigationStack
+        The same maps' navigation functions (their clearance grids).
     """
 
-    def __init__(self, stack) -> None:
+    def __init__(self, stack, navs) -> None:
         self.caster = stack
+        self.navs = navs
+
+    def clearance(self, p: np.ndarray, maps=None) -> np.ndarray:
+        return self.navs.clearance(p, maps)
 
     def cut(self, p: np.ndarray, u: np.ndarray, maps=None) -> np.ndarray:
-        return _cut(p, u, lambda idx, *ray: self.caster.cast_each(*ray, maps[idx]))
+        return _cut(p, u, self.clearance(p, maps), lambda idx, *ray: self.caster.cast_each(*ray, maps[idx]))
 
 
-def _cut(p, u, cast_each):
+def _cut(p, u, clearance, cast_each):
     """Largest fraction t in [0, 1] of each move (n, 2) that stays admissible, by
-    ``cast_each(rows, origins, unit directions, lengths)`` -> first crossing or inf."""
+    ``cast_each(rows, origins, unit directions, lengths)`` -> first crossing or inf.  A move
+    shorter than the start's clearance (a lower bound of its distance to the outline) meets no
+    segment: it is not cast (the cast would find nothing, so t is the same)."""
     length = np.linalg.norm(u, axis=1)
     t = np.ones(len(p))
-    idx = np.flatnonzero(length > 0)
+    idx = np.flatnonzero((length > 0) & ~(clearance > length))
     if idx.size == 0:
         return t
     dirs = u[idx] / length[idx, None]

@@ -1,11 +1,20 @@
+backend: sb3
 scenario: random
 overrides: {}
-copies: 2
-subprocess: false
 total_timesteps: 1228800
 seed: 0
 mode: residual
 filter_penalty: 1.0
+eval_every: 122880
+eval_episodes: 5
+eval_scenarios:
+- random
+eval_max_steps: 400
+torch_threads: 1
+checkpoint_every: 245760
+copies: 2
+subprocess: false
+vector_env: true
 bc_demos: null
 bc_epochs: 10
 bc_learning_rate: 0.001
@@ -26,10 +35,3 @@ ppo:
     - 64
     - 64
     log_std_init: -1.0
-eval_every: 122880
-eval_episodes: 5
-eval_scenarios:
-- random
-eval_max_steps: 400
-torch_threads: 1
-checkpoint_every: 245760
