@@ -502,7 +502,7 @@ def validate_positions(positions, nav=None, radius: float = 0.0, *, maps=None, g
 
 
 def find_neighbours(positions: np.ndarray, R: float, groups=None) -> tuple[np.ndarray, np.ndarray]:
-    """Neighbours within the open disc of radius R, by cKDTree.
+    """Neighbours within the open disc of radius R (a dense table for small flocks, else a cKDTree).
 
     Parameters
     ----------
@@ -964,9 +964,10 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
     tb, pb, fb = candidates_on_rays(extra_dirs, extra_ext, _LONG_LADDER)
     t_best, proj, found = (np.concatenate(pair, axis=1) for pair in ((ta, tb), (pa, pb), (fa, fb)))
 
-    def d2_at(t, dirs_, rows_):
-        pts_ = p[rows_, None, :] + t[..., None] * dirs_ if t.ndim == 2 else p[rows_] + t[:, None] * dirs_
-        return pts_, np.sum((pts_ - c_abs[rows_] if t.ndim == 1 else pts_ - c_abs[rows_, None, :]) ** 2, axis=-1)
+    def point_and_d2(origin, t, direction, target):
+        """origin + t·direction and its squared distance to target (arrays broadcast)."""
+        q_ = origin + t[..., None] * direction
+        return q_, np.sum((q_ - target) ** 2, axis=-1)
 
     # Each ray's point is then bisected from its feasible sample (lo) towards the projection
     # (hi), lo staying feasible.  Only rays that can still win are bisected: a ray's final
@@ -974,10 +975,9 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
     # whose LB exceeds the row's smallest UB (with a margin far above rounding) cannot be the
     # nearest; skipping it leaves the chosen point the same, bit for bit, at a fraction of the
     # cost (the bisection evaluated f on every ray of every row 24 times).
-    everyone = np.arange(n)
-    _, ub = d2_at(t_best, dirs, everyone)
+    _, ub = point_and_d2(p[:, None, :], t_best, dirs, c_abs[:, None, :])
     ub = np.where(found, ub, np.inf)
-    _, lb = d2_at(proj, dirs, everyone)
+    _, lb = point_and_d2(p[:, None, :], proj, dirs, c_abs[:, None, :])
     row_best = ub.min(axis=1, initial=np.inf)
     live_r, live_j = np.nonzero(found & ~(lb > row_best[:, None] + 1e-12 * (1.0 + row_best[:, None])))
     lo = t_best[live_r, live_j]
@@ -990,7 +990,7 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
         ok_mid = (mid > 0) & (nav.value(live_p + mid[:, None] * live_dirs, rows[live_r]) < live_lim)
         lo = np.where(ok_mid, mid, lo)
         hi = np.where(ok_mid, hi, mid)
-    live_pts, live_d2 = d2_at(lo, live_dirs, live_r)
+    live_pts, live_d2 = point_and_d2(live_p, lo, live_dirs, c_abs[live_r])
     dist2 = np.full(found.shape, np.inf)
     dist2[live_r, live_j] = live_d2
     pts = np.zeros(found.shape + (2,))

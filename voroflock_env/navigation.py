@@ -753,9 +753,12 @@ class NavigationStack:
     ----------
     navs : sequence of NavigationFunction
         The maps, slot 0 first.
+    slack : int
+        Room for maps this many grid nodes larger in each direction than the largest given
+        (procedural maps of one size differ by a node or so), so :meth:`set` rarely reallocates.
     """
 
-    def __init__(self, navs) -> None:
+    def __init__(self, navs, slack: int = 0) -> None:
         navs = list(navs)
         if not navs:
             raise ConfigError("NavigationStack: expected at least one navigation function")
@@ -768,8 +771,9 @@ class NavigationStack:
         self.origin = np.zeros((m, 2))
         self._cap = 0
         self._pcap = 0
-        self._alloc(m, max((nx - 1) * (ny - 1) for nx, ny in (n.shape for n in navs)),
-                    max((nx + 1) * (ny + 1) for nx, ny in (n.shape for n in navs)))
+        grow = int(slack)
+        self._alloc(m, max((nx - 1 + grow) * (ny - 1 + grow) for nx, ny in (n.shape for n in navs)),
+                    max((nx + 1 + grow) * (ny + 1 + grow) for nx, ny in (n.shape for n in navs)))
         for slot, nav in enumerate(navs):
             self.set(slot, nav)
 

@@ -185,7 +185,7 @@ class VectorEnv(_Spaces):
         ang = np.arange(self.layout.rays) * (2 * np.pi / max(self.layout.rays, 1))
         self._ray_dirs = np.stack([np.cos(ang), np.sin(ang)], 1)
         self._rngs = None
-        self._nav = None
+        self._nav = self._caster = None
         self._closed = False
         self._positions = None
         if self._fixed:
@@ -202,31 +202,36 @@ class VectorEnv(_Spaces):
         self._diagonal = np.full(e, world.diagonal)
         self._scenarios = [world.scenario] * e
 
-    def _set_maps(self, copies, worlds) -> None:
-        """``copies`` get freshly realised maps (procedural scenarios); the first call (every
-        copy) builds the stacks."""
-        for world in worlds:
+    def _draw_maps(self, copies) -> None:
+        """``copies`` get freshly realised maps from their own generators (procedural
+        scenarios), one at a time: each map's tables go into its stack slot and the map object
+        is dropped, so a first reset of E copies holds one NavigationFunction at a time, not E.
+        The first call (every copy) builds the stacks."""
+        casters = []
+        for k in copies:
+            world = _World(self._template.realize(self._rngs[k]))
             if world.params != self.params:
                 raise ConfigError(f"VectorEnv: a realised map changed the controller parameters "
                                   f"({world.params} != {self.params})")
-        if self._nav is None:
-            self._nav = NavigationStack([w.nav for w in worlds])
-            self._caster = SegmentStack([w.walls.caster for w in worlds], reach=max(self.params.R, self.params.u_max))
-            self._walls = WallStack(self._caster, self._nav)
-            self._maps = self._groups.copy()
-            self._goal = np.zeros((self.num_envs, 2))
-            self._f_max = np.ones(self.num_envs)
-            self._diagonal = np.ones(self.num_envs)
-            self._scenarios = [None] * self.num_envs
-        else:
-            for k, world in zip(copies, worlds):
+            if self._nav is None:
+                self._nav = NavigationStack([world.nav] * self.num_envs, slack=1)
+                self._maps = self._groups.copy()
+                self._goal = np.zeros((self.num_envs, 2))
+                self._f_max = np.ones(self.num_envs)
+                self._diagonal = np.ones(self.num_envs)
+                self._scenarios = [None] * self.num_envs
+            else:
                 self._nav.set(k, world.nav)
-            self._caster.replace([(k, w.walls.caster) for k, w in zip(copies, worlds)])
-        for k, world in zip(copies, worlds):
+            casters.append(world.walls.caster)
             self._goal[k] = world.goal
             self._f_max[k] = world.f_max
             self._diagonal[k] = world.diagonal
             self._scenarios[k] = world.scenario
+        if self._caster is None:
+            self._caster = SegmentStack(casters, reach=max(self.params.R, self.params.u_max))
+            self._walls = WallStack(self._caster, self._nav)
+        else:
+            self._caster.replace(list(zip(copies, casters)))
 
     # ---------------------------------------------------------------- accessors
     def _require_reset(self):
@@ -292,7 +297,7 @@ class VectorEnv(_Spaces):
         self._steps = np.zeros(e, dtype=np.intp)
         self._return = np.zeros(e * n)
         if not self._fixed:
-            self._nav = None  # rebuilt from the new maps
+            self._nav = self._caster = self._walls = None  # rebuilt from the new maps
         self._reset_copies(range(e))
         self._f = Terrain(self._nav, self._maps).value(self._positions)
         pairs = neighbour_pairs(self._positions, self.params.R, self._groups)
@@ -311,7 +316,7 @@ class VectorEnv(_Spaces):
         procedural, as the ParallelEnv's reset draws it)."""
         copies = [int(k) for k in copies]
         if not self._fixed:
-            self._set_maps(copies, [_World(self._template.realize(self._rngs[k])) for k in copies])
+            self._draw_maps(copies)
         for k in copies:
             rows = slice(k * self.num_agents, (k + 1) * self.num_agents)
             self._positions[rows] = np.asarray(self._scenarios[k].sample_start(self._rngs[k]), dtype=float)
