@@ -140,7 +140,7 @@ from .dynamics.integrator import Walls, resolve_moves
 from .errors import ConfigError, EnvStateError
 from .observation import ObservationLayout
 from .scenario import Scenario, load_scenario
-from .sensing import formation_terms, nearest_neighbours, neighbour_pairs, observation_fields
+from .sensing import formation_terms, nearest_neighbours, neighbour_pairs, observation_fields, reward_terms
 
 __all__ = ["VoroflockEnv", "parallel_env", "env", "raw_env", "ActionError", "INFO_KEYS", "CAR_INFO_KEYS",
            "WAYPOINT_INFO_KEYS", "REWARD_TERMS", "STATE_FIELDS", "CAR_STATE_FIELDS"]
@@ -385,17 +385,7 @@ class VoroflockEnv(ParallelEnv):
         gathered = bool(survivors.any() and inside[survivors].all())  # crashed cars cannot gather
         pairs = neighbour_pairs(self._positions, w.params.R)  # the formation term's and the observation's
         nbr_count, formation = formation_terms(n, pairs[0], pairs[2], w.params.d)
-        with np.errstate(invalid="ignore"):
-            progress = np.where(np.isfinite(old_f) & np.isfinite(f), old_f - f, 0.0)
-        terms = {
-            "progress": progress,
-            "formation": -formation,
-            "collision": -collided.astype(float),
-            "goal": entered.astype(float),
-            "effort": -np.sum((moves / u_max) ** 2, axis=1),
-        }
-        rw = w.scenario.reward
-        reward = sum(getattr(rw, name) * value for name, value in terms.items())
+        terms, reward = reward_terms(w.scenario.reward, old_f, f, formation, collided, entered, moves, u_max)
         truncated = self._step >= w.max_steps and not gathered
         obs = self._observe(pairs)
         columns = {"collisions": collided, "collisions_obstacle": hit_obstacle, "collisions_vehicle": hit_vehicle,

@@ -15,7 +15,7 @@ import numpy as np
 
 from .geometry import DENSE_PAIRS_MAX, _block_size, candidate_pairs
 
-__all__ = ["neighbour_pairs", "formation_terms", "nearest_neighbours", "observation_fields"]
+__all__ = ["neighbour_pairs", "formation_terms", "nearest_neighbours", "observation_fields", "reward_terms"]
 
 
 def neighbour_pairs(positions: np.ndarray, R: float, groups=None):
@@ -117,3 +117,38 @@ def observation_fields(positions, velocity, f, grad, goal, f_max, diagonal, u_ma
         "goal_direction": gdir,
         "goal_distance": np.clip(gdist / (diagonal[:, None] if diagonal.ndim else diagonal), 0, 1),
     }
+
+
+def reward_terms(weights, old_f, f, formation, collided, entered, moves, u_max: float):
+    """The env card's reward terms of every vehicle and their weighted sum.
+
+    Parameters
+    ----------
+    weights : RewardSpec
+        The scenario's ``reward`` section (a weight per term name).
+    old_f, f : (n,) float arrays
+        f before and after the step (m); a non-finite one gives no progress term.
+    formation : (n,) float array
+        Mean |distance − d| / d over the neighbours (:func:`formation_terms`).
+    collided : (n,) int array
+        Collision events this step.
+    entered : (n,) bool array
+        The vehicle entered the goal region for the first time.
+    moves : (n, 2) float array
+        Executed displacements (m).
+
+    Returns
+    -------
+    terms : dict of name -> (n,) float array
+    reward : (n,) float array
+    """
+    with np.errstate(invalid="ignore"):
+        progress = np.where(np.isfinite(old_f) & np.isfinite(f), old_f - f, 0.0)
+    terms = {
+        "progress": progress,
+        "formation": -formation,
+        "collision": -collided.astype(float),
+        "goal": entered.astype(float),
+        "effort": -np.sum((moves / u_max) ** 2, axis=1),
+    }
+    return terms, sum(getattr(weights, name) * value for name, value in terms.items())

@@ -69,7 +69,7 @@ from .geometry import SegmentStack
 from .navigation import NavigationStack
 from .safety import FILTER_MODES, SafetyFilter
 from .scenario import Scenario, load_scenario
-from .sensing import formation_terms, nearest_neighbours, neighbour_pairs, observation_fields
+from .sensing import formation_terms, nearest_neighbours, neighbour_pairs, observation_fields, reward_terms
 
 __all__ = ["vector_env", "VectorEnv", "LoopVectorEnv", "FILTER_INFO_KEYS"]
 
@@ -366,17 +366,7 @@ class VectorEnv(_Spaces):
         gathered = inside.reshape(e, n).all(axis=1)
         pairs = neighbour_pairs(self._positions, params.R, self._groups)
         count, formation = formation_terms(e * n, pairs[0], pairs[2], params.d)
-        with np.errstate(invalid="ignore"):
-            progress = np.where(np.isfinite(old_f) & np.isfinite(f), old_f - f, 0.0)
-        terms = {
-            "progress": progress,
-            "formation": -formation,
-            "collision": -collided.astype(float),
-            "goal": entered.astype(float),
-            "effort": -np.sum((moves / u_max) ** 2, axis=1),
-        }
-        rw = self._reward
-        reward = sum(getattr(rw, name) * value for name, value in terms.items())
+        terms, reward = reward_terms(self._reward, old_f, f, formation, collided, entered, moves, u_max)
         self._return += reward
         truncated = (self._steps >= self._max_steps) & ~gathered
         obs = self._observe(np.arange(e * n), pairs)
