@@ -325,11 +325,11 @@ class VoroflockEnv(ParallelEnv):
         self._reached = np.zeros(n, dtype=bool)
         self._step = 0
         self.agents = list(self.possible_agents)
-        f = w.nav.value(self._positions)
+        f, grad = w.nav.value_and_gradient(self._positions)  # f for the infos, both for the observation
         self._f = f
         pairs = neighbour_pairs(self._positions, w.params.R)
         nbr_count, _ = formation_terms(n, pairs[0], pairs[2], w.params.d)
-        obs = self._observe(pairs)
+        obs = self._observe(pairs, grad)
         zero_i = np.zeros(n, dtype=np.intp)
         columns = {"collisions": zero_i, "collisions_obstacle": zero_i, "collisions_vehicle": zero_i,
                    "collisions_total": zero_i, "f": f, "neighbours": nbr_count,
@@ -373,7 +373,7 @@ class VoroflockEnv(ParallelEnv):
         self._velocity = moves
         self._collisions_total += collided
         self._step += 1
-        f = w.nav.value(self._positions)
+        f, grad = w.nav.value_and_gradient(self._positions)
         self._f = f
 
         dist_goal = np.linalg.norm(self._positions - w.goal, axis=1)
@@ -387,7 +387,7 @@ class VoroflockEnv(ParallelEnv):
         nbr_count, formation = formation_terms(n, pairs[0], pairs[2], w.params.d)
         terms, reward = reward_terms(w.scenario.reward, old_f, f, formation, collided, entered, moves, u_max)
         truncated = self._step >= w.max_steps and not gathered
-        obs = self._observe(pairs)
+        obs = self._observe(pairs, grad)
         columns = {"collisions": collided, "collisions_obstacle": hit_obstacle, "collisions_vehicle": hit_vehicle,
                    "collisions_total": self._collisions_total, "f": f, "neighbours": nbr_count,
                    "gathered": np.full(n, gathered), **{f"reward_{t}": terms[t] for t in REWARD_TERMS}}
@@ -443,13 +443,13 @@ class VoroflockEnv(ParallelEnv):
         return np.concatenate([goal, np.concatenate(cols, axis=1).ravel()]).astype(np.float32)
 
     # ---------------------------------------------------------------- observation & reward
-    def _observe(self, pairs) -> dict:
+    def _observe(self, pairs, grad) -> dict:
+        """Observations from the neighbour pairs and ∇f at the current positions (f: ``self._f``)."""
         w = self._world
         p = self._positions
         n = len(p)
         lay = self.layout
-        f, grad = w.nav.value_and_gradient(p)
-        fields = observation_fields(p, self._velocity, f, grad, w.goal, w.f_max, w.diagonal, w.params.u_max)
+        fields = observation_fields(p, self._velocity, self._f, grad, w.goal, w.f_max, w.diagonal, w.params.u_max)
         rel, mask = nearest_neighbours(p, pairs[0], pairs[1], lay.neighbours, w.params.R)
         m = lay.rays
         ranges = np.ones((n, m))

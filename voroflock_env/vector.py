@@ -299,10 +299,10 @@ class VectorEnv(_Spaces):
         if not self._fixed:
             self._nav = self._caster = self._walls = None  # rebuilt from the new maps
         self._reset_copies(range(e))
-        self._f = Terrain(self._nav, self._maps).value(self._positions)
+        self._f, grad = Terrain(self._nav, self._maps).value_and_gradient(self._positions)
         pairs = neighbour_pairs(self._positions, self.params.R, self._groups)
         count, _ = formation_terms(e * n, pairs[0], pairs[2], self.params.d)
-        obs = self._observe(np.arange(e * n), pairs)
+        obs = self._observe(np.arange(e * n), pairs, grad)
         zero_i = np.zeros(e * n, dtype=np.intp)
         columns = {"collisions": zero_i, "collisions_obstacle": zero_i, "collisions_vehicle": zero_i,
                    "collisions_total": zero_i, "f": self._f, "neighbours": count,
@@ -357,7 +357,7 @@ class VectorEnv(_Spaces):
         self._velocity = moves
         self._collisions_total = self._collisions_total + collided
         self._steps += 1
-        f = terrain.value(self._positions)
+        f, grad = terrain.value_and_gradient(self._positions)  # f for rewards and infos, both for obs
         self._f = f
         goal = np.repeat(self._goal, n, axis=0)
         inside = np.linalg.norm(self._positions - goal, axis=1) <= self._goal_radius
@@ -369,7 +369,7 @@ class VectorEnv(_Spaces):
         terms, reward = reward_terms(self._reward, old_f, f, formation, collided, entered, moves, u_max)
         self._return += reward
         truncated = (self._steps >= self._max_steps) & ~gathered
-        obs = self._observe(np.arange(e * n), pairs)
+        obs = self._observe(np.arange(e * n), pairs, grad)
         columns = {"collisions": collided, "collisions_obstacle": hit_obstacle, "collisions_vehicle": hit_vehicle,
                    "collisions_total": self._collisions_total, "f": f, "neighbours": count,
                    "gathered": np.repeat(gathered, n), **{f"reward_{t}": terms[t] for t in REWARD_TERMS},
@@ -386,9 +386,9 @@ class VectorEnv(_Spaces):
             infos["final_obs"][finished] = obs[finished]
             self._reset_copies(finished)
             rows = (finished[:, None] * n + np.arange(n)).ravel()
-            self._f[rows] = Terrain(self._nav, self._maps).value(self._positions[rows], rows)
+            self._f[rows], grad_rows = Terrain(self._nav, self._maps).value_and_gradient(self._positions[rows], rows)
             sub = neighbour_pairs(self._positions[rows], params.R, self._groups[rows])
-            obs[finished] = self._observe(rows, sub).reshape(len(finished), n, -1)
+            obs[finished] = self._observe(rows, sub, grad_rows).reshape(len(finished), n, -1)
         term = np.repeat(gathered, n).reshape(e, n)
         trunc = np.repeat(truncated, n).reshape(e, n)
         return obs, reward.reshape(e, n), term, trunc, infos
@@ -397,16 +397,15 @@ class VectorEnv(_Spaces):
         e, n = self.num_envs, self.num_agents
         return {key: np.asarray(columns[key]).astype(kind).reshape(e, n) for key, kind in self.info_keys.items()}
 
-    def _observe(self, rows: np.ndarray, pairs) -> np.ndarray:
+    def _observe(self, rows: np.ndarray, pairs, grad) -> np.ndarray:
         """(len(rows), D) float32 observations of vehicles ``rows`` (whole copies); ``pairs``:
-        :func:`~voroflock_env.sensing.neighbour_pairs` of those rows (indices into them)."""
+        :func:`~voroflock_env.sensing.neighbour_pairs` of those rows (indices into them), ``grad``
+        ∇f at them (f: ``self._f[rows]``)."""
         params = self.params
         p = self._positions[rows]
         env = self._groups[rows]
         lay = self.layout
-        terrain = Terrain(self._nav, self._maps)
-        f, grad = terrain.value_and_gradient(p, rows)
-        fields = observation_fields(p, self._velocity[rows], f, grad, self._goal[env], self._f_max[env],
+        fields = observation_fields(p, self._velocity[rows], self._f[rows], grad, self._goal[env], self._f_max[env],
                                     self._diagonal[env], params.u_max)
         rel, mask = nearest_neighbours(p, pairs[0], pairs[1], lay.neighbours, params.R)
         m = lay.rays
