@@ -227,6 +227,44 @@ def test_culled_range_cast_equals_testing_every_direction(scenario):
         assert np.array_equal(got, np.minimum(want, 3.0))
 
 
+@pytest.mark.parametrize("scenario", ["stars", "random", "two-gaps", "paper-fig3"])
+def test_range_sensor_on_merged_outline_reads_the_per_edge_outline(scenario):
+    """The range rays are cast against the motion obstacle's outline with collinear grid edges
+    merged: the same region (no area between the two), fewer segments, and every distance
+    within 1e-12 m of the per-edge outline's, for origins anywhere, on the merged-away
+    vertices and next to them; contacts keep the per-edge outline."""
+    import shapely
+
+    from voroflock_env.environment import _World
+    from voroflock_env.geometry import SegmentRayCaster
+
+    rng = np.random.default_rng(11)
+    s = load_scenario(scenario)
+    s = s.realize(rng) if s.procedural is not None else s
+    world = _World(s)
+    outline = world.nav.motion_obstacle()
+    per_edge = SegmentRayCaster.from_geometry(outline)
+    assert np.array_equal(world.walls.caster.segments, per_edge.segments)
+    merged = world.range_sensor
+    assert len(merged.segments) < len(per_edge.segments)
+    assert shapely.symmetric_difference(outline, shapely.simplify(outline, 0.0)).area == 0.0
+    segs = per_edge.segments[rng.choice(len(per_edge.segments), 300)]
+    xmin, ymin, xmax, ymax = s.map.bounds
+    # next to the edges' end points and mid-points (merged-away vertices among them) and
+    # anywhere; an origin exactly on the outline (distance 0) has a t = 0 tie that rounding may
+    # break either way, and no vehicle is ever there (contacts stop 1e-9 m short of it)
+    origins = np.concatenate([segs[:, 0] + 1e-9 * rng.normal(size=(len(segs), 2)),
+                              0.5 * (segs[:, 0] + segs[:, 1]) + 1e-9 * rng.normal(size=(len(segs), 2)),
+                              rng.uniform([xmin, ymin], [xmax, ymax], (600, 2))])
+    origins = origins[shapely.distance(shapely.points(origins), outline.boundary) > 1e-10]
+    assert len(origins) > 900
+    for m in (16, 7):
+        ang = np.arange(m) * (2 * np.pi / m)
+        dirs = np.stack([np.cos(ang), np.sin(ang)], 1)
+        got, want = merged.cast(origins, dirs, 3.0), per_edge.cast(origins, dirs, 3.0)
+        assert np.abs(got - want).max() <= 1e-12
+
+
 @pytest.mark.parametrize("connectivity", [4, 8])
 def test_navigation_stack_evaluates_like_each_map(connectivity):
     """f, ∇f, admissibility, clearance and visibility rays of a NavigationStack equal each map's

@@ -137,6 +137,7 @@ from pettingzoo.utils.wrappers import BaseWrapper
 from .actions import ActionError, actions_to_array, clip_to_unit_disc
 from .controller import ControllerParams
 from .dynamics.integrator import Walls, resolve_moves
+from .geometry import SegmentRayCaster
 from .errors import ConfigError, EnvStateError
 from .observation import ObservationLayout
 from .scenario import Scenario, load_scenario
@@ -537,7 +538,11 @@ class _World:
         self.polygons = scenario.map.polygons()
         self.obstacle_union = shapely.union_all(self.polygons) if self.polygons else shapely.Polygon()
         self.walls = Walls(self.nav)
-        self.range_sensor = self.walls.caster
+        # The range rays are cast against the same outline with its collinear grid edges merged
+        # (2.5x-30x fewer segments on the built-ins, the same point set): the rays only read
+        # distances, so the rounding of a longer segment's arithmetic (1e-16 m) is all that
+        # changes.  Contacts keep the per-edge outline (`Walls`).
+        self.range_sensor = SegmentRayCaster.from_geometry(shapely.simplify(self.nav.motion_obstacle(), 0.0))
         self._ray_dirs = {}
         self.goal = np.asarray(scenario.map.goal, dtype=float)
         self.goal_radius = float(scenario.episode.goal_radius)

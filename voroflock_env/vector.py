@@ -207,7 +207,7 @@ class VectorEnv(_Spaces):
         scenarios), one at a time: each map's tables go into its stack slot and the map object
         is dropped, so a first reset of E copies holds one NavigationFunction at a time, not E.
         The first call (every copy) builds the stacks."""
-        casters = []
+        casters, walls = [], []
         for k in copies:
             world = _World(self._template.realize(self._rngs[k]))
             if world.params != self.params:
@@ -222,16 +222,19 @@ class VectorEnv(_Spaces):
                 self._scenarios = [None] * self.num_envs
             else:
                 self._nav.set(k, world.nav)
-            casters.append(world.walls.caster)
+            casters.append(world.range_sensor)
+            walls.append(world.walls.caster)
             self._goal[k] = world.goal
             self._f_max[k] = world.f_max
             self._diagonal[k] = world.diagonal
             self._scenarios[k] = world.scenario
         if self._caster is None:
-            self._caster = SegmentStack(casters, reach=max(self.params.R, self.params.u_max))
-            self._walls = WallStack(self._caster, self._nav)
+            reach = max(self.params.R, self.params.u_max)
+            self._caster = SegmentStack(casters, reach=reach)  # range rays: merged outlines
+            self._walls = WallStack(SegmentStack(walls, reach=reach), self._nav)
         else:
             self._caster.replace(list(zip(copies, casters)))
+            self._walls.caster.replace(list(zip(copies, walls)))
 
     # ---------------------------------------------------------------- accessors
     def _require_reset(self):
