@@ -329,3 +329,40 @@ def test_dense_and_tree_pair_queries_agree(monkeypatch):
         tree = geometry.candidate_pairs(p, 1.5, groups)
         exact = lambda c: {(int(i), int(j)) for i, j in c if np.linalg.norm(p[i] - p[j]) < 1.5}
         assert exact(tree) == exact(cand)
+
+
+@pytest.mark.parametrize("sizes", [(20,) * 12, (7, 20, 3, 20, 11)])
+def test_grouped_contacts_equal_each_flock_alone(sizes):
+    """resolve_moves over many flocks in one call (later passes re-check only the flocks where
+    a move was cancelled): each flock's executed moves and contact flags equal its own call's,
+    bit for bit, on crowded flocks whose cancelled moves chain over several passes; no two
+    vehicles overlap afterwards."""
+    from voroflock_env.dynamics.integrator import Walls, resolve_moves
+    from voroflock_env.navigation import NavigationFunction
+
+    nav = NavigationFunction((0.0, 0.0, 12.0, 12.0), (11.0, 11.0), resolution=0.1)
+    walls = Walls(nav)
+    rng = np.random.default_rng(5)
+    radius = 0.2
+    for trial in range(6):
+        flocks, moves = [], []
+        for s in sizes:
+            pts = []
+            while len(pts) < s:  # a crowd: neighbours 2r-2.6r apart
+                q = rng.uniform(3.0, 3.0 + 0.55 * np.sqrt(s) + 0.5, 2)
+                if all(np.linalg.norm(q - x) > 2 * radius + 1e-6 for x in pts):
+                    pts.append(q)
+            flocks.append(np.array(pts))
+            moves.append(rng.uniform(-0.3, 0.3, (s, 2)))
+        p, u = np.concatenate(flocks), np.concatenate(moves)
+        groups = np.repeat(np.arange(len(sizes)), sizes)
+        got = resolve_moves(p, u, radius, walls, groups=groups)
+        alone = [resolve_moves(f, m, radius, walls) for f, m in zip(flocks, moves)]
+        for k in range(3):
+            assert np.array_equal(got[k], np.concatenate([a[k] for a in alone]))
+        assert got[2].sum() > 0  # contacts happened
+        q = p + got[0]
+        for g in range(len(sizes)):
+            qg = q[groups == g]
+            d = np.linalg.norm(qg[:, None] - qg[None], axis=2) + np.eye(len(qg)) * 1e9
+            assert d.min() >= 2 * radius - 1e-9

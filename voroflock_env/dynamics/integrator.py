@@ -138,14 +138,22 @@ def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls
     """
     p = np.asarray(positions, float)
     u = np.asarray(moves, float).copy()
+    groups = None if groups is None else np.asarray(groups)
     hit_obstacle = np.zeros(len(p), dtype=np.intp)
     collided = np.zeros(len(p), dtype=np.intp)
     t = walls.cut(p, u, maps)
     cut = t < 1.0
     u[cut] *= t[cut, None]
     hit_obstacle[cut] = 1
+    rows = None  # the rows still to check: all, then the flocks where a move was cancelled
     while True:
-        pairs = _conflicts(p, u, radius, groups)
+        if rows is None:
+            pairs = _conflicts(p, u, radius, groups)
+        else:
+            # a pair whose two moves are unchanged was checked already: only flocks where a move
+            # was just cancelled can hold a new conflict (the same pairs, found in less work)
+            sub_groups = np.unique(groups[rows], return_inverse=True)[1]
+            pairs = rows[_conflicts(p[rows], u[rows], radius, sub_groups)]
         if len(pairs) == 0:
             break
         stop = np.unique(pairs.ravel())
@@ -154,4 +162,7 @@ def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls
             break
         collided[stop[moving]] = 1  # the vehicles whose move was cancelled
         u[stop] = 0.0
+        if groups is not None:
+            touched = np.isin(groups, np.unique(np.asarray(groups)[stop[moving]]))
+            rows = np.flatnonzero(touched)
     return u, hit_obstacle, collided
