@@ -41,7 +41,7 @@ from voroflock_env.io import (
     write_npz_atomic,
     write_text_atomic,
 )
-from voroflock_env.scenario import builtin_names, load_scenario
+from voroflock_env.scenario import CAR_PREFIX, builtin_names, car_variant_names, load_scenario
 
 from .distributed import import_ray
 from .evaluation.benchmark import BenchmarkInterrupted, run_benchmark
@@ -49,7 +49,7 @@ from .evaluation.demos import collect_demos
 from .evaluation.episode import headings_from_trajectory, run_episode
 from .evaluation.evaluate import EvaluationInterrupted, evaluate
 from .evaluation.gap_report import gap_report
-from .evaluation.reports import benchmark_table, evaluate_table, gap_table
+from .evaluation.reports import benchmark_table, car_benchmark_table, evaluate_table, gap_table
 from .policies.registry import parse_policy, safety_filter
 
 __all__ = ["main", "build_parser", "UsageError"]
@@ -291,6 +291,8 @@ def cmd_benchmark(args) -> int:
     finally:
         bar.close()
     print(benchmark_table(records))
+    if any(r.get("dynamics") == "car" for r in records):
+        print(car_benchmark_table(records))
     failed = sum(len(r.get("failed_episodes", [])) for r in records)
     if failed:
         print(f"warning: {failed} episode(s) failed (see failed_episodes in results.json)", file=sys.stderr)
@@ -343,6 +345,8 @@ def cmd_scenarios(args) -> int:
         sc = load_scenario(name)
         kind = "procedural" if sc.procedural is not None else f"{len(sc.map.obstacles)} obstacles"
         print(f"{name:<12} {sc.vehicles.count:>4} vehicles  {kind:<14} {sc.description}")
+    print(f"car variants ({CAR_PREFIX}NAME: waypoint-mode cars on an integrator built-in's map): "
+          f"{', '.join(car_variant_names())}")
     return 0
 
 

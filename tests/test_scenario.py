@@ -87,6 +87,40 @@ def test_builtin_names():
     assert sorted(builtin_names()) == sorted(BUILTINS)
 
 
+def test_car_variants_of_every_integrator_builtin():
+    """``car-NAME``: the same map, goal and controller with waypoint-mode cars whose radius
+    covers the body, a start lattice that fits them, 1.5x the step budget; saved, it reloads as
+    the same scenario; a start realised from it is valid for its radius."""
+    from voroflock_env.dynamics.car_params import CarParams
+    from voroflock_env.scenario import car_variant_names
+
+    names = car_variant_names()
+    integrators = [n for n in BUILTINS if load_scenario(n).dynamics.model == "integrator"]
+    assert names == sorted("car-" + n for n in integrators)
+    for name in names:
+        base, car = load_scenario(name[4:]), load_scenario(name)
+        assert car.name == name and car.dynamics.model == "car" and car.dynamics.action == "waypoint"
+        assert car.vehicles.radius >= CarParams().footprint_radius
+        assert car.controller == base.controller and car.procedural == base.procedural
+        if base.procedural is None:
+            assert car.map == base.map
+        assert car.episode.max_steps == int(np.ceil(1.5 * base.episode.max_steps))
+        if car.vehicles.start.spacing is not None:
+            assert car.vehicles.start.spacing >= 2 * car.vehicles.radius + 0.1 - 1e-9
+        concrete = car.realize(np.random.default_rng(3))
+        p = np.asarray(concrete.sample_start(np.random.default_rng(4)), float)
+        d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(len(p)) * 1e9
+        assert d.min() >= 2 * car.vehicles.radius
+    assert parse_scenario(load_scenario("car-corridor").to_dict(), "<dict>") == load_scenario("car-corridor")
+
+
+@pytest.mark.parametrize("spec", ["car-paper-fig6", "car-nope", "car-"])
+def test_bad_car_variant_names_are_one_line_errors(spec):
+    with pytest.raises(ConfigError) as err:
+        load_scenario(spec)
+    assert "\n" not in str(err.value) and repr(spec)[1:-1] in str(err.value)
+
+
 @pytest.mark.parametrize("name", BUILTINS)
 def test_builtin_loads_and_round_trips(name, tmp_path):
     sc = load_scenario(name)

@@ -258,6 +258,18 @@ class VoroflockEnv(ParallelEnv):
         return None if self._cars is None else self._cars.headings
 
     @property
+    def speeds(self):
+        """(N,) car speeds along the heading (m/s, signed), or None for integrator vehicles."""
+        self._require_reset()
+        return None if self._cars is None else self._cars.speeds
+
+    @property
+    def steering(self):
+        """(N,) car front-wheel angles (rad), or None for integrator vehicles."""
+        self._require_reset()
+        return None if self._cars is None else self._cars.steering
+
+    @property
     def dt(self) -> float:
         """Duration of one env step: the car control period or action hold (s); 1.0 for
         integrators (one update of the paper's discrete-time model)."""

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from voroflock_env.dynamics.car_planner import KIND_CODES
 from voroflock_env.environment import parallel_env
 from voroflock_env.errors import ConfigError
 from voroflock_env.metrics import summarize_episode
@@ -23,6 +24,9 @@ from ..policies.registry import parse_policy
 
 __all__ = ["EpisodeResult", "EpisodeRecord", "run_episode", "run_one", "headings_from_trajectory",
            "load_with_overrides", "load_scenarios", "check_run_arguments"]
+
+#: Manoeuvre codes of a car-step without a move.
+_NO_MOVE = (KIND_CODES["none"], KIND_CODES["stay"])
 
 
 @dataclass
@@ -55,6 +59,7 @@ class EpisodeResult:
     excursions: list = field(default_factory=list)
     headings: list = field(default_factory=list)
     braked: list = field(default_factory=list)
+    stood: list = field(default_factory=list)
     stall_causes: list = field(default_factory=list)
     interrupted: bool = False
     seed: int | None = None
@@ -113,6 +118,9 @@ class EpisodeResult:
             m["max_excursion"] = float(np.max(exc[valid], initial=0.0)) if valid.any() else 0.0
             # car-steps in which no manoeuvre fitted W_i and the period, so the car braked
             m["braked_fraction"] = float(np.mean(np.asarray(self.braked)[valid])) if valid.any() else 0.0
+            # car-steps without a move: braked, or a target on the car (a stalled step, or the
+            # car-aware step finding no reachable point)
+            m["stood_fraction"] = float(np.mean(np.asarray(self.stood)[valid])) if valid.any() else 0.0
         m["interventions"] = int(np.sum(self.interventions)) if self.interventions else 0
         m["interrupted"] = bool(self.interrupted)
         m["seed"] = self.seed
@@ -157,6 +165,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
             changed = 0
             exc = np.full(n, np.nan)
             brk = np.zeros(n, dtype=bool)
+            stood = np.zeros(n, dtype=bool)
             for i, agent in enumerate(base.possible_agents):
                 info = infos.get(agent, {})
                 cv[i] = info.get("collisions_vehicle", 0)
@@ -166,6 +175,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
                 if "excursion" in info:
                     exc[i] = info["excursion"]
                 brk[i] = bool(info.get("braked", False))
+                stood[i] = "manoeuvre" in info and int(info["manoeuvre"]) in _NO_MOVE
             res.positions.append(base.positions)
             if base.headings is not None:
                 res.headings.append(base.headings)
@@ -177,6 +187,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
             res.interventions.append(changed)
             res.excursions.append(exc)
             res.braked.append(brk)
+            res.stood.append(stood)
             res.stall_causes.append(cause)
             step += 1
             if on_step is not None:

@@ -19,7 +19,8 @@ from voroflock_env.io import atomic_write, deferred_signals, safe_component, wri
 
 from ..seeds import BENCHMARK_OFFSET
 
-__all__ = ["format_mean", "format_ci", "markdown_table", "evaluate_table", "benchmark_table", "gap_table",
+__all__ = ["format_mean", "format_ci", "markdown_table", "evaluate_table", "benchmark_table", "car_benchmark_table",
+           "gap_table",
            "write_outputs"]
 
 # (metric, axis label) of the subplots of bars.png
@@ -99,6 +100,26 @@ def benchmark_table(records) -> str:
     return markdown_table(head, rows)
 
 
+def car_benchmark_table(records) -> str:
+    """The car columns of the benchmark records with car dynamics (95 % t-intervals in brackets)."""
+    head = ("policy", "scenario", "episodes", "success rate [95 % CI]", "crashes", "car contacts",
+            "steps to gather [95 % CI]", "f increases (/ep)", "car-steps braked", "car-steps standing",
+            "car-steps outside W_i", "ms/step (policy / wall)")
+    rows = []
+    for r in records:
+        if r.get("dynamics") != "car":
+            continue
+        a = r.get("aggregate", {})
+        n = f"{r['episodes']}" + (" (interrupted)" if r.get("interrupted") else "")
+        rows.append((r["policy"], r["scenario"], n, format_ci(a.get("gathered"), 2, (0.0, 1.0)),
+                     format_mean(a.get("crashes"), 1), format_mean(a.get("car_contacts"), 1),
+                     format_ci(a.get("steps_to_gather"), 1, (0.0, math.inf)), format_mean(a.get("nav_increases"), 1),
+                     format_mean(a.get("braked_fraction"), 3), format_mean(a.get("stood_fraction"), 3),
+                     format_mean(a.get("left_safe_set_fraction"), 4),
+                     f"{format_mean(a.get('compute_ms_per_step'), 1)} / {format_mean(a.get('wall_ms_per_step'), 1)}"))
+    return markdown_table(head, rows)
+
+
 def gap_table(records) -> str:
     """The table of :func:`~baselines.evaluation.gap_report.gap_report` records."""
     head = ("scenario", "dynamics", "episodes", "success rate", "collisions / crashes", "car contacts",
@@ -170,6 +191,10 @@ def _markdown_doc(records) -> str:
         "Means over episodes with 95 % t-intervals; steps to gather over the episodes that gathered; "
         "ms/step: the policy's compute time (predict) / the wall time of a whole step (policy, env, filter).\n\n"
         f"{benchmark_table(records)}\n"
+        + (f"\n## Cars\n\nCrashes: obstacle contacts (a car that touches one is frozen); braked: no manoeuvre "
+           f"fitted W_i and the period; standing: no move planned (braked, a stalled step, or no reachable "
+           f"point); outside W_i: car-steps whose physics trajectory left the W_i it was given.\n\n"
+           f"{car_benchmark_table(records)}\n" if any(r.get("dynamics") == "car" for r in records) else "")
     )
 
 

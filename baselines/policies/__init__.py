@@ -8,6 +8,6 @@
 """
 
 from .base import Policy
-from .scripted import GreedyPolicy, RandomPolicy, VoronoiPolicy
+from .scripted import GreedyPolicy, RandomPolicy, VoronoiCarPolicy, VoronoiPolicy
 
-__all__ = ["Policy", "VoronoiPolicy", "GreedyPolicy", "RandomPolicy"]
+__all__ = ["Policy", "VoronoiPolicy", "VoronoiCarPolicy", "GreedyPolicy", "RandomPolicy"]

@@ -18,7 +18,7 @@ from voroflock_env.errors import ConfigError
 
 from .learned import make_ppo_policy, make_rllib_policy
 from .olfati_saber import OlfatiSaberPolicy
-from .scripted import PROGRESS_STEP_GAIN, GreedyPolicy, RandomPolicy, VoronoiPolicy
+from .scripted import PROGRESS_STEP_GAIN, GreedyPolicy, RandomPolicy, VoronoiCarPolicy, VoronoiPolicy
 
 __all__ = ["register_policy", "make_policy", "policy_names", "takes_argument", "FILTER_SUFFIX", "PolicySpec",
            "parse_policy", "FilterUnavailableError", "safety_filter"]
@@ -123,6 +123,7 @@ register_policy("voronoi", lambda seed=None: VoronoiPolicy())
 # and over-relaxation (step_gain)
 register_policy("voronoi-progress",
                 lambda seed=None: VoronoiPolicy(progress="descent", step_gain=PROGRESS_STEP_GAIN))
+register_policy("voronoi-car", lambda seed=None: VoronoiCarPolicy())
 register_policy("greedy", lambda seed=None: GreedyPolicy())
 register_policy("random", lambda seed=None: RandomPolicy(seed))
 register_policy("olfati-saber", lambda seed=None: OlfatiSaberPolicy())

@@ -11,7 +11,7 @@ from voroflock_env.controller import ControllerParams, flock_step
 
 from .base import Policy
 
-__all__ = ["VoronoiPolicy", "GreedyPolicy", "RandomPolicy", "PROGRESS_STEP_GAIN"]
+__all__ = ["VoronoiPolicy", "VoronoiCarPolicy", "GreedyPolicy", "RandomPolicy", "PROGRESS_STEP_GAIN"]
 
 #: The ``voronoi-progress`` policy's over-relaxation (``ControllerParams.step_gain``): measured
 #: on forest, random and the stars maps (benchmarks/progress_rule.py), 1.5 takes 0.65-0.7x the
@@ -62,6 +62,46 @@ class VoronoiPolicy(Policy):
         # float64 on purpose: the env executes u_max * a, and a float32 action would round the
         # step by ~1e-8 m, more than epsilon, so f could rise by a hair (breaking Prop. 4.2)
         actions = out.steps / params.u_max
+        index = {a: i for i, a in enumerate(env.possible_agents)}
+        return {a: actions[index[a]] for a in observations}
+
+
+class VoronoiCarPolicy(VoronoiPolicy):
+    """The car-aware Voronoi policy (``voronoi-car``): the paper's objective and constraints, with
+    p_i(k+1) chosen among the points each car can reach inside W_i within one control period,
+    and f's decrease required at the point the car will stop
+    (:func:`voroflock_env.dynamics.car_step.car_aware_targets`); a car with no such point brakes
+    inside W_i.  On integrator vehicles every point of W_i is reachable: it is the Voronoi policy.
+    ``last_targets`` keeps the last :class:`~voroflock_env.dynamics.car_step.CarTargets`.
+    """
+
+    name = "voronoi-car"
+
+    def __init__(self, params=None, progress: str | None = None, step_gain: float | None = None) -> None:
+        super().__init__(params, progress, step_gain)
+        self.name = "voronoi-car"
+        self.last_targets = None
+
+    def predict(self, observations: dict) -> dict:
+        env = self.env
+        car = env.scenario.dynamics.car
+        if car is None or env.scenario.dynamics.action != "waypoint":
+            return super().predict(observations)
+        from voroflock_env.dynamics.car_step import car_aware_targets
+        from voroflock_env.dynamics.fleet import safe_set_oracle
+
+        params = self.params or env.controller_params
+        if any(getattr(params, k) != v for k, v in self.overrides.items()):
+            params = dataclasses.replace(params, **self.overrides)
+        t0 = time.perf_counter()
+        nav = env.navigation_function
+        out = flock_step(env.positions, nav, params, validate=False)
+        poses = np.concatenate([env.positions, env.headings[:, None]], axis=1)
+        self.last_targets = car_aware_targets(out, poses, env.speeds, env.steering,
+                                              safe_set_oracle(out.safe_sets, nav, params), nav, params, car)
+        self.compute_seconds += time.perf_counter() - t0
+        self.last_step = out
+        actions = (self.last_targets.targets - out.safe_sets.positions) / params.u_max
         index = {a: i for i, a in enumerate(env.possible_agents)}
         return {a: actions[index[a]] for a in observations}
 

@@ -100,6 +100,12 @@ class WaypointTracker:
         phi = th + np.arctan(b * plans.kappa)
         self.t_c = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
         self.t_r = np.stack([np.cos(th), np.sin(th)], axis=-1)
+        # both tracked paths stacked, [0] rear axle (reverse), [1] centre (forward): every call
+        # gathers the few samples it needs by (path, car, index) instead of selecting whole
+        # (N, P) arrays per car and physics step
+        self._paths = np.stack([self.rear, self.centre])
+        self._arcs = np.stack([self.s_r, self.s_c])
+        self._tangents = np.stack([self.t_r, self.t_c])
         # state
         self.start = np.zeros(N, dtype=np.intp)
         self.end = self.seg_end_of[:, 0].copy()
@@ -128,25 +134,25 @@ class WaypointTracker:
         e = np.stack([np.cos(th), np.sin(th)], axis=1)
         rear = pos - self.b * e
 
+        paths, arcs, tangents = self._paths, self._arcs, self._tangents
         # segment switching at cusps / end
         for _ in range(2):
             d_seg = self.sdir[rows, self.end]
             fwd = d_seg > 0
+            which = fwd.astype(np.intp)
+            which_col = which[:, None]
             p_tr = np.where(fwd[:, None], pos, rear)
-            path = np.where(fwd[:, None, None], self.centre, self.rear)
-            s_arr = np.where(fwd[:, None], self.s_c, self.s_r)
-            t_arr = np.where(fwd[:, None, None], self.t_c, self.t_r)
             # projection in a window ahead of the current index, within the segment
             w = self.idx[:, None] + np.arange(self.window)[None, :]
             w = np.minimum(w, self.end[:, None])
-            pw = self._gather(path, w)
+            pw = paths[which_col, rows[:, None], w]
             dist = np.sum((pw - p_tr[:, None, :]) ** 2, axis=2)
             j = w[rows, np.argmin(dist, axis=1)]
             self.idx = np.maximum(self.idx, j)
-            pj = path[rows, self.idx]
-            tj = t_arr[rows, self.idx]
-            s_proj = s_arr[rows, self.idx] + d_seg * np.sum((p_tr - pj) * tj, axis=1)
-            rem = s_arr[rows, self.end] - s_proj
+            pj = paths[which, rows, self.idx]
+            tj = tangents[which, rows, self.idx]
+            s_proj = arcs[which, rows, self.idx] + d_seg * np.sum((p_tr - pj) * tj, axis=1)
+            rem = arcs[which, rows, self.end] - s_proj
             stopped = np.abs(v) < self.stop_speed
             final = self.end >= self.last
             at_end = (np.abs(rem) < np.where(final, self.end_tol, self.cusp_tol)) & stopped & ~self.done
@@ -165,17 +171,19 @@ class WaypointTracker:
         s_target = s_proj + ld
         w = self.idx[:, None] + np.arange(self.la_window)[None, :]
         w = np.minimum(w, self.end[:, None])
-        sw = self._gather(s_arr, w)
+        sw = arcs[which_col, rows[:, None], w]
         beyond = sw >= s_target[:, None]
         has = beyond.any(axis=1)
         k = np.argmax(beyond, axis=1)
         j1 = w[rows, k]
         j0 = np.maximum(j1 - 1, self.idx)
-        s0, s1 = s_arr[rows, j0], s_arr[rows, j1]
+        s0, s1 = arcs[which, rows, j0], arcs[which, rows, j1]
         frac = np.where(s1 > s0, np.clip((s_target - s0) / np.maximum(s1 - s0, 1e-12), 0.0, 1.0), 1.0)
-        look = path[rows, j0] + frac[:, None] * (path[rows, j1] - path[rows, j0])
-        endp = path[rows, self.end]
-        ext = endp + (d_seg * np.maximum(s_target - s_arr[rows, self.end], 0.0))[:, None] * t_arr[rows, self.end]
+        p0, p1 = paths[which, rows, j0], paths[which, rows, j1]
+        look = p0 + frac[:, None] * (p1 - p0)
+        endp = paths[which, rows, self.end]
+        ext = endp + (d_seg * np.maximum(s_target - arcs[which, rows, self.end], 0.0))[:, None] \
+            * tangents[which, rows, self.end]
         look = np.where(has[:, None], look, ext)
 
         rel = look - p_tr

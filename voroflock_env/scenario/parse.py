@@ -51,7 +51,8 @@ from .model import (
     _builder,
 )
 
-__all__ = ["parse_scenario", "load_scenario", "builtin_names", "builtin_path"]
+__all__ = ["parse_scenario", "load_scenario", "builtin_names", "builtin_path", "CAR_PREFIX", "car_variant",
+           "car_variant_names"]
 
 
 # ============================================================================ parsing
@@ -463,6 +464,52 @@ def _cut_error(e: Exception) -> str:
     return text if len(text) <= 200 else text[:197] + "..."
 
 
+#: Prefix of the car variants of the integrator built-ins: ``car-random`` is :func:`car_variant`
+#: of ``random``.
+CAR_PREFIX = "car-"
+#: Step budget of a car variant, in units of the integrator scenario's (the cars' steps-to-gather
+#: target is 1.5x the integrators').
+CAR_STEP_BUDGET = 1.5
+#: Radius of a car variant's vehicles beyond the footprint's circumradius (m), and the start
+#: spacing beyond two radii (m).
+CAR_RADIUS_SLACK = 0.005
+CAR_SPACING_SLACK = 0.1
+
+
+def car_variant(scenario: Scenario) -> Scenario:
+    """The car version of an integrator scenario, re-validated (same map, goal and controller).
+
+    Waypoint-mode cars with the default :class:`~voroflock_env.dynamics.car_params.CarParams`; the
+    vehicle radius at least the car's footprint circumradius + :data:`CAR_RADIUS_SLACK` (so that
+    "centre in W_i" keeps the body in the free set); a lattice start (region or procedural) with
+    spacing at least ``2 r +`` :data:`CAR_SPACING_SLACK`; explicit start positions are kept (the
+    validation rejects them if they no longer fit); ``episode.max_steps`` times
+    :data:`CAR_STEP_BUDGET`; named ``car-NAME``.  A car scenario is returned as is.
+    """
+    if scenario.dynamics.model == "car":
+        return scenario
+    car = CarParams()
+    radius = max(float(scenario.vehicles.radius), round(car.footprint_radius + CAR_RADIUS_SLACK, 3))
+    over = {"name": CAR_PREFIX + scenario.name, "dynamics": {"model": "car", "action": "waypoint"},
+            "vehicles.radius": radius,
+            "episode.max_steps": int(math.ceil(CAR_STEP_BUDGET * scenario.episode.max_steps))}
+    spacing = scenario.vehicles.start.spacing
+    if spacing is not None and spacing < 2.0 * radius + CAR_SPACING_SLACK:
+        over["vehicles.start.spacing"] = round(2.0 * radius + CAR_SPACING_SLACK, 3)
+    return scenario.with_overrides(over)
+
+
+def car_variant_names() -> list[str]:
+    """``car-NAME`` for every integrator built-in, sorted."""
+    out = []
+    for name in builtin_names():
+        res = builtin_path(name)
+        data = _yaml_load(res.read_text(encoding="utf-8"), str(res), current_limits())
+        if (data.get("dynamics") or {}).get("model") != "car":  # the YAML only: no map is built
+            out.append(CAR_PREFIX + name)
+    return sorted(out)
+
+
 def load_scenario(spec, *, limits: ScenarioLimits | None = None) -> Scenario:
     """Load a scenario.
 
@@ -470,7 +517,8 @@ def load_scenario(spec, *, limits: ScenarioLimits | None = None) -> Scenario:
     ----------
     spec : Scenario, mapping, str or os.PathLike
         A :class:`Scenario` (returned as is), a mapping (validated with source ``"<dict>"``),
-        a built-in name (:func:`builtin_names`) or a path to a ``.yaml``/``.yml`` file.
+        a built-in name (:func:`builtin_names`), the car variant of an integrator built-in
+        (``car-NAME``, :func:`car_variant`) or a path to a ``.yaml``/``.yml`` file.
     limits : ScenarioLimits, optional
         Input caps (see :func:`parse_scenario`); default: the defaults with ``VOROFLOCK_LIMITS``
         applied.
@@ -488,11 +536,19 @@ def load_scenario(spec, *, limits: ScenarioLimits | None = None) -> Scenario:
         res = builtin_path(spec)
         data = _yaml_load(res.read_text(encoding="utf-8"), str(res), limits)
         return parse_scenario(data, str(res), limits=limits)
+    if isinstance(spec, str) and spec.startswith(CAR_PREFIX) and not Path(spec).suffix \
+            and spec[len(CAR_PREFIX):] in builtin_names():
+        base = load_scenario(spec[len(CAR_PREFIX):], limits=limits)
+        if base.dynamics.model == "car":
+            raise ConfigError(f"unknown scenario {_show(spec)}: {base.name} already has car dynamics "
+                              f"(car variants: {', '.join(car_variant_names())})")
+        return car_variant(base)
     if isinstance(spec, (str, os.PathLike)):
         path = Path(spec)
         if path.suffix.lower() not in (".yaml", ".yml"):
             raise ConfigError(f"unknown scenario {str(spec)[:300]!r}: expected one of "
-                              f"{', '.join(builtin_names())} or a path to a .yaml/.yml file")
+                              f"{', '.join(builtin_names())}, {CAR_PREFIX}NAME for an integrator one "
+                              f"or a path to a .yaml/.yml file")
         return _load_file(path, str(spec), limits)
     raise ConfigError(f"scenario: expected a built-in name, a path, a mapping or a Scenario, got "
                       f"{type(spec).__name__}")

@@ -1,0 +1,158 @@
+"""The car-aware high-level step: the paper's p_i(k+1), chosen among the points a car can reach.
+
+The paper's step (problem (3)) picks the point of ``W_i ∩ B_{u_max}(p_i)`` nearest the centroid
+with ``f < f(p_i) − ε``, blind to the car's heading.  A target beside or behind a car may have no
+manoeuvre that keeps the car inside W_i and fits the control period; the car then brakes, and a
+target it does reach is reached within the tracking error only, so f can rise by that error.
+
+:func:`car_aware_targets` keeps problem (3)'s objective and constraints but adds the car's:
+
+1. candidates: the paper's point first, then a polar grid of ``W_i ∩ B_{u_max}(p_i)``
+   (``directions`` angles from the direction of the step target, ``radii`` fractions of the
+   usable extent along each, exact along the ray: :func:`~voroflock_env.controller.ray_extent`);
+2. progress measured at the point the car will reach: a candidate q counts only if
+   ``f(q) + δ·|∇f(q)| < f(p_i) − ε``, δ the tracker's tolerance (the distance from q within which
+   the tracker stops), so f falls by ε wherever in that disc the car stops (f is a geodesic
+   distance: 1-Lipschitz away from the grid's corners, where |∇f| bounds it locally);
+3. reachability: each candidate, nearest the step target first, is given to the env's own planner
+   (:func:`~voroflock_env.dynamics.car_planner.plan_manoeuvres`, the same W_i oracle, margin and
+   period as the env's waypoint step), a few per car per round, batched over cars; the first
+   candidate with a feasible manoeuvre is the car's target;
+4. none: the car's own position (the env's planner stays: the car brakes inside W_i).
+
+Because the env plans the same target with the same planner and inputs, the manoeuvre it drives
+is the one found feasible here.  Pure arrays: no env, no pymunk.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..controller import ControllerParams, Terrain, _usable, ray_extent
+from .car_params import CarParams
+from .car_planner import STAY_RADIUS, plan_manoeuvres
+
+__all__ = ["CarTargets", "car_aware_targets", "TRACKING_TOLERANCE"]
+
+#: δ (m): the tracker stops within this distance of its target
+#: (:class:`~voroflock_env.dynamics.car_tracker.WaypointTracker`'s ``tolerance``).
+TRACKING_TOLERANCE = 0.03
+
+
+@dataclass(frozen=True)
+class CarTargets:
+    """Result of :func:`car_aware_targets` for N cars.
+
+    Attributes
+    ----------
+    targets : (N, 2) float
+        p_i(k+1) (m): the chosen reachable point, or p_i where none exists.
+    reachable : (N,) bool
+        A candidate with a feasible manoeuvre was found.
+    paper_reachable : (N,) bool
+        The paper's own point was that candidate (rank 0).
+    candidates_planned : (N,) int
+        Candidates given to the planner.
+    """
+
+    targets: np.ndarray
+    reachable: np.ndarray
+    paper_reachable: np.ndarray
+    candidates_planned: np.ndarray
+
+
+def _candidates(step, nav, params: ControllerParams, directions: int, radii):
+    """(N, J, 2) candidate points and their (N, J) ranks' sort keys and validity."""
+    safe = step.safe_sets
+    p = safe.positions
+    n = len(p)
+    terrain = Terrain(nav, safe.maps)
+    target = p + params.step_gain * (step.centroid - p)
+    rel = target - p
+    theta = np.arctan2(rel[:, 1], rel[:, 0])
+    ang = theta[:, None] + np.arange(directions)[None, :] * (2.0 * np.pi / directions)
+    dirs = np.stack([np.cos(ang), np.sin(ang)], axis=2)  # (N, D, 2)
+    reach = np.maximum(_usable(ray_extent(safe, np.arange(n), dirs, nav, params), params), 0.0)  # (N, D)
+    fr = np.asarray(radii, dtype=float)
+    grid = p[:, None, None, :] + (reach[:, :, None] * fr[None, None, :])[..., None] * dirs[:, :, None, :]
+    cand = np.concatenate([step.next_positions[:, None, :], grid.reshape(n, -1, 2)], axis=1)  # (N, J, 2)
+    j = cand.shape[1]
+    flat = cand.reshape(-1, 2)
+    owner = np.repeat(np.arange(n), j)
+    fq, grad = terrain.value_and_gradient(flat, owner)
+    slack = TRACKING_TOLERANCE * np.linalg.norm(grad, axis=1)
+    f0 = np.repeat(step.f_before, j)
+    moved = np.linalg.norm(flat - p[owner], axis=1) > STAY_RADIUS
+    ok = (fq + slack < f0 - params.epsilon) & moved
+    ok = ok.reshape(n, j)
+    ok[:, 0] &= step.feasible
+    d2 = np.sum((cand - target[:, None, :]) ** 2, axis=2)
+    # the paper's point first, then by distance to the step target
+    key = np.where(ok, d2, np.inf)
+    key[:, 0] = np.where(ok[:, 0], -1.0, np.inf)
+    return cand, key
+
+
+def car_aware_targets(step, poses, speeds, steering, inside, nav, params: ControllerParams, car: CarParams, *,
+                      directions: int = 16, radii=(1.0, 2.0 / 3.0, 1.0 / 3.0), batch: int = 4,
+                      margin: float = 0.03) -> CarTargets:
+    """The car-aware p_i(k+1) of every car (see the module docstring).
+
+    Parameters
+    ----------
+    step : FlockStep
+        :func:`~voroflock_env.controller.flock_step` at the cars' positions (centroids, W_i, f).
+    poses : (N, 3) float
+        Centre x, y (m) and heading (rad).
+    speeds, steering : (N,) float
+        Signed speed (m/s) and front-wheel angle (rad).
+    inside : callable
+        The W_i membership oracle of the env's waypoint step
+        (:func:`~voroflock_env.dynamics.fleet.safe_set_oracle`).
+    nav, params, car
+        The map's navigation function (or stack), the controller and the car parameters.
+    directions, radii
+        The candidate grid: angles over the full circle from the step target's direction, and
+        fractions of the usable extent along each.
+    batch : int
+        Candidates per car per planner round.
+    margin : float
+        The planner's tracking margin (m), as in the env's waypoint step.
+
+    Returns
+    -------
+    CarTargets
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+    n = len(poses)
+    speeds = np.broadcast_to(np.asarray(speeds, dtype=float), (n,))
+    steering = np.broadcast_to(np.asarray(steering, dtype=float), (n,))
+    cand, key = _candidates(step, nav, params, int(directions), radii)
+    order = np.argsort(key, axis=1, kind="stable")
+    count = np.isfinite(key).sum(axis=1)
+    p = step.safe_sets.positions
+    targets = p.copy()
+    chosen = np.full(n, -1, dtype=np.intp)
+    planned = np.zeros(n, dtype=np.intp)
+    pos = np.zeros(n, dtype=np.intp)
+    while True:
+        todo = np.flatnonzero((chosen < 0) & (pos < count))
+        if todo.size == 0:
+            break
+        take = np.minimum(count[todo] - pos[todo], batch)
+        rows = np.repeat(todo, take)
+        rank = pos[rows] + np.arange(take.sum()) - np.repeat(np.cumsum(take) - take, take)
+        col = order[rows, rank]
+        plans = plan_manoeuvres(poses[rows], speeds[rows], cand[rows, col],
+                                lambda r, pts: inside(rows[np.asarray(r, dtype=np.intp)], pts), car,
+                                margin=margin, steering=steering[rows])
+        planned[todo] += take
+        pos[todo] += take
+        for k in np.flatnonzero(plans.feasible)[::-1]:  # the best-ranked feasible of each car wins
+            chosen[rows[k]] = col[k]
+    got = chosen >= 0
+    targets[got] = cand[np.flatnonzero(got), chosen[got]]
+    return CarTargets(targets=targets, reachable=got, paper_reachable=got & (chosen == 0),
+                      candidates_planned=planned)
