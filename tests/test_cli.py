@@ -57,6 +57,22 @@ def test_scenarios_lists_builtins(capsys):
     text = capsys.readouterr().out
     for name in ("paper-fig3", "paper-fig4", "corridor", "two-gaps", "u-trap", "forest", "random"):
         assert name in text
+    assert "car-random" in text and "car-paper-fig6" not in text
+
+
+def test_benchmark_on_a_car_variant_writes_the_car_table(tmp_path, capsys):
+    rc = main(["benchmark", "--scenarios", "car-paper-fig4", "--policies", "voronoi,voronoi-car", "--episodes", "1",
+               "--steps", "2", "--out", str(tmp_path), "--quiet"])
+    assert rc == 0
+    doc = (tmp_path / "results.md").read_text()
+    assert "## Cars" in doc and "| voronoi-car | car-paper-fig4 |" in doc
+    records = json.loads((tmp_path / "results.json").read_text())
+    records = records["records"] if isinstance(records, dict) else records
+    for r in records:
+        m = r["episode_metrics"][0]
+        assert r["dynamics"] == "car" and m["crashes"] == 0 and m["car_contacts"] == 0
+        assert 0.0 <= m["stood_fraction"] <= 1.0 and m["left_safe_set_fraction"] == 0.0
+    assert "car-steps standing" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(

@@ -101,8 +101,8 @@ cars add heading (sin, cos), speed and steering (normalised).
 
 Read-only accessors
 -------------------
-``positions`` (N, 2) float64 copy in metres, ``velocities``, ``headings`` (cars), ``dt``,
-``navigation_function``,
+``positions`` (N, 2) float64 copy in metres, ``velocities``, ``headings``, ``speeds`` and
+``steering`` (cars; None for integrators), ``dt``, ``navigation_function``,
 ``controller_params``, ``scenario`` (the realised scenario of this episode), ``goal``,
 ``obstacles`` (shapely union), ``step_count``, ``layout``.
 

@@ -30,6 +30,12 @@ from .car_planner import Plans, plan_acceleration, plan_manoeuvres
 __all__ = ["WaypointTracker", "drive_to_targets"]
 
 
+def _clip(x, lo, hi):
+    """np.clip for scalar bounds at a fraction of its call overhead (the tracker runs every
+    physics step on arrays of N cars, where numpy's per-call cost is most of the time)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 class WaypointTracker:
     """Batched pure-pursuit path tracker with a stopping speed profile (a world controller).
 
@@ -167,7 +173,7 @@ class WaypointTracker:
             self.launched &= ~switch
 
         # lookahead point: at s_proj + ld on the tracked path, extended along the end tangent
-        ld = np.clip(0.07 + 0.05 * np.abs(v), *self.lookahead)
+        ld = _clip(0.07 + 0.05 * np.abs(v), *self.lookahead)
         s_target = s_proj + ld
         w = self.idx[:, None] + np.arange(self.la_window)[None, :]
         w = np.minimum(w, self.end[:, None])
@@ -178,7 +184,7 @@ class WaypointTracker:
         j1 = w[rows, k]
         j0 = np.maximum(j1 - 1, self.idx)
         s0, s1 = arcs[which, rows, j0], arcs[which, rows, j1]
-        frac = np.where(s1 > s0, np.clip((s_target - s0) / np.maximum(s1 - s0, 1e-12), 0.0, 1.0), 1.0)
+        frac = np.where(s1 > s0, _clip((s_target - s0) / np.maximum(s1 - s0, 1e-12), 0.0, 1.0), 1.0)
         p0, p1 = paths[which, rows, j0], paths[which, rows, j1]
         look = p0 + frac[:, None] * (p1 - p0)
         endp = paths[which, rows, self.end]
@@ -195,7 +201,7 @@ class WaypointTracker:
         tan_f = 2.0 * wb * ly / np.maximum(den_f, 1e-9)
         tan_r = 2.0 * wb * ly / np.maximum(d2, 1e-9)
         delta = np.arctan(np.where(fwd, tan_f, tan_r))
-        steer = np.clip(delta / prm.max_steer, -1.0, 1.0)
+        steer = _clip(delta / prm.max_steer, -1.0, 1.0)
 
         # speed reference on the current segment
         # (the remaining length one physics step ahead; on the braking branch a feedforward of the
@@ -204,20 +210,20 @@ class WaypointTracker:
         v_stop = np.sqrt(2.0 * self.a_brake * np.abs(rem_ahead))
         v_mag = np.minimum(prm.max_speed, v_stop)
         # cornering: |v| ≤ sqrt(lateral_accel / κ_centre) over the samples up to the lookahead point
-        kw = np.abs(self._gather(self.plans.kappa, w))
+        kw = np.abs(self.plans.kappa[rows[:, None], w])
         kw = np.where(w <= j1[:, None], kw, 0.0).max(axis=1)
         kc = kw / np.sqrt(1.0 + (self.b * kw) ** 2)
         v_mag = np.minimum(v_mag, np.sqrt(self.lateral_accel / np.maximum(kc, 1e-9)))
         v_ref = d_seg * np.sign(rem_ahead) * v_mag
         braking = (v_stop <= v_mag) & (v_stop < prm.max_speed) & (v * v_ref > 0) & (np.abs(v) > self.stop_speed)
         ff = np.where(braking, -np.sign(v_ref) * self.a_brake * prm.mass / prm.engine_force, 0.0)
-        thr = np.clip(self.gain * (v_ref - v) + ff, -1.0, 1.0)
+        thr = _clip(self.gain * (v_ref - v) + ff, -1.0, 1.0)
         # set the steering at standstill before driving off
-        steer_err = np.abs(np.clip(delta, -prm.max_steer, prm.max_steer) - delta_now)
+        steer_err = np.abs(_clip(delta, -prm.max_steer, prm.max_steer) - delta_now)
         self.launched |= (steer_err < self.steer_tol) | ~stopped
         wait = ~self.launched
         hold = self.done | wait
-        thr = np.where(hold, np.clip(-self.gain * v, -1.0, 1.0), thr)
+        thr = np.where(hold, _clip(-self.gain * v, -1.0, 1.0), thr)
         steer = np.where(self.done, 0.0, steer)
         return thr, steer
 
