@@ -53,8 +53,13 @@ def test_targets_are_reachable_descending_points_of_W(seed):
     assert np.array_equal(q[~got], p[~got])
     assert np.all(np.linalg.norm(q[got] - p[got], axis=1) <= params.u_max + 1e-12)
     assert inside(np.flatnonzero(got), q[got][:, None, :]).all()
-    f, grad = nav.value_and_gradient(q[got])
-    assert np.all(f + TRACKING_TOLERANCE * np.linalg.norm(grad, axis=1) < step.f_before[got] - params.epsilon)
+    f, grad = nav.value_and_gradient(q)
+    allowance = TRACKING_TOLERANCE * np.linalg.norm(grad, axis=1)
+    strict = out.strict
+    assert not (strict & ~got).any() and strict.any()
+    # first tier: f falls wherever within the tracking tolerance the car stops; second: at q
+    assert np.all(f[strict] + allowance[strict] < step.f_before[strict] - params.epsilon)
+    assert np.all(f[got] < step.f_before[got] - params.epsilon)
     # the env's planner, asked for the same targets, finds the manoeuvres
     plans = plan_manoeuvres(poses, np.zeros(len(p)), q, inside, car, margin=0.03)
     assert plans.feasible[got].all()
@@ -63,8 +68,11 @@ def test_targets_are_reachable_descending_points_of_W(seed):
     f_paper, g_paper = nav.value_and_gradient(step.next_positions)
     descends = f_paper + TRACKING_TOLERANCE * np.linalg.norm(g_paper, axis=1) < step.f_before - params.epsilon
     keep = paper.feasible & descends & step.feasible & (np.linalg.norm(step.next_positions - p, axis=1) > 0.01)
-    assert np.array_equal(out.paper_reachable, keep)
+    assert out.paper_reachable[keep].all() and out.strict[keep].all()
     assert np.array_equal(q[keep], step.next_positions[keep])
+    # a second-tier target only where no first-tier candidate was reachable: the paper's point,
+    # if it is one, is not
+    assert not (keep & ~out.strict).any()
 
 
 def test_car_in_contact_has_no_target_and_stays():

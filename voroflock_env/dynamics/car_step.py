@@ -10,10 +10,13 @@ target it does reach is reached within the tracking error only, so f can rise by
 1. candidates: the paper's point first, then a polar grid of ``W_i ∩ B_{u_max}(p_i)``
    (``directions`` angles from the direction of the step target, ``radii`` fractions of the
    usable extent along each, exact along the ray: :func:`~voroflock_env.controller.ray_extent`);
-2. progress measured at the point the car will reach: a candidate q counts only if
-   ``f(q) + δ·|∇f(q)| < f(p_i) − ε``, δ the tracker's tolerance (the distance from q within which
-   the tracker stops), so f falls by ε wherever in that disc the car stops (f is a geodesic
-   distance: 1-Lipschitz away from the grid's corners, where |∇f| bounds it locally);
+2. progress measured at the point the car will reach: candidates with
+   ``f(q) + δ·|∇f(q)| < f(p_i) − ε`` come first, δ the tracker's tolerance (the distance from q
+   within which the tracker stops), so f falls by ε wherever in that disc the car stops (f is a
+   geodesic distance: 1-Lipschitz away from the grid's corners, where |∇f| bounds it locally);
+   then, only where none of those is reachable, candidates with ``f(q) < f(p_i) − ε`` (problem
+   (3)'s own constraint, which holds at the reached point up to the tracking error) — without
+   them a crowd whose every descent is shorter than δ stands still for ever;
 3. reachability: each candidate, nearest the step target first, is given to the env's own planner
    (:func:`~voroflock_env.dynamics.car_planner.plan_manoeuvres`, the same W_i oracle, margin and
    period as the env's waypoint step), a few per car per round, batched over cars; the first
@@ -52,7 +55,9 @@ class CarTargets:
     reachable : (N,) bool
         A candidate with a feasible manoeuvre was found.
     paper_reachable : (N,) bool
-        The paper's own point was that candidate (rank 0).
+        The paper's own point was that candidate.
+    strict : (N,) bool
+        The target lowers f by ε wherever within δ of it the car stops (the first tier).
     candidates_planned : (N,) int
         Candidates given to the planner.
     """
@@ -60,11 +65,13 @@ class CarTargets:
     targets: np.ndarray
     reachable: np.ndarray
     paper_reachable: np.ndarray
+    strict: np.ndarray
     candidates_planned: np.ndarray
 
 
 def _candidates(step, nav, params: ControllerParams, directions: int, radii):
-    """(N, J, 2) candidate points and their (N, J) ranks' sort keys and validity."""
+    """(N, J, 2) candidate points, their (N, J) sort keys (inf: not a candidate) and whether
+    each is in the first tier."""
     safe = step.safe_sets
     p = safe.positions
     n = len(p)
@@ -85,14 +92,20 @@ def _candidates(step, nav, params: ControllerParams, directions: int, radii):
     slack = TRACKING_TOLERANCE * np.linalg.norm(grad, axis=1)
     f0 = np.repeat(step.f_before, j)
     moved = np.linalg.norm(flat - p[owner], axis=1) > STAY_RADIUS
-    ok = (fq + slack < f0 - params.epsilon) & moved
-    ok = ok.reshape(n, j)
-    ok[:, 0] &= step.feasible
+    descends = ((fq < f0 - params.epsilon) & moved).reshape(n, j)
+    strict = ((fq + slack < f0 - params.epsilon) & moved).reshape(n, j)
+    descends[:, 0] &= step.feasible
+    strict[:, 0] &= step.feasible
     d2 = np.sum((cand - target[:, None, :]) ** 2, axis=2)
-    # the paper's point first, then by distance to the step target
-    key = np.where(ok, d2, np.inf)
-    key[:, 0] = np.where(ok[:, 0], -1.0, np.inf)
-    return cand, key
+    # Tiers: points where f falls wherever the car stops (the paper's point first, then by
+    # distance to the target), then points where f falls at the target itself (the paper's
+    # guarantee, up to the tracking error).  The second tier keeps a crowd moving where every
+    # descent is shorter than the allowance: with the first alone such a crowd stands still,
+    # and since nothing moves, it stands still for ever.
+    span = float(np.max(d2, initial=0.0)) + 1.0
+    key = np.where(strict, d2, np.where(descends, span + d2, np.inf))
+    key[:, 0] = np.where(strict[:, 0], -1.0, np.where(descends[:, 0], span - 1.0, np.inf))
+    return cand, key, strict
 
 
 def car_aware_targets(step, poses, speeds, steering, inside, nav, params: ControllerParams, car: CarParams, *,
@@ -129,7 +142,7 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
     n = len(poses)
     speeds = np.broadcast_to(np.asarray(speeds, dtype=float), (n,))
     steering = np.broadcast_to(np.asarray(steering, dtype=float), (n,))
-    cand, key = _candidates(step, nav, params, int(directions), radii)
+    cand, key, strict = _candidates(step, nav, params, int(directions), radii)
     order = np.argsort(key, axis=1, kind="stable")
     count = np.isfinite(key).sum(axis=1)
     p = step.safe_sets.positions
@@ -155,4 +168,4 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
     got = chosen >= 0
     targets[got] = cand[np.flatnonzero(got), chosen[got]]
     return CarTargets(targets=targets, reachable=got, paper_reachable=got & (chosen == 0),
-                      candidates_planned=planned)
+                      strict=got & strict[np.arange(n), np.maximum(chosen, 0)], candidates_planned=planned)
