@@ -96,7 +96,7 @@ def control_steps(quick: bool) -> None:
     physics with the low-level tracker), with random waypoints and with the Voronoi policy."""
     import voroflock_env
     from baselines.evaluation.gap_report import as_dynamics
-    from baselines.policies import RandomPolicy, VoronoiPolicy
+    from baselines.policies import RandomPolicy, VoronoiCarPolicy, VoronoiPolicy
 
     cases = [("paper-fig6", voroflock_env.parallel_env("paper-fig6"))]
     if not quick:
@@ -105,9 +105,9 @@ def control_steps(quick: bool) -> None:
     steps = 2 if quick else 6
     print(f"\nenv control steps (waypoint mode, control period {CarParams().control_period} s), "
           f"median of {steps} steps after one warm-up step")
-    print(f"{'scenario':<22} {'N':>5} {'policy':>8} {'control steps/s':>16} {'physics steps/s':>16}")
+    print(f"{'scenario':<22} {'N':>5} {'policy':>11} {'control steps/s':>16} {'physics steps/s':>16}")
     for name, env in cases:
-        for policy in (RandomPolicy(seed=0), VoronoiPolicy()):
+        for policy in (RandomPolicy(seed=0), VoronoiPolicy(), VoronoiCarPolicy()):
             obs, _ = env.reset(seed=0)
             policy.reset(env, seed=0)
             times = []
@@ -120,7 +120,7 @@ def control_steps(quick: bool) -> None:
                     times.append(time.perf_counter() - t0)
             t = statistics.median(times)
             per = env.unwrapped.scenario.dynamics.car.physics_steps_per_control
-            print(f"{name:<22} {len(env.possible_agents):>5} {policy.name:>8} {1 / t:>16.2f} {per / t:>16.0f}")
+            print(f"{name:<22} {len(env.possible_agents):>5} {policy.name:>11} {1 / t:>16.2f} {per / t:>16.0f}")
 
 
 if __name__ == "__main__":

@@ -137,8 +137,8 @@ from pettingzoo.utils.wrappers import BaseWrapper
 from .actions import ActionError, actions_to_array, clip_to_unit_disc
 from .controller import ControllerParams
 from .dynamics.integrator import Walls, resolve_moves
-from .geometry import SegmentRayCaster
 from .errors import ConfigError, EnvStateError
+from .geometry import SegmentRayCaster
 from .observation import ObservationLayout
 from .scenario import Scenario, load_scenario
 from .sensing import formation_terms, nearest_neighbours, neighbour_pairs, observation_fields, reward_terms
