@@ -102,7 +102,7 @@ def _candidates(step, nav, params: ControllerParams, directions: int, radii):
     # guarantee, up to the tracking error).  The second tier keeps a crowd moving where every
     # descent is shorter than the allowance: with the first alone such a crowd stands still,
     # and since nothing moves, it stands still for ever.
-    span = float(np.max(d2, initial=0.0)) + 1.0
+    span = float(np.max(d2, initial=0.0)) + 2.0  # every first-tier key < span - 1
     key = np.where(strict, d2, np.where(descends, span + d2, np.inf))
     key[:, 0] = np.where(strict[:, 0], -1.0, np.where(descends[:, 0], span - 1.0, np.inf))
     return cand, key, strict
