@@ -70,9 +70,6 @@ def test_targets_are_reachable_descending_points_of_W(seed):
     keep = paper.feasible & descends & step.feasible & (np.linalg.norm(step.next_positions - p, axis=1) > 0.01)
     assert out.paper_reachable[keep].all() and out.strict[keep].all()
     assert np.array_equal(q[keep], step.next_positions[keep])
-    # a second-tier target only where no first-tier candidate was reachable: the paper's point,
-    # if it is one, is not
-    assert not (keep & ~out.strict).any()
 
 
 def test_car_in_contact_has_no_target_and_stays():

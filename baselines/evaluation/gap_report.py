@@ -9,9 +9,8 @@ given.  :func:`gap_report` measures it: collisions (integrators) against crashes
 
 from __future__ import annotations
 
-from voroflock_env.dynamics.car_params import CarParams
 from voroflock_env.environment import parallel_env
-from voroflock_env.scenario import load_scenario
+from voroflock_env.scenario import car_radius, load_scenario
 
 from ..policies.registry import make_policy
 from .episode import run_episode
@@ -29,7 +28,7 @@ def as_dynamics(scenario, model: str):
     if model == "integrator":
         return sc.with_overrides({"dynamics": {"model": "integrator"}})
     over = {"dynamics": {"model": "car", "action": "waypoint"}}
-    radius = max(sc.vehicles.radius, round(CarParams().footprint_radius + 0.005, 3))
+    radius = car_radius(sc)
     if radius != sc.vehicles.radius:
         over["vehicles.radius"] = radius
     return sc.with_overrides(over)

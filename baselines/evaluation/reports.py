@@ -20,8 +20,7 @@ from voroflock_env.io import atomic_write, deferred_signals, safe_component, wri
 from ..seeds import BENCHMARK_OFFSET
 
 __all__ = ["format_mean", "format_ci", "markdown_table", "evaluate_table", "benchmark_table", "car_benchmark_table",
-           "gap_table",
-           "write_outputs"]
+           "gap_table", "write_outputs"]
 
 # (metric, axis label) of the subplots of bars.png
 _BAR_METRICS = (

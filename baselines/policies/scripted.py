@@ -46,12 +46,20 @@ class VoronoiPolicy(Policy):
         if progress == "descent":
             self.name = "voronoi-progress"
 
-    def predict(self, observations: dict) -> dict:
-        env = self.env
-        params = self.params or env.controller_params
+    def _controller_params(self) -> ControllerParams:
+        params = self.params or self.env.controller_params
         if any(getattr(params, k) != v for k, v in self.overrides.items()):
             # the overrides win over the scenario's controller section (the voronoi-progress policy)
             params = dataclasses.replace(params, **self.overrides)
+        return params
+
+    def _per_agent(self, actions: np.ndarray, observations: dict) -> dict:
+        index = {a: i for i, a in enumerate(self.env.possible_agents)}
+        return {a: actions[index[a]] for a in observations}
+
+    def predict(self, observations: dict) -> dict:
+        env = self.env
+        params = self._controller_params()
         t0 = time.perf_counter()
         # no validation: with car dynamics two touching cars can be closer than 2r, or a car's
         # centre can stray out of the admissible region; such a car gets an empty safe set and
@@ -61,9 +69,7 @@ class VoronoiPolicy(Policy):
         self.last_step = out
         # float64 on purpose: the env executes u_max * a, and a float32 action would round the
         # step by ~1e-8 m, more than epsilon, so f could rise by a hair (breaking Prop. 4.2)
-        actions = out.steps / params.u_max
-        index = {a: i for i, a in enumerate(env.possible_agents)}
-        return {a: actions[index[a]] for a in observations}
+        return self._per_agent(out.steps / params.u_max, observations)
 
 
 class VoronoiCarPolicy(VoronoiPolicy):
@@ -90,9 +96,7 @@ class VoronoiCarPolicy(VoronoiPolicy):
         from voroflock_env.dynamics.car_step import car_aware_targets
         from voroflock_env.dynamics.fleet import safe_set_oracle
 
-        params = self.params or env.controller_params
-        if any(getattr(params, k) != v for k, v in self.overrides.items()):
-            params = dataclasses.replace(params, **self.overrides)
+        params = self._controller_params()
         t0 = time.perf_counter()
         nav = env.navigation_function
         out = flock_step(env.positions, nav, params, validate=False)
@@ -101,9 +105,7 @@ class VoronoiCarPolicy(VoronoiPolicy):
                                               safe_set_oracle(out.safe_sets, nav, params), nav, params, car)
         self.compute_seconds += time.perf_counter() - t0
         self.last_step = out
-        actions = (self.last_targets.targets - out.safe_sets.positions) / params.u_max
-        index = {a: i for i, a in enumerate(env.possible_agents)}
-        return {a: actions[index[a]] for a in observations}
+        return self._per_agent((self.last_targets.targets - out.safe_sets.positions) / params.u_max, observations)
 
 
 class GreedyPolicy(Policy):

@@ -24,16 +24,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .car import _clip  # np.clip at a fraction of its call overhead: the tracker runs every physics step
 from .car_params import CarParams
 from .car_planner import Plans, plan_acceleration, plan_manoeuvres
 
 __all__ = ["WaypointTracker", "drive_to_targets"]
-
-
-def _clip(x, lo, hi):
-    """np.clip for scalar bounds at a fraction of its call overhead (the tracker runs every
-    physics step on arrays of N cars, where numpy's per-call cost is most of the time)."""
-    return np.minimum(np.maximum(x, lo), hi)
 
 
 class WaypointTracker:
@@ -124,11 +119,6 @@ class WaypointTracker:
     def _cumlen(p):
         d = np.linalg.norm(np.diff(p, axis=1), axis=2)
         return np.concatenate([np.zeros((len(p), 1)), np.cumsum(d, axis=1)], axis=1)
-
-    def _gather(self, arr, idx):
-        if arr.ndim == 3:
-            return np.take_along_axis(arr, idx[..., None], axis=1)
-        return np.take_along_axis(arr, idx, axis=1)
 
     def __call__(self, world):
         pos = np.asarray(world.positions, float)

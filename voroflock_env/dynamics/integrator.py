@@ -163,6 +163,6 @@ def resolve_moves(positions: np.ndarray, moves: np.ndarray, radius: float, walls
         collided[stop[moving]] = 1  # the vehicles whose move was cancelled
         u[stop] = 0.0
         if groups is not None:
-            touched = np.isin(groups, np.unique(np.asarray(groups)[stop[moving]]))
+            touched = np.isin(groups, np.unique(groups[stop[moving]]))
             rows = np.flatnonzero(touched)
     return u, hit_obstacle, collided

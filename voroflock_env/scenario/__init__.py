@@ -86,7 +86,8 @@ from .model import (
     VehicleSpec,
 )
 from .limits import LIMITS_ENV, ScenarioLimits
-from .parse import CAR_PREFIX, builtin_names, builtin_path, car_variant, car_variant_names, load_scenario, parse_scenario
+from .parse import (CAR_PREFIX, builtin_names, builtin_path, car_radius, car_variant, car_variant_names, load_scenario,
+                    parse_scenario)
 from .procedural import generate_random_scenario
 
 __all__ = [
@@ -107,6 +108,7 @@ __all__ = [
     "load_scenario",
     "parse_scenario",
     "builtin_names",
+    "car_radius",
     "car_variant",
     "car_variant_names",
     "CAR_PREFIX",

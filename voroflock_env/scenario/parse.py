@@ -51,8 +51,8 @@ from .model import (
     _builder,
 )
 
-__all__ = ["parse_scenario", "load_scenario", "builtin_names", "builtin_path", "CAR_PREFIX", "car_variant",
-           "car_variant_names"]
+__all__ = ["parse_scenario", "load_scenario", "builtin_names", "builtin_path", "CAR_PREFIX", "car_radius",
+           "car_variant", "car_variant_names"]
 
 
 # ============================================================================ parsing
@@ -476,6 +476,12 @@ CAR_RADIUS_SLACK = 0.005
 CAR_SPACING_SLACK = 0.1
 
 
+def car_radius(scenario: Scenario) -> float:
+    """The vehicle radius of ``scenario`` on the default car: at least the footprint's
+    circumradius + :data:`CAR_RADIUS_SLACK` (m), so that "centre in W_i" keeps the body free."""
+    return max(float(scenario.vehicles.radius), round(CarParams().footprint_radius + CAR_RADIUS_SLACK, 3))
+
+
 def car_variant(scenario: Scenario) -> Scenario:
     """The car version of an integrator scenario, re-validated (same map, goal and controller).
 
@@ -488,8 +494,7 @@ def car_variant(scenario: Scenario) -> Scenario:
     """
     if scenario.dynamics.model == "car":
         return scenario
-    car = CarParams()
-    radius = max(float(scenario.vehicles.radius), round(car.footprint_radius + CAR_RADIUS_SLACK, 3))
+    radius = car_radius(scenario)
     over = {"name": CAR_PREFIX + scenario.name, "dynamics": {"model": "car", "action": "waypoint"},
             "vehicles.radius": radius,
             "episode.max_steps": int(math.ceil(CAR_STEP_BUDGET * scenario.episode.max_steps))}
