@@ -69,7 +69,9 @@ def independent_membership_violations(p, q, i, nav, params, obstacles=None):
         inside = hull_interior_contains(p[others][nbr], pi)
         if not inside:
             for u in units:
-                if step @ (-u) > params.d / 2 - params.radius + 1e-12:
+                # mirror neighbours are virtual: their bisectors sit at d/2, not moved by r
+                # (controller.cell_halfplanes; since issue 13)
+                if step @ (-u) > params.d / 2 + 1e-12:
                     reasons.append("crosses a mirror bisector")
     if np.any(step != 0):
         seg = shapely.LineString([pi, qi])
