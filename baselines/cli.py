@@ -341,10 +341,12 @@ def cmd_train(args) -> int:
 
 
 def cmd_scenarios(args) -> int:
-    for name in builtin_names():
+    names = builtin_names()
+    width = max(12, *(len(n) for n in names))
+    for name in names:
         sc = load_scenario(name)
         kind = "procedural" if sc.procedural is not None else f"{len(sc.map.obstacles)} obstacles"
-        print(f"{name:<12} {sc.vehicles.count:>4} vehicles  {kind:<14} {sc.description}")
+        print(f"{name:<{width}} {sc.vehicles.count:>4} vehicles  {kind:<14} {sc.description}")
     print(f"car variants ({CAR_PREFIX}NAME: waypoint-mode cars on an integrator built-in's map): "
           f"{', '.join(car_variant_names())}")
     return 0
@@ -439,6 +441,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _silence_stdout() -> None:
+    """Point stdout at devnull so that the interpreter's final flush does not raise again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout without a file descriptor (tests capture it)
+        pass
+
+
 def main(argv=None) -> int:
     """Run the command line; returns the exit status (0 ok, 2 user error, 130 Ctrl-C,
     143 SIGTERM: SIGTERM is handled like Ctrl-C while the command runs)."""
@@ -456,6 +469,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (voroflock_env.io.Terminated)
         print("voroflock: interrupted", file=sys.stderr)
         return interrupt_status()
+    except BrokenPipeError:  # `voroflock scenarios | head`: the reader left, nothing to report
+        _silence_stdout()
+        return 0
     except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         print(f"voroflock: error: {exc}", file=sys.stderr)
         return 2

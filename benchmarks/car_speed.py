@@ -97,17 +97,21 @@ def control_steps(quick: bool) -> None:
     import voroflock_env
     from baselines.evaluation.gap_report import as_dynamics
     from baselines.policies import RandomPolicy, VoronoiCarPolicy, VoronoiPolicy
+    from voroflock_env.scenario import load_scenario
 
-    cases = [("paper-fig6", voroflock_env.parallel_env("paper-fig6"))]
+    scenarios = [("paper-fig6", load_scenario("paper-fig6"))]
     if not quick:
         big = as_dynamics("random", "car").with_overrides({"vehicles.count": 200, "procedural.size": 60.0})
-        cases.append(("random 60 m x 60 m", voroflock_env.parallel_env(big)))
+        scenarios.append(("random 60 m x 60 m", big))
     steps = 2 if quick else 6
     print(f"\nenv control steps (waypoint mode, control period {CarParams().control_period} s), "
-          f"median of {steps} steps after one warm-up step")
-    print(f"{'scenario':<22} {'N':>5} {'policy':>11} {'control steps/s':>16} {'physics steps/s':>16}")
-    for name, env in cases:
+          f"median of {steps} steps after one warm-up step; motion: dynamics.motion (stop / flow)")
+    print(f"{'scenario':<22} {'N':>5} {'motion':>6} {'policy':>11} {'control steps/s':>16} {'physics steps/s':>16}")
+    for (name, sc), motion in ((case, motion) for case in scenarios for motion in ("stop", "flow")):
+        env = voroflock_env.parallel_env(sc.with_overrides({"dynamics.motion": motion}))
         for policy in (RandomPolicy(seed=0), VoronoiPolicy(), VoronoiCarPolicy()):
+            if motion == "flow" and isinstance(policy, RandomPolicy):
+                continue  # random waypoints mostly stop either way
             obs, _ = env.reset(seed=0)
             policy.reset(env, seed=0)
             times = []
@@ -120,7 +124,8 @@ def control_steps(quick: bool) -> None:
                     times.append(time.perf_counter() - t0)
             t = statistics.median(times)
             per = env.unwrapped.scenario.dynamics.car.physics_steps_per_control
-            print(f"{name:<22} {len(env.possible_agents):>5} {policy.name:>11} {1 / t:>16.2f} {per / t:>16.0f}")
+            print(f"{name:<22} {len(env.possible_agents):>5} {motion:>6} {policy.name:>11} {1 / t:>16.2f} "
+                  f"{per / t:>16.0f}")
 
 
 if __name__ == "__main__":

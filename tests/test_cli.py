@@ -58,6 +58,18 @@ def test_scenarios_lists_builtins(capsys):
     for name in ("paper-fig3", "paper-fig4", "corridor", "two-gaps", "u-trap", "forest", "random"):
         assert name in text
     assert "car-random" in text and "car-paper-fig6" not in text
+    assert "families" in text and "heldout-gaps" in text and "car-heldout-trap" in text
+
+
+def test_listing_into_a_closed_pipe_is_quiet():
+    """``voroflock scenarios | head -1``: the reader leaves early; no traceback, status 0."""
+    code = "import sys; from baselines.cli import main; sys.exit(main(['scenarios']))"
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 0, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
 
 
 def test_benchmark_on_a_car_variant_writes_the_car_table(tmp_path, capsys):

@@ -25,7 +25,8 @@ from voroflock_env.scenario import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-BUILTINS = ["paper-fig3", "paper-fig4", "paper-fig6", "corridor", "two-gaps", "u-trap", "forest", "random", "stars"]
+BUILTINS = ["paper-fig3", "paper-fig4", "paper-fig6", "corridor", "two-gaps", "u-trap", "forest", "random", "stars",
+            "families", "heldout-gaps", "heldout-corridor", "heldout-trap", "heldout-forest", "heldout-mixed"]
 
 # A small valid scenario to break in the negative tests.
 BASE = {

@@ -60,6 +60,7 @@ class EpisodeResult:
     headings: list = field(default_factory=list)
     braked: list = field(default_factory=list)
     stood: list = field(default_factory=list)
+    flowed: list = field(default_factory=list)
     stall_causes: list = field(default_factory=list)
     interrupted: bool = False
     seed: int | None = None
@@ -121,6 +122,9 @@ class EpisodeResult:
             # car-steps without a move: braked, or a target on the car (a stalled step, or the
             # car-aware step finding no reachable point)
             m["stood_fraction"] = float(np.mean(np.asarray(self.stood)[valid])) if valid.any() else 0.0
+            # car-steps whose plan ended the period moving (dynamics.motion: flow)
+            m["flowed_fraction"] = (float(np.mean(np.asarray(self.flowed)[valid]))
+                                    if valid.any() and len(self.flowed) == len(exc) else 0.0)
         m["interventions"] = int(np.sum(self.interventions)) if self.interventions else 0
         m["interrupted"] = bool(self.interrupted)
         m["seed"] = self.seed
@@ -166,6 +170,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
             exc = np.full(n, np.nan)
             brk = np.zeros(n, dtype=bool)
             stood = np.zeros(n, dtype=bool)
+            flowed = np.zeros(n, dtype=bool)
             for i, agent in enumerate(base.possible_agents):
                 info = infos.get(agent, {})
                 cv[i] = info.get("collisions_vehicle", 0)
@@ -176,6 +181,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
                     exc[i] = info["excursion"]
                 brk[i] = bool(info.get("braked", False))
                 stood[i] = "manoeuvre" in info and int(info["manoeuvre"]) in _NO_MOVE
+                flowed[i] = float(info.get("end_speed", 0.0)) > 0.0
             res.positions.append(base.positions)
             if base.headings is not None:
                 res.headings.append(base.headings)
@@ -188,6 +194,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
             res.excursions.append(exc)
             res.braked.append(brk)
             res.stood.append(stood)
+            res.flowed.append(flowed)
             res.stall_causes.append(cause)
             step += 1
             if on_step is not None:

@@ -94,15 +94,18 @@ class VoronoiCarPolicy(VoronoiPolicy):
         if car is None or env.scenario.dynamics.action != "waypoint":
             return super().predict(observations)
         from voroflock_env.dynamics.car_step import car_aware_targets
-        from voroflock_env.dynamics.fleet import safe_set_oracle
+        from voroflock_env.dynamics.fleet import braking_room_oracle, safe_set_oracle
 
         params = self._controller_params()
         t0 = time.perf_counter()
         nav = env.navigation_function
         out = flock_step(env.positions, nav, params, validate=False)
         poses = np.concatenate([env.positions, env.headings[:, None]], axis=1)
+        flowing = env.scenario.dynamics.motion == "flow"
         self.last_targets = car_aware_targets(out, poses, env.speeds, env.steering,
-                                              safe_set_oracle(out.safe_sets, nav, params), nav, params, car)
+                                              safe_set_oracle(out.safe_sets, nav, params), nav, params, car,
+                                              braking_room=braking_room_oracle(env.positions, params) if flowing
+                                              else None)
         self.compute_seconds += time.perf_counter() - t0
         self.last_step = out
         return self._per_agent((self.last_targets.targets - out.safe_sets.positions) / params.u_max, observations)

@@ -7,10 +7,14 @@ from dataclasses import dataclass, fields
 
 from ..errors import ConfigError
 
-__all__ = ["CarParams", "CAR_ACTIONS"]
+__all__ = ["CarParams", "CAR_ACTIONS", "CAR_MOTIONS"]
 
 #: Action modes of car dynamics: raw actuators, or waypoints reached by the low-level controller.
 CAR_ACTIONS = ("waypoint", "actuator")
+#: How waypoint-mode cars end a control period: ``stop`` (the paper's hierarchy: every plan ends
+#: at a standstill) or ``flow`` (a plan may end moving where its braking path fits the safe sets;
+#: :mod:`~voroflock_env.dynamics.car_planner`, "Flowing motion").
+CAR_MOTIONS = ("stop", "flow")
 
 
 @dataclass(frozen=True)

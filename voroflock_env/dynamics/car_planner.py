@@ -48,6 +48,26 @@ round, so a typical car costs one or two oracle calls over ~8 candidates.
 A car moving at planning time first brakes straight to a stop (``v²/(2a)`` along its heading);
 its plan starts from the predicted stopping pose and includes the braking segment.
 
+Flowing motion (``braking_room`` given; the scenario's ``dynamics.motion: flow``)
+-------------------------------------------------------------------------------
+Stop-and-go is the paper's hierarchy but not a car's way to drive.  With a ``braking_room``
+oracle a plan may end the period *moving*, and a moving car may plan without braking first:
+
+* a car moving forward at planning time also gets the forward candidates from its current pose
+  (no braking prefix, the speed profile starts at its speed; a *launch*); the braked candidates
+  stay, so flowing never has fewer options than stopping;
+* the chosen plan, if its last direction segment is forward, is re-timed to end exactly at the
+  period's end: speed v0 → cruise v_c → end speed v_e (acceleration ``a`` each way), with
+  ``v_e = v_c`` unless braking from v_c does not fit, then the largest v_e that does;
+* the guarantee: the braking path from the end point (straight along the end tangent, length
+  ``v_e²/(2a)``, with the tracking margin around it) must lie inside W_i(k) — checked by the
+  oracle like the path — and be no longer than ``braking_room(end point)``: the radius of a disc
+  around the end point that lies in W_i(k+1) *whatever the other cars do* within their own
+  W_j(k) (see :func:`~voroflock_env.dynamics.fleet.braking_room_oracle`).  So at the next period
+  the car can always stop inside its new safe set, and the planner of period k+1 (or the brake,
+  when nothing fits) starts from a state that Prop. 4.1's argument still covers.  Where the
+  room is too small the plan stops as before.
+
 The plans (:class:`Plans`) are driven by
 :class:`~voroflock_env.dynamics.car_tracker.WaypointTracker`;
 :func:`~voroflock_env.dynamics.car_tracker.drive_to_targets` plans and tracks in one call.
@@ -87,6 +107,13 @@ CURVATURE_FRACTIONS = (1.0, 0.5)
 STAY_RADIUS = 0.01
 #: Fraction of engine_force / mass the plans use for acceleration and braking.
 ACCEL_MARGIN = 0.6
+#: Cornering limit (m/s²) of the tracker's speed reference, |v| ≤ sqrt(LATERAL_ACCEL / κ_centre);
+#: a flowing plan's cruise speed respects it too.
+LATERAL_ACCEL = 3.0
+#: Below this end speed (m/s) a flowing plan stops instead (a crawl is a stop in all but name).
+MIN_END_SPEED = 0.01
+#: Forward speed (m/s) above which a car is planned as moving (a launch, or braking first).
+MOVING_SPEED = 1e-3
 
 _TWO_PI = 2.0 * math.pi
 _EPS_S = 1e-9
@@ -184,8 +211,9 @@ class _Candidates:
     ok: np.ndarray  # (M,) bool
 
 
-def _generate(start, target_c, b, klim):
-    """All candidates of all cars.  ``start`` (N, 3) rear pose after braking; ``target_c`` (N, 2)."""
+def _generate(start, target_c, b, klim, forward_only: bool = False):
+    """All candidates of all cars.  ``start`` (N, 3) rear pose after braking; ``target_c`` (N, 2).
+    ``forward_only``: the forward kinds alone (a moving car's launch candidates)."""
     n = len(start)
     cars = np.arange(n)
     blocks = []  # (car, kind, [(k, s) x3], ok)
@@ -213,6 +241,8 @@ def _generate(start, target_c, b, klim):
 
     zero = np.zeros(n)
     forward_set(start, target_c, cars, [(zero, zero)])
+    if forward_only:
+        return _pack(blocks, n)
     # reverse-only: single reverse arc and reverse CS
     X, Y = local(start, target_c)
     k, s, ok = _arc(X, Y, b, -1.0)
@@ -233,8 +263,12 @@ def _generate(start, target_c, b, klim):
             x2, y2, th2 = _advance(start[:, 0], start[:, 1], start[:, 2], kk, ss)
             pose2 = np.stack([x2, y2, th2], axis=1)
             forward_set(pose2, target_c, cars, [(kk, ss)], kind_override=REVERSE)
+    return _pack(blocks, n)
 
-    # pack: slot 0 is the braking prefix (filled by the caller), slots 1..3 the manoeuvre
+
+def _pack(blocks, n):
+    """Candidate blocks of n cars each as one :class:`_Candidates`."""
+    # slot 0 is the braking prefix (filled by the caller), slots 1..3 the manoeuvre
     M = len(blocks) * n
     car = np.empty(M, dtype=np.intp)
     kind = np.empty(M, dtype=np.intp)
@@ -270,6 +304,49 @@ def _segments(S, brake):
         last_dir = np.where(moving, d, last_dir)
         after_brake = np.where(moving, (j == 0) & brake, after_brake)
     return seg
+
+
+def _launch_stop_time(length, v0, a, vmax):
+    """Time (s) over ``length`` (m) starting at speed ``v0`` ≥ 0 and ending stopped (accelerate to
+    at most ``vmax``, brake at ``a``); inf where braking from v0 alone needs more than ``length``."""
+    length = np.asarray(length, float)
+    v0 = np.asarray(v0, float)
+    vp = np.sqrt(np.maximum(a * length + 0.5 * v0 * v0, 0.0))  # peak speed without the limit
+    t_part = (vp - v0) / a + vp / a
+    t_full = (vmax - v0) / a + vmax / a + (length - (2.0 * vmax * vmax - v0 * v0) / (2.0 * a)) / vmax
+    t = np.where(vp > vmax, t_full, t_part)
+    return np.where(length >= v0 * v0 / (2.0 * a) - 1e-12, t, np.inf)
+
+
+def _flow_profile(length, v0, T, a, vmax, end_cap):
+    """Cruise speed v_c and end speed v_e = min(v_c, end_cap) of the profile v0 → v_c → v_e that
+    covers ``length`` (m) in exactly ``T`` (s) at acceleration ``a``, v_c ≤ ``vmax`` (arrays).
+
+    The distance covered is ``v_c T − sgn(v_c − v0)(v_c − v0)²/(2a) − (v_c − v_e)²/(2a)``,
+    increasing in v_c wherever the speed changes fit in T; solved by bisection.  Returns
+    (v_c, v_e, ok); ok is False where no such profile exists (the plan then stops as before).
+    """
+    length, v0, T, vmax, end_cap = np.broadcast_arrays(*(np.asarray(x, float) for x in (length, v0, T, vmax, end_cap)))
+
+    def covered(vc):
+        ve = np.minimum(vc, end_cap)
+        up, dn = vc - v0, vc - ve
+        dist = vc * T - np.sign(up) * up * up / (2.0 * a) - dn * dn / (2.0 * a)
+        fits = np.abs(up) / a + dn / a <= T
+        return dist, fits
+
+    lo = np.zeros_like(length)
+    hi = vmax.copy()
+    for _ in range(48):  # 2^-48 of 1.5 m/s: far below the tracker's resolution
+        mid = 0.5 * (lo + hi)
+        dist, _ = covered(mid)
+        below = dist < length
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    vc = 0.5 * (lo + hi)
+    dist, fits = covered(vc)
+    ok = fits & (np.abs(dist - length) < 1e-6) & (T > 0)
+    return vc, np.minimum(vc, end_cap), ok
 
 
 def _durations(c: _Candidates, v0, steer0, params, a):
@@ -426,6 +503,13 @@ class Plans:
         The targets asked for (m).
     candidates_checked : (N,) int
         Candidates whose samples went to the oracle.
+    end_speed : (N,) float
+        Planned speed (m/s) at the end of the path: 0 for stopping plans; > 0 for a flowing plan,
+        which arrives at the period's end and whose braking path from there was checked.
+    cruise_speed : (N,) float
+        A flowing plan's cruise speed (m/s) on its last segment (0 for stopping plans).
+    launch : (N,) bool
+        The plan starts at the car's current speed, without braking first.
     """
 
     path: np.ndarray
@@ -440,6 +524,17 @@ class Plans:
     feasible: np.ndarray
     targets: np.ndarray
     candidates_checked: np.ndarray
+    end_speed: np.ndarray | None = None
+    cruise_speed: np.ndarray | None = None
+    launch: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        n = len(self.kind)
+        for name in ("end_speed", "cruise_speed"):
+            if getattr(self, name) is None:
+                setattr(self, name, np.zeros(n))
+        if self.launch is None:
+            self.launch = np.zeros(n, dtype=bool)
 
     @property
     def kind_names(self) -> list:
@@ -461,6 +556,7 @@ def plan_manoeuvres(
     time_budget: float | None = None,
     batch: int = 6,
     prefer_arc: bool = True,
+    braking_room: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> Plans:
     """Plan every car's manoeuvre to its target for one control period.
 
@@ -493,6 +589,11 @@ def plan_manoeuvres(
         Take the single forward arc whenever it is feasible (the paper's Fig. 5(b)a: "sufficient
         space to turn"), even where a max-curvature turn-straight path would be a little faster;
         otherwise the least-time candidate.
+    braking_room : callable, optional
+        ``braking_room(rows (n,), points (n, P, 2)) -> (n, P)``: the longest braking path (m) a
+        car may carry out of the period from each point (see "Flowing motion" above;
+        :func:`~voroflock_env.dynamics.fleet.braking_room_oracle`).  None (default): every plan
+        ends stopped, and a moving car brakes first — the paper's stop-and-go hierarchy.
 
     Returns
     -------
@@ -519,12 +620,28 @@ def plan_manoeuvres(
     start0 = np.stack([rear0[:, 0], rear0[:, 1], th0], axis=1)
 
     cand = _generate(start, targets, b, klim)
+    n_braked = len(cand.car)
+    flow = braking_room is not None
+    moving = np.flatnonzero(speeds > MOVING_SPEED) if flow else np.zeros(0, dtype=np.intp)
+    if moving.size:
+        # launch candidates: the forward kinds from where the moving car is, at its speed
+        lc = _generate(start0[moving], targets[moving], b, klim, forward_only=True)
+        cand = _Candidates(np.concatenate([cand.car, moving[lc.car]]), np.concatenate([cand.kind, lc.kind]),
+                           np.concatenate([cand.K, lc.K]), np.concatenate([cand.S, lc.S]),
+                           np.concatenate([cand.ok, lc.ok]))
+    launch = np.arange(len(cand.car)) >= n_braked
     bad = ~(cand.ok & np.all(np.isfinite(cand.K), axis=1) & np.all(np.isfinite(cand.S), axis=1))
     cand.ok &= ~bad
     cand.K[bad] = 0.0
     cand.S[bad] = 0.0
-    cand.S[:, 0] = brake_len[cand.car]
+    cand.S[:, 0] = np.where(launch, 0.0, brake_len[cand.car])
+    brake_c = brake[cand.car] & ~launch  # sampling: slot 0 is a braking segment
     t, t_motion, total = _durations(cand, speeds, steer0, params, a)
+    if moving.size:
+        # a launch keeps moving: no stop to set the steering, its profile starts at v0
+        t_motion = np.where(launch, _launch_stop_time(total, np.maximum(speeds[cand.car], 0.0), a,
+                                                      params.max_speed), t_motion)
+        t = np.where(launch, t_motion, t)
     kabs_ok = np.all(np.abs(cand.K) <= klim * (1 + 1e-9), axis=1)
     ok = cand.ok & kabs_ok & (t <= budget) & np.all(np.isfinite(cand.S), axis=1)
     stay = np.linalg.norm(targets - centre0, axis=1) <= STAY_RADIUS
@@ -553,7 +670,7 @@ def plan_manoeuvres(
         rows_car = np.repeat(todo, take)
         rank = np.arange(take.sum()) - np.repeat(np.cumsum(take) - take, take)
         cidx = idx[first[rows_car] + pos[rows_car] + rank]
-        smp = _sample(start0[rows_car], cand.K[cidx], cand.S[cidx], b, spacing, brake[rows_car])
+        smp = _sample(start0[rows_car], cand.K[cidx], cand.S[cidx], b, spacing, brake_c[cidx])
         pts, mask = _check_points(smp, b, margin, margin_ramp)
         ins = np.asarray(inside(rows_car, pts), dtype=bool)
         good = np.all(ins | ~mask, axis=1)
@@ -569,7 +686,7 @@ def plan_manoeuvres(
     kind = np.where(stay, STAY, np.where(chosen >= 0, cand.kind[np.maximum(chosen, 0)], NONE))
     sel = np.flatnonzero(chosen >= 0)
     if sel.size:
-        smp = _sample(start0[sel], cand.K[chosen[sel]], cand.S[chosen[sel]], b, spacing, brake[sel])
+        smp = _sample(start0[sel], cand.K[chosen[sel]], cand.S[chosen[sel]], b, spacing, brake_c[chosen[sel]])
         P = smp["centre"].shape[1]
     else:
         P = 1
@@ -590,6 +707,16 @@ def plan_manoeuvres(
         n_points[sel] = smp["n"]
         length[sel] = total[chosen[sel]]
         duration[sel] = t[chosen[sel]]
+    end_speed = np.zeros(N)
+    cruise = np.zeros(N)
+    launched = np.zeros(N, dtype=bool)
+    launched[sel] = launch[chosen[sel]]
+    if flow and sel.size:
+        ve, vc, ok = _flowing(sel, cand, chosen, launch, t, t_motion, total, smp, speeds, inside, braking_room,
+                              params, a, b, margin, spacing, budget)
+        end_speed[sel] = np.where(ok, ve, 0.0)
+        cruise[sel] = np.where(ok, vc, 0.0)
+        duration[sel] = np.where(ok, budget, duration[sel])
     return Plans(
         path=path,
         heading=heading,
@@ -603,4 +730,54 @@ def plan_manoeuvres(
         feasible=feasible,
         targets=targets.copy(),
         candidates_checked=checked,
+        end_speed=end_speed,
+        cruise_speed=cruise,
+        launch=launched,
     )
+
+
+def _flowing(sel, cand, chosen, launch, t, t_motion, total, smp, speeds, inside, braking_room, params, a, b,
+             margin, spacing, budget):
+    """End and cruise speeds of the chosen plans ``sel`` re-timed to flow (see the module's
+    "Flowing motion"): (v_e, v_c, ok) per row of ``sel``; ok False keeps the stopping plan."""
+    c = chosen[sel]
+    vmax = params.max_speed
+    single = np.isin(cand.kind[c], (ARC, TURN_STRAIGHT, STRAIGHT_TURN))  # one forward segment after any brake
+    v0 = np.where(launch[c], np.maximum(speeds[sel], 0.0), 0.0)
+    seg_len = total[c] - np.abs(cand.S[c, 0])  # the forward segment (the braking prefix is straight)
+    # the time before the segment: braking and the steering set at standstill (launch: none)
+    t_pre = np.where(launch[c], 0.0, t[c] - _trap_time(seg_len, a, vmax))
+    kmax = np.abs(cand.K[c, 1:]).max(axis=1)
+    kc = kmax / np.sqrt(1.0 + (b * kmax) ** 2)
+    v_lim = np.minimum(vmax, np.sqrt(LATERAL_ACCEL / np.maximum(kc, 1e-9)))
+    T = budget - t_pre
+    vc, ve, ok = _flow_profile(seg_len, v0, T, a, v_lim, np.inf)
+    ok &= single & (seg_len > STAY_RADIUS)
+    # the braking path from the end: along the end tangent, with the tracking margin around it
+    n = smp["n"] - 1
+    r = np.arange(len(sel))
+    end = smp["centre"][r, n]
+    phi = smp["heading"][r, n] + np.arctan(b * smp["kappa"][r, n])
+    tang = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    nrm = np.stack([-tang[:, 1], tang[:, 0]], axis=1)
+    brake_len = np.where(ok, ve * ve / (2.0 * a), 0.0)
+    reach = brake_len + margin
+    k = int(np.ceil(reach.max() / spacing)) if len(sel) else 1
+    u = np.minimum(spacing * np.arange(1, k + 1)[None, :], reach[:, None])  # (n, k)
+    line = end[:, None, :] + u[..., None] * tang[:, None, :]
+    pts = np.concatenate([line, line + margin * nrm[:, None, :], line - margin * nrm[:, None, :]], axis=1)
+    ins = np.asarray(inside(sel, pts), dtype=bool)
+    good = ins[:, :k] & ins[:, k:2 * k] & ins[:, 2 * k:]
+    # the longest braking path the line and the room allow (the first bad sample ends it)
+    first_bad = np.where(good.all(axis=1), k, np.argmax(~good, axis=1))
+    line_ok = np.where(first_bad >= k, reach, spacing * first_bad) - margin
+    room = np.asarray(braking_room(sel, end[:, None, :]), dtype=float)[:, 0] - margin
+    allowed = np.minimum(line_ok, room)
+    full = ok & (brake_len <= allowed)
+    # braking from v_c does not fit: slow down to the largest end speed that does
+    cap = np.sqrt(2.0 * a * np.maximum(allowed, 0.0))
+    vc2, ve2, ok2 = _flow_profile(seg_len, v0, T, a, v_lim, cap)
+    part = ok & ~full & ok2 & (ve2 >= MIN_END_SPEED)
+    vc = np.where(full, vc, vc2)
+    ve = np.where(full, ve, ve2)
+    return ve, vc, (full | part) & (ve >= MIN_END_SPEED)

@@ -110,7 +110,7 @@ def _candidates(step, nav, params: ControllerParams, directions: int, radii):
 
 def car_aware_targets(step, poses, speeds, steering, inside, nav, params: ControllerParams, car: CarParams, *,
                       directions: int = 16, radii=(1.0, 2.0 / 3.0, 1.0 / 3.0), batch: int = 4,
-                      margin: float = 0.03) -> CarTargets:
+                      margin: float = 0.03, braking_room=None) -> CarTargets:
     """The car-aware p_i(k+1) of every car (see the module docstring).
 
     Parameters
@@ -133,6 +133,10 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
         Candidates per car per planner round.
     margin : float
         The planner's tracking margin (m), as in the env's waypoint step.
+    braking_room : callable, optional
+        The env's flowing-motion oracle (:func:`~voroflock_env.dynamics.fleet.braking_room_oracle`)
+        when its cars flow (``dynamics.motion: flow``), so that reachability is judged by the
+        planner the env runs, launches from a moving state included; None for stopping cars.
 
     Returns
     -------
@@ -160,7 +164,9 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
         col = order[rows, rank]
         plans = plan_manoeuvres(poses[rows], speeds[rows], cand[rows, col],
                                 lambda r, pts: inside(rows[np.asarray(r, dtype=np.intp)], pts), car,
-                                margin=margin, steering=steering[rows])
+                                margin=margin, steering=steering[rows],
+                                braking_room=None if braking_room is None else
+                                (lambda r, pts: braking_room(rows[np.asarray(r, dtype=np.intp)], pts)))
         planned[todo] += take
         pos[todo] += take
         for k in np.flatnonzero(plans.feasible)[::-1]:  # the best-ranked feasible of each car wins

@@ -12,7 +12,11 @@ rear-axle path).  The lookahead (0.08–0.14 m, growing with speed) runs past th
 segment along its end tangent.  Speed reference ``v_ref = ±min(max_speed, sqrt(2·a·remaining))``
 on the current direction segment; ``throttle = clip(gain·(v_ref − v), −1, 1)``.  At a cusp the car
 stops, sets the next segment's steering at standstill, then goes on; at the end it holds the
-brake.
+brake.  A flowing plan's last segment (``Plans.end_speed > 0``, ``dynamics.motion: flow``) runs
+on schedule instead: ``v_ref = min(max(v_c, remaining / time left), sqrt(v_e² + 2·a·remaining))``,
+so the car arrives at the period's end at about the end speed; passing the end it brakes
+straight (the braking path the planner checked).  A launch (a plan that starts moving) never
+stops to set its steering.
 
 :func:`drive_to_targets` is the env's waypoint step: plan, track for one control period, and
 report the outcome (see there for what ``excursion`` measures); it drives a
@@ -26,7 +30,7 @@ import numpy as np
 
 from .car import _clip  # np.clip at a fraction of its call overhead: the tracker runs every physics step
 from .car_params import CarParams
-from .car_planner import Plans, plan_acceleration, plan_manoeuvres
+from .car_planner import LATERAL_ACCEL, Plans, plan_acceleration, plan_manoeuvres
 
 __all__ = ["WaypointTracker", "drive_to_targets"]
 
@@ -64,7 +68,7 @@ class WaypointTracker:
     steer_tol = 0.06  # rad: steering error allowed before driving off from standstill
 
     def __init__(self, plans: Plans, params: CarParams, *, gain: float = 4.0, lookahead=(0.08, 0.14),
-                 tolerance: float = 0.03, lateral_accel: float = 3.0) -> None:
+                 tolerance: float = 0.03, lateral_accel: float = LATERAL_ACCEL) -> None:
         self.plans = plans
         self.params = params
         self.gain = float(gain)
@@ -111,9 +115,19 @@ class WaypointTracker:
         self.start = np.zeros(N, dtype=np.intp)
         self.end = self.seg_end_of[:, 0].copy()
         self.idx = np.zeros(N, dtype=np.intp)
-        self.launched = np.zeros(N, dtype=bool)
+        self.launched = np.asarray(plans.launch, dtype=bool).copy()  # a launch never stops to steer
         self.done = (n <= 1) | ~plans.feasible
         self._rows = np.arange(N)
+        # flowing plans: their last segment runs at the cruise speed and ends at the end speed,
+        # and the car is done (braking straight) once it passes the end, moving or not
+        self.end_speed = np.asarray(plans.end_speed, float)
+        self.cruise = np.asarray(plans.cruise_speed, float)
+        self.flowing = self.end_speed > 0.0
+        # ... on schedule: a flowing plan is timed to end with the period, and a car behind it
+        # (the P term's lag, drag in turns) speeds up to rem / time left, which a pure cruise
+        # reference never does (measured on car-paper-fig3: 1.3 cm short per period without it)
+        self.deadline = np.asarray(plans.duration, float)
+        self.elapsed = 0.0
 
     @staticmethod
     def _cumlen(p):
@@ -151,7 +165,9 @@ class WaypointTracker:
             rem = arcs[which, rows, self.end] - s_proj
             stopped = np.abs(v) < self.stop_speed
             final = self.end >= self.last
-            at_end = (np.abs(rem) < np.where(final, self.end_tol, self.cusp_tol)) & stopped & ~self.done
+            flow_end = final & self.flowing
+            at_end = (np.where(flow_end, rem < self.end_tol, (np.abs(rem) < np.where(final, self.end_tol, self.cusp_tol))
+                               & stopped)) & ~self.done
             newly_done = at_end & final
             self.done |= newly_done
             switch = at_end & ~final
@@ -198,14 +214,19 @@ class WaypointTracker:
         # planned deceleration, so the P term does not lag behind the curve)
         rem_ahead = rem - d_seg * v * prm.physics_dt
         v_stop = np.sqrt(2.0 * self.a_brake * np.abs(rem_ahead))
-        v_mag = np.minimum(prm.max_speed, v_stop)
+        v_stop = np.where(flow_end, np.sqrt(self.end_speed ** 2 + 2.0 * self.a_brake * np.maximum(rem_ahead, 0.0)),
+                          v_stop)
+        time_left = np.maximum(self.deadline - self.elapsed, prm.physics_dt)
+        v_sched = np.maximum(self.cruise, np.maximum(rem_ahead, 0.0) / time_left)
+        v_mag = np.minimum(np.where(flow_end, np.minimum(v_sched, prm.max_speed), prm.max_speed), v_stop)
         # cornering: |v| ≤ sqrt(lateral_accel / κ_centre) over the samples up to the lookahead point
         kw = np.abs(self.plans.kappa[rows[:, None], w])
         kw = np.where(w <= j1[:, None], kw, 0.0).max(axis=1)
         kc = kw / np.sqrt(1.0 + (self.b * kw) ** 2)
         v_mag = np.minimum(v_mag, np.sqrt(self.lateral_accel / np.maximum(kc, 1e-9)))
-        v_ref = d_seg * np.sign(rem_ahead) * v_mag
+        v_ref = d_seg * np.where(flow_end, 1.0, np.sign(rem_ahead)) * v_mag
         braking = (v_stop <= v_mag) & (v_stop < prm.max_speed) & (v * v_ref > 0) & (np.abs(v) > self.stop_speed)
+        braking &= ~flow_end | (v_stop < v_sched)
         ff = np.where(braking, -np.sign(v_ref) * self.a_brake * prm.mass / prm.engine_force, 0.0)
         thr = _clip(self.gain * (v_ref - v) + ff, -1.0, 1.0)
         # set the steering at standstill before driving off
@@ -215,6 +236,7 @@ class WaypointTracker:
         hold = self.done | wait
         thr = np.where(hold, _clip(-self.gain * v, -1.0, 1.0), thr)
         steer = np.where(self.done, 0.0, steer)
+        self.elapsed += prm.physics_dt
         return thr, steer
 
     def status(self, world) -> dict:

@@ -8,6 +8,8 @@ one of two action modes, with the paper's control hierarchy for waypoints.
   low-level controller (:mod:`~voroflock_env.dynamics.car_planner`,
   :mod:`~voroflock_env.dynamics.car_tracker`) plans and tracks a manoeuvre
   that ends at the target without the car's centre leaving W_i, or brakes when none fits.
+  With ``dynamics.motion: flow`` a manoeuvre may end the period moving, where its braking path
+  stays inside W_i and within :func:`braking_room_oracle` of its end point.
   W_i is built with the vehicle radius (>= the car's footprint circumradius), so "centre in
   W_i" keeps the whole body inside the unshrunk safe region.
 * ``actuator``: the action is (throttle, steering) in [-1, 1], held for ``action_repeat``
@@ -19,10 +21,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..actions import clip_to_unit_disc
-from ..controller import compute_safe_sets, ray_extent
+from ..controller import compute_safe_sets, find_neighbours, ray_extent
 from .car import CarWorld
 
-__all__ = ["CarFleet", "safe_set_oracle"]
+__all__ = ["CarFleet", "safe_set_oracle", "braking_room_oracle"]
 
 
 def safe_set_oracle(safe, nav, params, margin: float = 0.0):
@@ -42,6 +44,51 @@ def safe_set_oracle(safe, nav, params, margin: float = 0.0):
         return dist < ext * (1.0 - 1e-9) - params.safety_margin - margin
 
     return inside
+
+
+def braking_room_oracle(positions, params):
+    """How long a braking path a car may carry into the next period from a point:
+    ``room(rows (n,), points (n, P, 2)) -> (n, P)`` (m, ≥ 0), for the cars at ``positions``
+    (N, 2) planning with :class:`~voroflock_env.controller.ControllerParams` ``params``.
+
+    The room at q is the radius of a disc around q that lies in W_i(k+1) whatever the other cars
+    do inside their own W_j(k), should car i end the period at q; a braking path from q that is
+    no longer (and lies in W_i(k), so off the obstacles) is then inside W_i(k+1) too:
+
+    * a neighbour j (|p_j − p_i| = D < R): W_j(k) lies beyond the bisector line moved by
+      b = max(D/2 − r − m, 0) towards j (m the safety margin), so |q − p_j(k+1)| ≥ D − s − b with
+      s = n·(q − p_i), n the unit vector to j, and i's next half-plane against j holds the disc of
+      radius ``(D − s − b)/2 − r − m`` around q;
+    * any other car (D ≥ R): p_j(k+1) lies within R/2 − r of p_j, so the disc of radius
+      ``(R/2 − r − |q − p_i|)/2 − m`` holds;
+    * mirror neighbours of the next period: their bisectors lie d/2 from q;
+    * W_i(k+1)'s own disc (radius R/2 − r around q) holds all of these.
+
+    Less the safety margin, clipped at 0.  Decentralized: it reads the positions of the
+    neighbours within R only (those W_i(k) is built from).
+    """
+    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
+    nbr, _ = find_neighbours(positions, params.R)
+    mask = nbr >= 0
+    rel = np.where(mask[..., None], positions[np.where(mask, nbr, 0)] - positions[:, None, :], 0.0)
+    dist = np.linalg.norm(rel, axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        unit = np.where(mask[..., None], rel / dist[..., None], 0.0)
+    r, m = params.radius, params.safety_margin
+    half = 0.5 * dist - r
+    b = np.where(half >= 0.0, np.maximum(half - m, 0.0), half - m)
+    mirror = 0.5 * params.d if params.mirror_neighbours else np.inf
+
+    def room(rows, points):
+        rows = np.asarray(rows, dtype=np.intp)
+        q = np.asarray(points, dtype=float) - positions[rows][:, None, :]  # (n, P, 2)
+        s = np.einsum("npc,nmc->npm", q, unit[rows])
+        pair = 0.5 * (dist[rows][:, None, :] - s - b[rows][:, None, :]) - r - m
+        pair = np.where(mask[rows][:, None, :], pair, np.inf).min(axis=2, initial=np.inf)
+        far = 0.5 * (params.disc_radius - np.linalg.norm(q, axis=2)) - m
+        return np.maximum(np.minimum(np.minimum(pair, far), mirror) - m, 0.0)
+
+    return room
 
 
 class CarFleet:
@@ -96,13 +143,16 @@ class CarFleet:
             from .car_planner import KIND_NAMES
             from .car_tracker import drive_to_targets
 
-            res = drive_to_targets(self.sim, targets, safe_set_oracle(safe, w.nav, w.params), self.car)
+            room = braking_room_oracle(p, w.params) if w.scenario.dynamics.motion == "flow" else None
+            res = drive_to_targets(self.sim, targets, safe_set_oracle(safe, w.nav, w.params), self.car,
+                                   braking_room=room)
             kinds = np.asarray(res["kind"])
             out["manoeuvre"] = np.array([KIND_NAMES[int(k)] for k in kinds], dtype=object)
             out["braked"] = ~np.asarray(res["feasible"], dtype=bool) & live
             out["left_safe_set"] = np.asarray(res["excursion"]) > 0
             out["excursion"] = np.asarray(res["excursion"], dtype=float)
             out["target_error"] = np.asarray(res["error"], dtype=float)
+            out["end_speed"] = np.asarray(res["plans"].end_speed, dtype=float)
         else:
             throttle = np.clip(a[:, 0], -1.0, 1.0)
             steer = np.clip(a[:, 1], -1.0, 1.0)

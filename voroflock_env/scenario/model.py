@@ -55,7 +55,7 @@ OBSTACLE_KINDS: tuple[str, ...] = ("star", "spiky_star", "u", "l")
 #: Extra ``dynamics`` keys each model accepts (besides ``model``); extend with new models.
 DYNAMICS_KEYS: dict[str, tuple[str, ...]] = {
     "integrator": (),
-    "car": ("action",) + tuple(f.name for f in dataclasses.fields(CarParams)),
+    "car": ("action", "motion") + tuple(f.name for f in dataclasses.fields(CarParams)),
 }
 
 #: Functions that build Scenarios but live in modules that import this one, by name:
@@ -226,6 +226,10 @@ class DynamicsSpec:
         Car action mode, one of ``CAR_ACTIONS``: ``"waypoint"`` (a target relative to the car in
         units of u_max, reached over one control period by the low-level controller) or
         ``"actuator"`` (throttle and steering in [-1, 1]).  Ignored for integrators.
+    motion : str
+        Waypoint-mode cars, one of ``CAR_MOTIONS``: ``"stop"`` (default, the paper's hierarchy:
+        every period ends at a standstill) or ``"flow"`` (a plan may end the period moving where
+        its braking path stays inside the safe sets of this period and the next).
     car : CarParams or None
         Car parameters (every field of :class:`~voroflock_env.dynamics.car_params.CarParams`
         may appear in the ``dynamics`` section); None for integrators.
@@ -234,6 +238,7 @@ class DynamicsSpec:
     model: str = "integrator"
     action: str = "waypoint"
     car: CarParams | None = None
+    motion: str = "stop"
 
     def __getattr__(self, name):
         # car fields read as dynamics.<field> (to_dict and overrides use the flat file layout)
@@ -319,12 +324,18 @@ class ProceduralSpec:
         ``star``, ``spiky_star``, ``u``, ``l``), e.g. ``{spiky_star: 1}`` for concave pockets
         everywhere.  None (default): star, U and L with equal odds (the original ``random`` maps,
         draw for draw).
+    families : tuple of MapFamily, optional
+        A weighted mix of map families (:mod:`voroflock_env.scenario.families`: ``scatter``,
+        ``gaps``, ``corridor``, ``trap``, ``forest``, ``mixed``), each with its own parameter
+        ranges; every map draws one family by weight.  ``obstacles``, ``obstacle_size`` and
+        ``shapes`` are the ``scatter`` family's.  None (default): the original generator.
     """
 
     size: float = 20.0
     obstacles: int = 5
     obstacle_size: tuple[float, float] = (1.0, 2.5)
     shapes: tuple[tuple[str, float], ...] | None = None
+    families: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -374,6 +385,10 @@ class Scenario:
                                  "obstacle_size": [float(v) for v in p.obstacle_size]}
             if p.shapes is not None:
                 out["procedural"]["shapes"] = {k: float(w) for k, w in p.shapes}
+            if p.families is not None:
+                out["procedural"]["families"] = {
+                    f.name: {"weight": float(f.weight), **{k: [_plain(v) for v in r] for k, r in f.params}}
+                    for f in p.families}
         if self.map is not None:
             obstacles = []
             for o in self.map.obstacles:
@@ -564,7 +579,7 @@ class Scenario:
         spacing = self.vehicles.start.spacing
         return _BUILDERS["generate_random_scenario"](
             rng, count=self.vehicles.count, size=p.size, n_obstacles=p.obstacles,
-            radius=self.vehicles.radius, obstacle_size=p.obstacle_size, shapes=p.shapes,
+            radius=self.vehicles.radius, obstacle_size=p.obstacle_size, shapes=p.shapes, families=p.families,
             spacing=spacing if spacing is not None else _default_spacing(self.controller, self.vehicles.radius),
             controller=self.controller, dynamics=self.dynamics, episode=self.episode,
             reward=self.reward, observation=self.observation, name=self.name,

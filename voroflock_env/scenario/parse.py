@@ -27,7 +27,7 @@ import shapely
 from shapely.geometry import Polygon, box
 
 from ..controller import CENTROID_CELLS, PROGRESS_RULES
-from ..dynamics.car_params import CAR_ACTIONS, CarParams
+from ..dynamics.car_params import CAR_ACTIONS, CAR_MOTIONS, CarParams
 from ..errors import ConfigError
 from .checks import _check_geometry, _check_grid, _check_procedural
 from .dialect import Point, _Ctx, _fmt, _fmt_box, _num, _show, _yaml_load
@@ -131,7 +131,7 @@ def _parse(data: Mapping, source: str, limits: ScenarioLimits | None) -> Scenari
 
 def _parse_procedural(cx: _Ctx, value) -> ProceduralSpec:
     v = cx.mapping(value, "procedural")
-    cx.keys(v, "procedural", (), ("size", "obstacles", "obstacle_size", "shapes"))
+    cx.keys(v, "procedural", (), ("size", "obstacles", "obstacle_size", "shapes", "families"))
     d = ProceduralSpec()
     size = cx.number(v.get("size", d.size), "procedural.size", minimum=0.0, strict=True)
     n = cx.integer(v.get("obstacles", d.obstacles), "procedural.obstacles", cap=cx.limits.obstacles,
@@ -155,7 +155,54 @@ def _parse_procedural(cx: _Ctx, value) -> ProceduralSpec:
                        for kind, w in raw.items())
         if not any(w > 0 for _, w in shapes):
             cx.fail("procedural.shapes", f"expected at least one positive weight, got {_show(dict(raw))}")
-    return ProceduralSpec(size=size, obstacles=n, obstacle_size=(lo, hi), shapes=shapes)
+    families = _parse_families(cx, v["families"]) if "families" in v else None
+    return ProceduralSpec(size=size, obstacles=n, obstacle_size=(lo, hi), shapes=shapes, families=families)
+
+
+def _parse_families(cx: _Ctx, value) -> tuple:
+    """``procedural.families``: ``{family: weight}`` or ``{family: {weight: w, param: [lo, hi], ...}}``."""
+    from .families import FAMILY_PARAMS, INTEGER_PARAMS, MAP_FAMILIES, SHARE_PARAMS, SIGNED_PARAMS, MapFamily
+
+    raw = cx.mapping(value, "procedural.families")
+    if not raw:
+        cx.fail("procedural.families", f"expected a mapping of map families ({', '.join(MAP_FAMILIES)}), got {{}}")
+    cx.keys(raw, "procedural.families", (), MAP_FAMILIES)
+    out = []
+    for name in raw:  # file order: the draw order of the mix
+        path = f"procedural.families.{name}"
+        spec = raw[name]
+        if not isinstance(spec, dict):
+            out.append(MapFamily(str(name), cx.number(spec, path, minimum=0.0)))
+            continue
+        spec = cx.mapping(spec, path)
+        cx.keys(spec, path, (), ("weight",) + tuple(FAMILY_PARAMS[name]))
+        weight = cx.number(spec.get("weight", 1.0), f"{path}.weight", minimum=0.0)
+        params = []
+        for key in FAMILY_PARAMS[name]:
+            if key not in spec:
+                continue
+            kp = f"{path}.{key}"
+            item = spec[key]
+            pair = cx.seq(item, kp, "[min, max]") if isinstance(item, (list, tuple)) else [item, item]
+            if len(pair) != 2:
+                cx.fail(kp, f"expected [min, max] (2 numbers) or one number, got {_show(item)}")
+            if key in INTEGER_PARAMS:
+                lo, hi = (cx.integer(x, f"{kp}[{i}]", minimum=1 if key == "gaps" else 0, cap=cx.limits.obstacles,
+                                     limit="obstacles") for i, x in enumerate(pair))
+            elif key in SIGNED_PARAMS:
+                lo, hi = (cx.number(x, f"{kp}[{i}]") for i, x in enumerate(pair))
+            else:
+                lo, hi = (cx.number(x, f"{kp}[{i}]", minimum=0.0, strict=key not in SHARE_PARAMS and key != "taper")
+                          for i, x in enumerate(pair))
+            if key in SHARE_PARAMS and hi > 1.0:
+                cx.fail(kp, f"expected a share in [0, 1], got {_show(item)}")
+            if lo > hi:
+                cx.fail(kp, f"expected min <= max, got {_show(item)}")
+            params.append((key, (lo, hi)))
+        out.append(MapFamily(str(name), weight, tuple(params)))
+    if not any(f.weight > 0 for f in out):
+        cx.fail("procedural.families", f"expected at least one positive weight, got {_show(dict(raw))}")
+    return tuple(out)
 
 
 def _parse_ring(cx: _Ctx, value, path: str, budget: list) -> tuple[Point, ...]:
@@ -334,6 +381,9 @@ def _parse_dynamics(cx: _Ctx, value) -> DynamicsSpec:
     action = v.get("action", "waypoint")
     if action not in CAR_ACTIONS:
         cx.fail("dynamics.action", f"expected one of {', '.join(CAR_ACTIONS)}, got {_show(action)}")
+    motion = v.get("motion", "stop")
+    if not isinstance(motion, str) or motion not in CAR_MOTIONS:
+        cx.fail("dynamics.motion", f"expected one of {', '.join(CAR_MOTIONS)}, got {_show(motion)}")
     kwargs = {}
     for f in dataclasses.fields(CarParams):
         if f.name in v:
@@ -348,7 +398,7 @@ def _parse_dynamics(cx: _Ctx, value) -> DynamicsSpec:
         car = CarParams(**kwargs)
     except ConfigError as exc:
         cx.fail("", str(exc))
-    return DynamicsSpec(model="car", action=action, car=car)
+    return DynamicsSpec(model="car", action=action, car=car, motion=motion)
 
 
 def _check_physics_steps(cx: _Ctx, car: dict) -> None:

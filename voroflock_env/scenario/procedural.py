@@ -2,11 +2,9 @@
 
 Obstacles
 ---------
-:func:`star_polygon`, :func:`u_shape`, :func:`l_shape` and :func:`random_obstacle` make single
-simple polygons; :func:`random_obstacles` places up to ``count`` of them without overlaps,
-clear of given regions.  Used by :func:`generate_random_scenario` and by the property tests.
-Every function takes a ``numpy.random.Generator`` (or none) and returns shapely geometries;
-nothing here touches global state.
+The shapes (:func:`star_polygon`, :func:`u_shape`, :func:`l_shape`, :func:`random_obstacle`,
+:func:`random_obstacles`, ...) live in :mod:`~voroflock_env.scenario.obstacles` and are
+re-exported here; the map families in :mod:`~voroflock_env.scenario.families`.
 
 Random scenarios
 ----------------
@@ -19,8 +17,6 @@ calls it at every reset.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 import shapely
@@ -43,155 +39,12 @@ from .model import (
     VehicleSpec,
     _builder,
 )
+from .families import family_obstacles, square_symmetry
+from .obstacles import l_shape, random_obstacle, random_obstacles, spiky_star, star_polygon, u_shape
 from .parse import parse_scenario
 
 __all__ = ["OBSTACLE_KINDS", "star_polygon", "spiky_star", "u_shape", "l_shape", "random_obstacle",
-           "random_obstacles", "generate_random_scenario"]
-
-
-# ============================================================================ obstacles
-
-def star_polygon(rng: np.random.Generator, centre, size: float, n_vertices: int | None = None) -> Polygon:
-    """A random star-shaped (usually non-convex) polygon.
-
-    Parameters
-    ----------
-    centre : (2,) array_like
-        Centre (m).
-    size : float
-        Largest radius (m); radii are drawn in [0.35, 1] · size.
-    n_vertices : int, optional
-        Vertex count (default: 6 to 13).
-    """
-    n = int(n_vertices if n_vertices is not None else rng.integers(6, 14))
-    # keep neighbouring vertices apart so the polygon is not needle-thin
-    angles = np.linspace(0, 2 * math.pi, n, endpoint=False) + rng.uniform(-0.3, 0.3, n) * (math.pi / n)
-    radii = size * rng.uniform(0.35, 1.0, n)
-    pts = np.asarray(centre, float) + np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=1)
-    return Polygon(pts)
-
-
-def spiky_star(rng: np.random.Generator, centre, size: float) -> Polygon:
-    """A star with 9–13 spikes and deep notches between them (concave pockets a vehicle fits in).
-
-    Alternating outer radii in [0.85, 1] · size and inner radii in [0.3, 0.5] · size; the
-    notches are the pockets where vehicles with an uphill centroid used to stall (issue 13).
-    """
-    spikes = int(rng.integers(9, 14))
-    n = 2 * spikes
-    angles = np.linspace(0, 2 * math.pi, n, endpoint=False) + rng.uniform(0, 2 * math.pi / n)
-    outer = size * rng.uniform(0.85, 1.0, spikes)
-    inner = size * rng.uniform(0.3, 0.5, spikes)
-    radii = np.empty(n)
-    radii[0::2], radii[1::2] = outer, inner
-    pts = np.asarray(centre, float) + np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=1)
-    return Polygon(pts)
-
-
-def _rotate(poly: Polygon, angle: float, centre) -> Polygon:
-    c, s = math.cos(angle), math.sin(angle)
-    pts = np.asarray(poly.exterior.coords)[:-1] - centre
-    pts = pts @ np.array([[c, s], [-s, c]]) + centre
-    return Polygon(pts)
-
-
-def u_shape(centre, width: float, depth: float, thickness: float, angle: float = 0.0) -> Polygon:
-    """A U (cup) whose opening faces ``angle`` (rad; 0 = +x), centred at ``centre`` (m)."""
-    cx, cy = centre
-    w, t = width / 2, thickness
-    # opening towards +x before rotation
-    pts = [
-        (cx + depth / 2, cy + w),
-        (cx - depth / 2, cy + w),
-        (cx - depth / 2, cy - w),
-        (cx + depth / 2, cy - w),
-        (cx + depth / 2, cy - w + t),
-        (cx - depth / 2 + t, cy - w + t),
-        (cx - depth / 2 + t, cy + w - t),
-        (cx + depth / 2, cy + w - t),
-    ]
-    return _rotate(Polygon(pts), angle, np.array(centre, float))
-
-
-def l_shape(centre, length: float, thickness: float, angle: float = 0.0) -> Polygon:
-    """An L-shaped wall with arms of ``length`` (m), corner at ``centre``."""
-    cx, cy = centre
-    t = thickness
-    pts = [(cx, cy), (cx + length, cy), (cx + length, cy + t), (cx + t, cy + t), (cx + t, cy + length), (cx, cy + length)]
-    return _rotate(Polygon(pts), angle, np.array(centre, float))
-
-
-def random_obstacle(rng: np.random.Generator, centre, size: float, shapes=None) -> Polygon:
-    """One random non-convex obstacle of about ``size`` (m) around ``centre``.
-
-    ``shapes``: None for a star, a U or an L with equal odds; else ``((kind, weight), ...)`` of
-    :data:`OBSTACLE_KINDS`, drawn by weight.
-    """
-    if shapes is not None:
-        kinds = [k for k, _ in shapes]
-        w = np.array([float(x) for _, x in shapes])
-        name = kinds[int(rng.choice(len(kinds), p=w / w.sum()))]
-        kind = {"star": 0, "u": 1, "l": 2}.get(name)
-        if name == "spiky_star":
-            return spiky_star(rng, centre, size)
-    else:
-        kind = rng.integers(0, 3)
-    angle = rng.uniform(0, 2 * math.pi)
-    if kind == 0:
-        return star_polygon(rng, centre, size)
-    if kind == 1:
-        width = size * rng.uniform(1.2, 2.0)
-        return u_shape(centre, width, width * rng.uniform(0.5, 0.9), size * rng.uniform(0.15, 0.3), angle)
-    return l_shape(centre, size * rng.uniform(1.0, 1.8), size * rng.uniform(0.2, 0.35), angle)
-
-
-def random_obstacles(
-    rng: np.random.Generator,
-    bounds,
-    count: int,
-    size_range=(1.0, 3.0),
-    keep_clear=(),
-    clear_radius: float = 0.0,
-    min_gap: float = 1.0,
-    max_tries: int = 200,
-    shapes=None,
-) -> list[Polygon]:
-    """Up to ``count`` random obstacles inside ``bounds`` that do not overlap each other.
-
-    Parameters
-    ----------
-    bounds : (xmin, ymin, xmax, ymax)
-        Map bounds (m); obstacles keep ``min_gap`` from the walls.
-    size_range : (float, float)
-        Range of obstacle sizes (m).
-    keep_clear : sequence of (2,) points or shapely geometries
-        Regions (e.g. the goal and the start area) that obstacles keep ``clear_radius`` from.
-    min_gap : float
-        Smallest gap (m) between two obstacles and between an obstacle and a wall.
-    shapes : optional
-        Weighted obstacle kinds (see :func:`random_obstacle`).
-    """
-    xmin, ymin, xmax, ymax = bounds
-    clear = [shapely.Point(c) if not hasattr(c, "geom_type") else c for c in keep_clear]
-    clear_zone = shapely.union_all([g.buffer(clear_radius) for g in clear]) if clear else None
-    inner = shapely.box(xmin + min_gap, ymin + min_gap, xmax - min_gap, ymax - min_gap)
-    placed: list[Polygon] = []
-    tries = 0
-    while len(placed) < count and tries < max_tries:
-        tries += 1
-        size = rng.uniform(*size_range)
-        centre = (rng.uniform(xmin, xmax), rng.uniform(ymin, ymax))
-        poly = shapely.make_valid(random_obstacle(rng, centre, size, shapes))
-        if poly.geom_type != "Polygon" or not poly.is_valid or poly.area < 0.05 * size * size:
-            continue
-        if not inner.contains(poly):
-            continue
-        if clear_zone is not None and poly.intersects(clear_zone):
-            continue
-        if any(poly.distance(q) < min_gap for q in placed):
-            continue
-        placed.append(poly)
-    return placed
+           "random_obstacles", "generate_random_scenario"]  # the shapes live in .obstacles
 
 
 # ============================================================================ random scenarios
@@ -207,6 +60,7 @@ def generate_random_scenario(
     radius: float = 0.1,
     obstacle_size: tuple[float, float] = (1.0, 2.5),
     shapes=None,
+    families=None,
     spacing: float | None = None,
     controller: ControllerSpec | None = None,
     dynamics: DynamicsSpec | None = None,
@@ -241,6 +95,10 @@ def generate_random_scenario(
         Obstacle size range (m).
     shapes : optional
         Weighted obstacle kinds, ``((kind, weight), ...)`` (see :func:`random_obstacle`).
+    families : sequence of :class:`~voroflock_env.scenario.families.MapFamily`, optional
+        A weighted mix of map families (:mod:`voroflock_env.scenario.families`): every try draws
+        one by weight and builds its map (start at one side, goal at the other, one of the
+        square's 8 symmetries).  None (default): the original generator, draw for draw.
     spacing : float, optional
         Start lattice pitch (m); default ``max(0.6 d, 2.5 radius)``.
     controller, dynamics, episode, reward, observation : optional
@@ -266,20 +124,14 @@ def generate_random_scenario(
     margin = 1.0
     last: Exception | None = None
     for _ in range(max_tries):
-        corner = int(rng.integers(0, 4))
-        sx, sy = (corner & 1), (corner >> 1) & 1          # 0: low side, 1: high side
-        lo = np.array([margin, margin])
-        hi = np.array([size - margin - side, size - margin - side])
-        region_lo = np.where([sx, sy], hi, lo)
-        region = (float(region_lo[0]), float(region_lo[1]),
-                  float(region_lo[0] + side), float(region_lo[1] + side))
-        gx = size - 2.0 - rng.uniform(0, 1.0) if sx == 0 else 2.0 + rng.uniform(0, 1.0)
-        gy = size - 2.0 - rng.uniform(0, 1.0) if sy == 0 else 2.0 + rng.uniform(0, 1.0)
-        goal = (round(float(gx), 3), round(float(gy), 3))
-        polys = random_obstacles(rng, (0.0, 0.0, size, size), n_obstacles,
-                                 size_range=tuple(obstacle_size),
-                                 keep_clear=[shapely.Point(goal), box(*region)], clear_radius=1.0,
-                                 min_gap=max(0.8, 4.0 * radius + 0.4), shapes=shapes)
+        what = description
+        if families:
+            family, region, goal, polys = _family_map(rng, families, float(size), side, margin, radius, n_obstacles,
+                                                      obstacle_size, shapes)
+            what = f"{description} (map family: {family})".strip()
+        else:
+            region, goal, polys = _corner_map(rng, float(size), side, margin, radius, n_obstacles, obstacle_size,
+                                              shapes)
         obstacles = []
         for poly in polys:
             poly = orient(shapely.set_precision(poly, 1e-6), 1.0)
@@ -293,9 +145,54 @@ def generate_random_scenario(
                       vehicles=VehicleSpec(int(count), float(radius), StartSpec(region=region, spacing=spacing)),
                       controller=controller, dynamics=dynamics, episode=episode,
                       reward=reward or RewardSpec(), observation=observation or ObservationSpec(),
-                      description=description, source=source)
+                      description=what, source=source)
         try:
             return parse_scenario(sc.to_dict(), source, limits=limits)
         except ConfigError as e:
             last = e
     raise ConfigError(f"{source}: procedural: no valid random map in {max_tries} tries ({last})")
+
+
+def _corner_map(rng, size, side, margin, radius, n_obstacles, obstacle_size, shapes):
+    """The original ``random`` map: start region in a random corner, goal near the opposite one,
+    obstacles anywhere clear of both.  (start region, goal, obstacles)."""
+    corner = int(rng.integers(0, 4))
+    sx, sy = (corner & 1), (corner >> 1) & 1          # 0: low side, 1: high side
+    lo = np.array([margin, margin])
+    hi = np.array([size - margin - side, size - margin - side])
+    region_lo = np.where([sx, sy], hi, lo)
+    region = (float(region_lo[0]), float(region_lo[1]),
+              float(region_lo[0] + side), float(region_lo[1] + side))
+    gx = size - 2.0 - rng.uniform(0, 1.0) if sx == 0 else 2.0 + rng.uniform(0, 1.0)
+    gy = size - 2.0 - rng.uniform(0, 1.0) if sy == 0 else 2.0 + rng.uniform(0, 1.0)
+    goal = (round(float(gx), 3), round(float(gy), 3))
+    polys = random_obstacles(rng, (0.0, 0.0, size, size), n_obstacles,
+                             size_range=tuple(obstacle_size),
+                             keep_clear=[shapely.Point(goal), box(*region)], clear_radius=1.0,
+                             min_gap=max(0.8, 4.0 * radius + 0.4), shapes=shapes)
+    return region, goal, polys
+
+
+def _family_map(rng, families, size, side, margin, radius, n_obstacles, obstacle_size, shapes):
+    """A map of a family drawn by weight from ``families``: built with the start region at the
+    left and the goal at the right, then turned by one of the square's 8 symmetries.
+    (family name, start region, goal, obstacles)."""
+    w = np.array([f.weight for f in families], dtype=float)
+    family = families[int(rng.choice(len(families), p=w / w.sum()))]
+    y0 = rng.uniform(margin, size - margin - side)
+    region = (margin, float(y0), margin + side, float(y0 + side))
+    goal = (size - 2.0 - rng.uniform(0.0, 1.0), rng.uniform(2.0, size - 2.0))
+    polys = family_obstacles(rng, family, size, region, goal, radius=radius, n_obstacles=n_obstacles,
+                             obstacle_size=obstacle_size, shapes=shapes)
+    f = square_symmetry(int(rng.integers(0, 4)), bool(rng.integers(0, 2)), size)
+    corners = f(np.array([region[:2], region[2:]]))
+    region = (float(corners[:, 0].min()), float(corners[:, 1].min()), float(corners[:, 0].max()),
+              float(corners[:, 1].max()))
+    gx, gy = f(np.array([goal]))[0]
+    frame = box(0.0, 0.0, size, size)
+    out = []
+    for poly in polys:
+        turned = Polygon(f(np.asarray(poly.exterior.coords)[:-1]),
+                         [f(np.asarray(h.coords)[:-1]) for h in poly.interiors]).intersection(frame)
+        out.extend(g for g in getattr(turned, "geoms", [turned]) if g.geom_type == "Polygon" and g.area > 0.05)
+    return family.name, region, (round(float(gx), 3), round(float(gy), 3)), out
