@@ -177,3 +177,22 @@ def test_families_figure_script_runs(tmp_path):
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert out.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("families", [
+    {"trap": {"width": 1, "depth": [5.0, 6.5], "thickness": 0.8}},
+    {"trap": {"width": 30.0, "depth": 0.5, "c_share": [0.0, 1.0]}},
+    {"gaps": {"gaps": 9, "gap_width": 20.0, "thickness": 8.0}},
+    {"corridor": {"width": 0.05, "length": 40.0, "taper": 5.0}},
+    {"forest": {"count": 0}},
+    {"mixed": {"count": [0, 40]}},
+])
+def test_extreme_family_parameters_give_a_map_or_a_config_error(families):
+    """Whatever ranges a template allows: a valid map, or a one-line ConfigError (never a
+    geometry library's exception)."""
+    tpl = template(families)
+    for seed in range(3):
+        try:
+            tpl.realize(np.random.default_rng(seed)).validate()
+        except ConfigError as exc:
+            assert "\n" not in str(exc)

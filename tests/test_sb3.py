@@ -278,6 +278,12 @@ def test_config_rejects_unknown_keys(tmp_path):
     p.write_text("mode: shield\n")
     with pytest.raises(ConfigError, match="mode"):
         load_config(p)
+    for held_out in ("heldout-gaps", "car-heldout-trap"):  # evaluation maps are not training maps
+        p.write_text(f"scenario: {held_out}\n")
+        with pytest.raises(ConfigError, match="scenario: .*evaluation only"):
+            load_config(p)
+    p.write_text("scenario: families\n")
+    assert load_config(p).scenario == "families"
     p.write_text("seed: 999999\ncopies: 2\n")
     with pytest.raises(ConfigError, match="seed"):
         load_config(p)

@@ -24,6 +24,10 @@ BACKENDS = ("sb3", "rllib")
 TRAIN_MODES = ("none", "filter_eval", "filter", "residual")
 
 
+#: Built-ins whose maps are held out for evaluation (``heldout-<family>``, their car variants too).
+HELDOUT_PREFIX = "heldout-"
+
+
 def _fail(source, key, expected, value):
     raise ConfigError(f"{source}: {key}: expected {expected}, got {value!r}")
 
@@ -110,6 +114,10 @@ class CommonTrainConfig:
             _fail(source, "backend", repr(self.BACKEND), self.backend)
         if not isinstance(self.scenario, str) or not self.scenario:
             _fail(source, "scenario", "a scenario name or YAML path", self.scenario)
+        if self.scenario.removeprefix("car-").startswith(HELDOUT_PREFIX):
+            # the held-out map families are evaluation maps: a policy trained on them has no held-out test
+            _fail(source, "scenario", f"a training scenario (the {HELDOUT_PREFIX}* built-ins are for evaluation only)",
+                  self.scenario)
         if not isinstance(self.overrides, dict):
             _fail(source, "overrides", "a mapping of scenario fields", self.overrides)
         for key, lo in (("total_timesteps", 1), ("seed", 0), ("eval_every", 0), ("eval_episodes", 0),

@@ -83,6 +83,12 @@ def _draw(rng: np.random.Generator, rng_range, integer: bool):
     return float(lo if hi <= lo else rng.uniform(lo, hi))
 
 
+def _between(rng, lo: float, hi: float) -> float:
+    """Uniform in [lo, hi]; the middle where a template's extreme ranges leave no room (the
+    validation then decides whether the map is usable)."""
+    return float(rng.uniform(lo, hi)) if hi > lo else 0.5 * (lo + hi)
+
+
 def _params(rng, family: MapFamily) -> dict:
     return {k: _draw(rng, r, k in INTEGER_PARAMS) for k, r in sorted(family.ranges().items())}
 
@@ -118,7 +124,7 @@ def _gaps(rng, size, x_lo, x_hi, p, width_range) -> list[Polygon]:
     # gap centres along the axis, inside the map, pieces of wall ≥ 1 m between them
     inner_lo, inner_hi = t + 1.0, length - t - 1.0
     for _ in range(100):
-        centres = np.sort(rng.uniform(inner_lo, inner_hi, n))
+        centres = np.sort([_between(rng, inner_lo, inner_hi) for _ in range(n)])
         edges = np.concatenate([[0.0], np.ravel(np.stack([centres - widths / 2, centres + widths / 2], 1)), [length]])
         if np.all(np.diff(edges)[::2] >= 1.0):
             break
@@ -126,16 +132,16 @@ def _gaps(rng, size, x_lo, x_hi, p, width_range) -> list[Polygon]:
         centres = np.linspace(inner_lo, inner_hi, n + 2)[1:-1]
         edges = np.concatenate([[0.0], np.ravel(np.stack([centres - widths / 2, centres + widths / 2], 1)), [length]])
     pieces = list(zip(edges[0::2], edges[1::2]))
-    return _band_wall(rng.uniform(x_lo + t, x_hi - t), size, t, slant, pieces)
+    return _band_wall(_between(rng, x_lo + t, x_hi - t), size, t, slant, pieces)
 
 
 def _corridor(rng, size, x_lo, x_hi, p) -> list[Polygon]:
     L = min(p["length"], max(x_hi - x_lo - 0.5, 0.5))
     hw = 0.5 * p["width"]
     mouth = hw * (1.0 + p["taper"])
-    x0 = rng.uniform(x_lo, x_hi - L)
+    x0 = _between(rng, x_lo, x_hi - L)
     x1, xm = x0 + L, x0 + 0.5 * L
-    c = rng.uniform(1.5 + mouth, size - 1.5 - mouth)
+    c = _between(rng, 1.5 + mouth, size - 1.5 - mouth)
     upper = Polygon([(x0, size), (x0, c + mouth), (xm, c + hw), (x1, c + mouth), (x1, size)])
     lower = Polygon([(x0, 0.0), (x1, 0.0), (x1, c - mouth), (xm, c - hw), (x0, c - mouth)])
     return [upper, lower]
@@ -146,10 +152,11 @@ def _trap(rng, size, start_centre, goal, p) -> list[Polygon]:
     centre = start_centre + rng.uniform(0.45, 0.6) * (goal - start_centre)
     towards_start = math.atan2(*(start_centre - centre)[::-1])
     w, depth, t = p["width"], p["depth"], p["thickness"]
+    t = min(t, 0.3 * w, 0.5 * depth)  # any ranges a template allows still give a cup, not a knot
     if rng.uniform() < p["c_share"]:
         # a C: a ring sector of outer radius w/2 open by 100–140° towards the start
         r_out = 0.5 * w
-        r_in = max(r_out - t, 0.3)
+        r_in = r_out - t
         opening = rng.uniform(math.radians(100), math.radians(140))
         ang = towards_start + np.linspace(0.5 * opening, 2 * math.pi - 0.5 * opening, 48)
         outer = np.stack([np.cos(ang), np.sin(ang)], 1) * r_out

@@ -192,7 +192,10 @@ def _family_map(rng, families, size, side, margin, radius, n_obstacles, obstacle
     frame = box(0.0, 0.0, size, size)
     out = []
     for poly in polys:
-        turned = Polygon(f(np.asarray(poly.exterior.coords)[:-1]),
-                         [f(np.asarray(h.coords)[:-1]) for h in poly.interiors]).intersection(frame)
+        # make_valid: a template's extreme ranges (a gap wider than the map, a cup thinner than its
+        # wall) may bend a shape into itself; the validation then judges what is left
+        turned = shapely.make_valid(Polygon(f(np.asarray(poly.exterior.coords)[:-1]),
+                                            [f(np.asarray(h.coords)[:-1]) for h in poly.interiors]))
+        turned = turned.intersection(frame)
         out.extend(g for g in getattr(turned, "geoms", [turned]) if g.geom_type == "Polygon" and g.area > 0.05)
     return family.name, region, (round(float(gx), 3), round(float(gy), 3)), out
