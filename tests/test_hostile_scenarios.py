@@ -42,6 +42,10 @@ from voroflock_env.scenario import LIMITS_ENV, ScenarioLimits, load_scenario, pa
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "voroflock_env" / "scenarios"
 BUILTINS = {p.stem: yaml.safe_load(p.read_text(encoding="utf-8")) for p in sorted(SCENARIO_DIR.glob("*.yaml"))}
+#: The fuzzer's bases: every built-in but the held-out family templates, which are the
+#: ``families`` generator with other ranges (``families`` is fuzzed, and the fuzzer rewrites
+#: ranges anyway); five more procedural bases would make the long fuzz ~1.6x slower.
+FUZZ_BASES = sorted(name for name in BUILTINS if not name.startswith("heldout-"))
 
 #: Seconds one fuzz example (check + run) may take.
 TIME_BOUND = 20.0
@@ -493,7 +497,7 @@ def _polygon_mutants(d, rng_draw):
 
 @st.composite
 def hostile_scenarios(draw):
-    name = draw(st.sampled_from(sorted(BUILTINS)))
+    name = draw(st.sampled_from(FUZZ_BASES))
     d = copy.deepcopy(BUILTINS[name])
     for _ in range(draw(st.integers(1, 3))):
         if not isinstance(d, dict):
