@@ -11,8 +11,9 @@ gaps         a wall across the map, slanted up to ``slant`` rad, with ``gaps`` o
              ``gap_width`` m (distant gaps split the flock)
 corridor     a barrier ``length`` m deep across the map with one channel of ``width`` m whose mouths
              widen by ``taper`` (a funnel, then the squeeze)
-trap         a U or C (share ``c_share`` of C's) of ``width`` x ``depth`` m and wall ``thickness`` on
-             the line from the start to the goal, open towards the start: the local-minimum trap
+trap         a U or C (share ``c_share`` of C's) of ``width`` x ``depth`` m (a C: a ring of outer
+             diameter ``width``) and wall ``thickness`` on the line from the start to the goal, open
+             towards the start: the local-minimum trap
 forest       ``count`` irregular (star) and spiky-star polygons of ``size`` m (share ``spiky``)
 mixed        a ``gaps``, ``corridor`` or ``trap`` barrier (their default parameters) and a forest of
              ``count`` obstacles
