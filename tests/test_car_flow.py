@@ -54,7 +54,7 @@ def test_braking_room_disc_lies_in_the_next_safe_set(seed):
     p = p[keep]
     n = len(p)
     safe = compute_safe_sets(p, nav, params)
-    room = braking_room_oracle(p, params)
+    room = braking_room_oracle(safe, params)
     for trial in range(6):
         ang = rng.uniform(-np.pi, np.pi, n)
         dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)

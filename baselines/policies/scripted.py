@@ -104,7 +104,7 @@ class VoronoiCarPolicy(VoronoiPolicy):
         flowing = env.scenario.dynamics.motion == "flow"
         self.last_targets = car_aware_targets(out, poses, env.speeds, env.steering,
                                               safe_set_oracle(out.safe_sets, nav, params), nav, params, car,
-                                              braking_room=braking_room_oracle(env.positions, params) if flowing
+                                              braking_room=braking_room_oracle(out.safe_sets, params) if flowing
                                               else None)
         self.compute_seconds += time.perf_counter() - t0
         self.last_step = out

@@ -123,6 +123,7 @@ class WaypointTracker:
         self.end_speed = np.asarray(plans.end_speed, float)
         self.cruise = np.asarray(plans.cruise_speed, float)
         self.flowing = self.end_speed > 0.0
+        self._any_flow = bool(self.flowing.any())  # stopping plans skip the flowing terms per physics step
         # ... on schedule: a flowing plan is timed to end with the period, and a car behind it
         # (the P term's lag, drag in turns) speeds up to rem / time left, which a pure cruise
         # reference never does (measured on car-paper-fig3: 1.3 cm short per period without it)
@@ -165,9 +166,10 @@ class WaypointTracker:
             rem = arcs[which, rows, self.end] - s_proj
             stopped = np.abs(v) < self.stop_speed
             final = self.end >= self.last
-            flow_end = final & self.flowing
-            at_end = (np.where(flow_end, rem < self.end_tol, (np.abs(rem) < np.where(final, self.end_tol, self.cusp_tol))
-                               & stopped)) & ~self.done
+            at_end = (np.abs(rem) < np.where(final, self.end_tol, self.cusp_tol)) & stopped & ~self.done
+            if self._any_flow:
+                flow_end = final & self.flowing
+                at_end = np.where(flow_end, (rem < self.end_tol) & ~self.done, at_end)
             newly_done = at_end & final
             self.done |= newly_done
             switch = at_end & ~final
@@ -214,19 +216,24 @@ class WaypointTracker:
         # planned deceleration, so the P term does not lag behind the curve)
         rem_ahead = rem - d_seg * v * prm.physics_dt
         v_stop = np.sqrt(2.0 * self.a_brake * np.abs(rem_ahead))
-        v_stop = np.where(flow_end, np.sqrt(self.end_speed ** 2 + 2.0 * self.a_brake * np.maximum(rem_ahead, 0.0)),
-                          v_stop)
-        time_left = np.maximum(self.deadline - self.elapsed, prm.physics_dt)
-        v_sched = np.maximum(self.cruise, np.maximum(rem_ahead, 0.0) / time_left)
-        v_mag = np.minimum(np.where(flow_end, np.minimum(v_sched, prm.max_speed), prm.max_speed), v_stop)
+        if self._any_flow:
+            ahead = np.maximum(rem_ahead, 0.0)
+            v_stop = np.where(flow_end, np.sqrt(self.end_speed ** 2 + 2.0 * self.a_brake * ahead), v_stop)
+            time_left = np.maximum(self.deadline - self.elapsed, prm.physics_dt)
+            v_sched = np.maximum(self.cruise, ahead / time_left)
+            v_mag = np.minimum(np.where(flow_end, np.minimum(v_sched, prm.max_speed), prm.max_speed), v_stop)
+        else:
+            v_mag = np.minimum(prm.max_speed, v_stop)
         # cornering: |v| ≤ sqrt(lateral_accel / κ_centre) over the samples up to the lookahead point
         kw = np.abs(self.plans.kappa[rows[:, None], w])
         kw = np.where(w <= j1[:, None], kw, 0.0).max(axis=1)
         kc = kw / np.sqrt(1.0 + (self.b * kw) ** 2)
         v_mag = np.minimum(v_mag, np.sqrt(self.lateral_accel / np.maximum(kc, 1e-9)))
-        v_ref = d_seg * np.where(flow_end, 1.0, np.sign(rem_ahead)) * v_mag
+        direction = np.where(flow_end, 1.0, np.sign(rem_ahead)) if self._any_flow else np.sign(rem_ahead)
+        v_ref = d_seg * direction * v_mag
         braking = (v_stop <= v_mag) & (v_stop < prm.max_speed) & (v * v_ref > 0) & (np.abs(v) > self.stop_speed)
-        braking &= ~flow_end | (v_stop < v_sched)
+        if self._any_flow:
+            braking &= ~flow_end | (v_stop < v_sched)
         ff = np.where(braking, -np.sign(v_ref) * self.a_brake * prm.mass / prm.engine_force, 0.0)
         thr = _clip(self.gain * (v_ref - v) + ff, -1.0, 1.0)
         # set the steering at standstill before driving off

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..actions import clip_to_unit_disc
-from ..controller import compute_safe_sets, find_neighbours, ray_extent
+from ..controller import compute_safe_sets, ray_extent
 from .car import CarWorld
 
 __all__ = ["CarFleet", "safe_set_oracle", "braking_room_oracle"]
@@ -46,10 +46,11 @@ def safe_set_oracle(safe, nav, params, margin: float = 0.0):
     return inside
 
 
-def braking_room_oracle(positions, params):
+def braking_room_oracle(safe, params):
     """How long a braking path a car may carry into the next period from a point:
-    ``room(rows (n,), points (n, P, 2)) -> (n, P)`` (m, ≥ 0), for the cars at ``positions``
-    (N, 2) planning with :class:`~voroflock_env.controller.ControllerParams` ``params``.
+    ``room(rows (n,), points (n, P, 2)) -> (n, P)`` (m, ≥ 0), for the cars of the safe sets
+    ``safe`` (:class:`~voroflock_env.controller.SafeSets`: their positions and neighbours within R)
+    planning with :class:`~voroflock_env.controller.ControllerParams` ``params``.
 
     The room at q is the radius of a disc around q that lies in W_i(k+1) whatever the other cars
     do inside their own W_j(k), should car i end the period at q; a braking path from q that is
@@ -67,8 +68,8 @@ def braking_room_oracle(positions, params):
     Less the safety margin, clipped at 0.  Decentralized: it reads the positions of the
     neighbours within R only (those W_i(k) is built from).
     """
-    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
-    nbr, _ = find_neighbours(positions, params.R)
+    positions = safe.positions
+    nbr = safe.neighbours  # the neighbour query W_i was built from, not a second one
     mask = nbr >= 0
     rel = np.where(mask[..., None], positions[np.where(mask, nbr, 0)] - positions[:, None, :], 0.0)
     dist = np.linalg.norm(rel, axis=2)
@@ -143,7 +144,7 @@ class CarFleet:
             from .car_planner import KIND_NAMES
             from .car_tracker import drive_to_targets
 
-            room = braking_room_oracle(p, w.params) if w.scenario.dynamics.motion == "flow" else None
+            room = braking_room_oracle(safe, w.params) if w.scenario.dynamics.motion == "flow" else None
             res = drive_to_targets(self.sim, targets, safe_set_oracle(safe, w.nav, w.params), self.car,
                                    braking_room=room)
             kinds = np.asarray(res["kind"])
