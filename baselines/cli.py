@@ -427,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
     dm.set_defaults(func=cmd_demos)
 
     t = sub.add_parser("train", help="train a PPO policy shared by all vehicles (backend: sb3 or rllib, from the config)")
-    t.add_argument("config", help="training config YAML, e.g. configs/train/ppo_integrator.yaml or rllib_ppo.yaml")
+    t.add_argument("config", help="training config YAML, e.g. configs/train/ppo_families.yaml, ppo_car.yaml or rllib_ppo.yaml")
     t.add_argument("--out", default=None, help="output folder (default runs/ppo|rllib/CONFIG-seedS)")
     t.add_argument("--seed", type=int, default=None, help="override the config's seed")
     t.set_defaults(func=cmd_train)

@@ -7,6 +7,7 @@ import csv
 import importlib.util
 import io
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from baselines.policies import GreedyPolicy, Policy
 from baselines.cli import main
 from voroflock_env.environment import parallel_env
 
+ROOT = Path(__file__).resolve().parents[1]
 HAS_SAFETY = importlib.util.find_spec("voroflock_env.safety") is not None
 REQUIRED = ("policy", "scenario", "episodes", "success_rate", "collisions", "steps_to_gather_mean", "aggregate",
             "episode_metrics", "seeds", "interrupted")
@@ -219,3 +221,41 @@ def test_benchmark_with_safety_filter(tmp_path):
     assert records["voronoi+filter"]["filter"] and records["voronoi+filter"]["base_policy"] == "voronoi"
     assert records["random+filter"]["interventions"] > 0  # random actions leave W_i: the filter acts
     assert records["random+filter"]["collisions"] == 0  # Prop. 4.1 for any policy (integrators)
+
+
+def _learned_tables():
+    spec = importlib.util.spec_from_file_location("learned_tables", ROOT / "docs" / "learned_tables.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_learned_tables_script_reads_a_benchmark_and_judges_the_targets(smoke, tmp_path, capsys):
+    """docs/learned_tables.py (the README's learned-vs-analytic tables) on a real benchmark output,
+    and its target verdicts on records made to sit on either side of each target."""
+    mod = _learned_tables()
+    _, _, out = smoke
+    assert mod.main([str(out / "results.json"), "--learned", "greedy", "--analytic", "voronoi"]) == 0
+    text = capsys.readouterr().out
+    rows = [line for line in text.splitlines() if line.startswith("| corridor") or line.startswith("| random")]
+    assert len(rows) == 2 and all(r.count("|") == 5 for r in rows)
+
+    def rec(policy, success, steps, collisions):
+        ci = None if steps is None else [steps - 5.0, steps + 5.0]
+        return {"policy": policy, "scenario": "s", "success_rate": success, "collisions": collisions,
+                "collisions_per_episode": collisions / 10, "steps_to_gather_mean": steps,
+                "aggregate": {"steps_to_gather": {"mean": steps, "ci95": ci, "n": 10}}}
+
+    cases = [  # (learned record, expected verdict)
+        (rec("ppo+filter", 1.0, 59.0, 0), "success yes, collisions 0, steps 0.59× yes"),
+        (rec("ppo+filter", 0.9, 59.0, 0), "success no (best 1.00), collisions 0, steps 0.59× yes"),
+        (rec("ppo+filter", 1.0, 61.0, 0), "success yes, collisions 0, steps 0.61× no"),
+        (rec("ppo+filter", 1.0, 50.0, 3), "success yes, collisions no, steps 0.50× yes"),
+        (rec("ppo+filter", 0.0, None, 0), "success no (best 1.00), collisions 0, steps – no"),
+    ]
+    for learned, verdict in cases:
+        path = tmp_path / "r.json"
+        path.write_text(json.dumps([rec("voronoi", 1.0, 100.0, 0), rec("voronoi-progress", 0.8, 70.0, 0), learned]))
+        assert mod.main([str(path)]) == 0
+        assert capsys.readouterr().out.splitlines()[-1].endswith(f"| {verdict} |"), verdict
+    assert mod.main([str(tmp_path / "missing.json")]) == 2

@@ -48,3 +48,28 @@ def test_shipped_model_with_the_filter_has_zero_collisions():
     # and it makes progress towards the goal
     assert arr["f"][-1].mean() < arr["f"][0].mean() - 5.0
     assert np.all(np.isfinite(arr["positions"]))
+
+
+def test_shipped_car_policy_loads_by_name_and_keeps_the_cars_safe_with_the_filter():
+    """``ppo-car`` (the shipped car policy, a residual on voronoi-car) through the env's safety
+    filter: no crash, no car contact, cars stay inside their W_i, f falls on the whole."""
+    from baselines.policies.learned import SHIPPED_CAR_MODEL
+
+    assert SHIPPED_CAR_MODEL.is_file(), "the shipped car model is committed"
+    spec = parse_policy("ppo-car+filter")
+    policy = spec.make(seed=0)
+    assert policy.residual and policy.residual_base == "voronoi-car"
+    env = SafetyFilter(voroflock_env.parallel_env("car-random", episode={"max_steps": 12}))
+    res = run_episode(env, policy, seed=3)
+    m = res.metrics(env)
+    assert res.steps == 12 and m["crashes"] == 0 and m["car_contacts"] == 0
+    assert m["left_safe_set_fraction"] == 0.0
+    arr = res.arrays()
+    assert np.all(np.isfinite(arr["positions"]))
+    assert arr["f"][-1].mean() < arr["f"][0].mean()
+    # it is a car policy: an integrator env has another observation layout
+    import pytest
+    from voroflock_env.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="observation size"):
+        spec.make(seed=0).reset(voroflock_env.parallel_env("random"), seed=0)

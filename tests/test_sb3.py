@@ -227,6 +227,36 @@ def test_residual_mode_with_zero_action_is_the_voronoi_policy():
     v.close()
 
 
+@pytest.mark.parametrize("scenario", ["random", "car-random"])
+def test_residual_on_the_car_aware_step_with_zero_action_is_voronoi_car(scenario):
+    """``residual_base="voronoi-car"``: a zero residual drives the copy exactly as the
+    ``voronoi-car`` policy (on cars, the car-aware step; on integrators, the Voronoi step)."""
+    from baselines.policies import VoronoiCarPolicy
+
+    overrides = {**SMALL, "episode": {"max_steps": 30}}
+    v = make_vec_env(scenario, copies=1, overrides=overrides, mode="residual", residual_base="voronoi-car")
+    v.seed(5)
+    v.reset()
+    assert type(v.copy_envs[0].voronoi) is VoronoiCarPolicy
+    env = voroflock_env.parallel_env(scenario, **overrides)
+    obs, _ = env.reset(seed=5)
+    pol = VoronoiCarPolicy()
+    pol.reset(env, seed=5)
+    ref = VoronoiPolicy()
+    ref.reset(env, seed=5)
+    moved = False
+    for _ in range(3):
+        paper = ref.predict(obs)
+        act = pol.predict(obs)
+        moved |= any(not np.array_equal(paper[a], act[a]) for a in act)
+        v.step(np.zeros((3, 2), dtype=np.float32))
+        obs, *_ = env.step(act)
+        assert np.array_equal(v.copy_envs[0].unwrapped.positions, env.positions)
+    # on cars the car-aware targets differ from the paper's somewhere; on integrators never
+    assert moved == (scenario == "car-random")
+    v.close()
+
+
 def test_vec_env_methods_and_render():
     v = make_vec_env("random", copies=2, overrides=SMALL, render_mode="rgb_array")
     v.seed(0)
@@ -277,6 +307,9 @@ def test_config_rejects_unknown_keys(tmp_path):
         load_config(p)
     p.write_text("mode: shield\n")
     with pytest.raises(ConfigError, match="mode"):
+        load_config(p)
+    p.write_text("mode: residual\nresidual_base: olfati-saber\n")
+    with pytest.raises(ConfigError, match="residual_base: expected one of voronoi, voronoi-car"):
         load_config(p)
     for held_out in ("heldout-gaps", "car-heldout-trap"):  # evaluation maps are not training maps
         p.write_text(f"scenario: {held_out}\n")
@@ -342,7 +375,16 @@ def test_residual_and_filter_modes_train_and_bc_warm_start(tmp_path):
                 ppo={"n_steps": 64, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}})
     out = train(TrainConfig(mode="residual", **base), tmp_path / "res")
     pol = PPOPolicy(out)
-    assert pol.residual
+    assert pol.residual and pol.residual_base == "voronoi" and type(pol._voronoi) is VoronoiPolicy
+    # the residual's base is saved with the model and read back when it acts
+    out = train(TrainConfig(mode="residual", residual_base="voronoi-car", **base), tmp_path / "res-car")
+    from baselines.policies import VoronoiCarPolicy
+
+    pol = PPOPolicy(out)
+    assert pol.residual_base == "voronoi-car" and type(pol._voronoi) is VoronoiCarPolicy
+    assert PPOPolicy(out, residual_base="voronoi").residual_base == "voronoi"
+    with pytest.raises(ConfigError, match="residual_base"):
+        PPOPolicy(out, residual_base="greedy")
     # demos for behaviour cloning (the `voroflock demos` keys used): Voronoi actions, env layout
     env = voroflock_env.parallel_env("random", **base["overrides"])
     obs, _ = env.reset(seed=0)
@@ -365,7 +407,50 @@ def test_residual_and_filter_modes_train_and_bc_warm_start(tmp_path):
 
 def test_make_ppo_policy_without_a_shipped_model_says_how_to_train(monkeypatch, tmp_path):
     monkeypatch.setattr(learned, "SHIPPED_MODEL", tmp_path / "models" / "ppo_integrator" / "model.zip")
-    with pytest.raises(ConfigError, match="voroflock train configs/train/ppo_integrator.yaml"):
+    with pytest.raises(ConfigError, match="voroflock train configs/train/ppo_families.yaml"):
         make_ppo_policy()
     with pytest.raises(ConfigError, match="no such file"):
         make_ppo_policy(arg=str(tmp_path / "nothing.zip"))
+    monkeypatch.setattr(learned, "SHIPPED_CAR_MODEL", tmp_path / "models" / "ppo_car" / "model.zip")
+    with pytest.raises(ConfigError, match="voroflock train configs/train/ppo_car.yaml"):
+        learned.make_ppo_car_policy()
+
+
+def test_keep_best_ships_the_best_evaluation_and_eval_with_filter(tmp_path):
+    """``keep_best``: model.zip is the model of the best evaluation (success, then return), the
+    last one is final_model.zip; ``eval_with_filter`` overrides the mode's choice of filtered
+    evaluations (either way)."""
+    from stable_baselines3 import PPO
+
+    base = dict(scenario="random", overrides={**SMALL, "episode": {"max_steps": 40}}, copies=1,
+                total_timesteps=960, eval_every=192, checkpoint_every=192, eval_episodes=2, eval_max_steps=12,
+                ppo={"n_steps": 64, "batch_size": 64, "n_epochs": 2, "learning_rate": 3e-3,
+                     "policy_kwargs": {"net_arch": [16], "log_std_init": 0.0}})
+    out = train(TrainConfig(mode="none", keep_best=True, eval_with_filter=True, **base), tmp_path / "best")
+    s = json.loads((out / "train_summary.json").read_text())
+    hist = s["eval_history"]
+    assert len(hist) >= 4
+    key = [(h["success"], h["return_mean"]) for h in hist]
+    best = hist[key.index(max(key))]
+    assert s["best_eval"] == best
+    saved = "final_model.zip" if best["timesteps"] == s["timesteps"] else f"checkpoints/model_{best['timesteps']}.zip"
+    a, b = PPO.load(str(out / "model.zip")).policy.state_dict(), PPO.load(str(out / saved)).policy.state_dict()
+    assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
+    assert (out / "final_model.zip").is_file()
+    # without keep_best: model.zip is the last model, no final_model.zip; filter_eval unfiltered
+    out = train(TrainConfig(mode="filter_eval", eval_with_filter=False, **base), tmp_path / "last")
+    s = json.loads((out / "train_summary.json").read_text())
+    assert s["best_eval"] is None and not (out / "final_model.zip").exists()
+    from baselines.training.run import eval_envs
+
+    layout = voroflock_env.parallel_env("random", **base["overrides"]).layout
+    for mode, flag, filtered in (("none", True, True), ("filter_eval", False, False), ("filter_eval", None, True),
+                                 ("residual", None, False), ("residual", True, True)):
+        (_, env), = eval_envs(TrainConfig(mode=mode, eval_with_filter=flag, **base), layout)
+        assert isinstance(env, voroflock_env.SafetyFilter) == filtered, (mode, flag)
+    with pytest.raises(ConfigError, match="keep_best: expected false without periodic evaluations"):
+        TrainConfig.from_dict({"keep_best": True, "eval_every": 0})
+    with pytest.raises(ConfigError, match="keep_best: expected true or false"):
+        TrainConfig.from_dict({"keep_best": "yes"})
+    with pytest.raises(ConfigError, match="eval_with_filter: expected true, false or null"):
+        TrainConfig.from_dict({"eval_with_filter": "yes"})

@@ -30,16 +30,19 @@ from voroflock_env.errors import ConfigError
 
 from ..distributed import RayUnavailableError
 from .base import Policy
-from .scripted import VoronoiPolicy
+from .scripted import VoronoiCarPolicy, VoronoiPolicy
 
-__all__ = ["LearnedPolicy", "PPOPolicy", "RLlibPolicy", "make_ppo_policy", "make_rllib_policy", "SHIPPED_MODEL",
+__all__ = ["LearnedPolicy", "PPOPolicy", "RLlibPolicy", "make_ppo_policy", "make_ppo_car_policy", "make_rllib_policy",
+           "SHIPPED_MODEL", "SHIPPED_CAR_MODEL",
            "SHIPPED_RLLIB", "RLLIB_MODULE_ID", "module_checkpoint_path", "resolve_model_path", "saved_config"]
 
-#: The shipped model (trained with ``configs/train/ppo_integrator.yaml``).
+#: The shipped model (trained with ``configs/train/ppo_families.yaml``: the map-family mix).
 SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "models" / "ppo_integrator" / "model.zip"
+#: The shipped car policy (trained with ``configs/train/ppo_car.yaml``; ``ppo-car``).
+SHIPPED_CAR_MODEL = Path(__file__).resolve().parents[1] / "models" / "ppo_car" / "model.zip"
 #: The shipped RLlib run (trained with ``configs/train/rllib_ppo.yaml``).
 SHIPPED_RLLIB = Path(__file__).resolve().parents[1] / "models" / "rllib_integrator"
-TRAIN_HINT = ("train it with `voroflock train configs/train/ppo_integrator.yaml "
+TRAIN_HINT = ("train it with `voroflock train configs/train/ppo_families.yaml "
               "--out baselines/models/ppo_integrator`")
 #: The RLModule every vehicle shares in an RLlib run (:mod:`baselines.training.rllib`).
 RLLIB_MODULE_ID = "shared"
@@ -78,19 +81,24 @@ class LearnedPolicy(Policy):
 
     Subclasses set ``self.obs_shape`` (what the network takes) and implement ``_act(batch)``
     ((n, obs) float32 -> (n, 2) actions).  ``residual`` adds the Voronoi action (norm clipped to
-    1); ``use_filter`` projects the actions into the safe sets (:class:`voroflock_env.SafetyFilter`).
+    1; ``residual_base="voronoi-car"``: the car-aware step's action); ``use_filter`` projects the
+    actions into the safe sets (:class:`voroflock_env.SafetyFilter`).
     """
 
     name = "learned"
 
     def __init__(self, deterministic: bool = True, use_filter: bool = False, residual: bool = False,
-                 config: dict | None = None, label: str = "") -> None:
+                 config: dict | None = None, label: str = "", residual_base: str = "voronoi") -> None:
         self.config = dict(config or {})
         self.residual = bool(residual)
+        self.residual_base = residual_base
         self.deterministic = bool(deterministic)
         self.use_filter = bool(use_filter)
         self.label = label
-        self._voronoi = VoronoiPolicy() if self.residual else None
+        if residual_base not in ("voronoi", "voronoi-car"):
+            raise ConfigError(f"{label or 'learned policy'}: residual_base: expected voronoi or voronoi-car, "
+                              f"got {residual_base!r}")
+        self._voronoi = (VoronoiCarPolicy() if residual_base == "voronoi-car" else VoronoiPolicy()) if self.residual else None
         self._filter = None
         self.interventions = 0
 
@@ -147,11 +155,15 @@ class PPOPolicy(LearnedPolicy):
         Project the actions into the safe sets with :class:`voroflock_env.SafetyFilter`.
     residual : bool, optional
         Add the Voronoi action (norm clipped to 1).  Default: what the saved config says.
+    residual_base : {"voronoi", "voronoi-car"}, optional
+        Which scripted action a residual is added to.  Default: the saved config's
+        ``residual_base`` (``voronoi`` for models saved before the key existed).
     """
 
     name = "ppo"
 
-    def __init__(self, path, deterministic: bool = True, use_filter: bool = False, residual: bool | None = None) -> None:
+    def __init__(self, path, deterministic: bool = True, use_filter: bool = False, residual: bool | None = None,
+                 residual_base: str | None = None) -> None:
         if hasattr(path, "predict") and hasattr(path, "policy"):
             self.model = path
             self.path = None
@@ -166,8 +178,9 @@ class PPOPolicy(LearnedPolicy):
                 raise ConfigError(f"PPO model {self.path}: cannot load ({type(exc).__name__}: {exc})") from exc
             cfg = saved_config(self.path)
         residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
+        residual_base = str(cfg.get("residual_base", "voronoi")) if residual_base is None else residual_base
         super().__init__(deterministic, use_filter, residual, cfg,
-                         "PPO model" + ("" if self.path is None else f" {self.path}"))
+                         "PPO model" + ("" if self.path is None else f" {self.path}"), residual_base)
         self.obs_shape = tuple(self.model.observation_space.shape)
 
     def _act(self, batch: np.ndarray) -> np.ndarray:
@@ -184,13 +197,15 @@ class RLlibPolicy(LearnedPolicy):
         A training output folder, an algorithm checkpoint (``checkpoint/``,
         ``checkpoints/step_<t>/``), the RLModule folder inside one, or an in-memory module
         (training-time evaluation).  Loading needs ray[rllib] and torch, not a running Ray.
-    deterministic, use_filter, residual : as for :class:`PPOPolicy` (residual defaults to the
-        ``mode`` of the ``config.yaml`` saved by the training run).
+    deterministic, use_filter, residual, residual_base : as for :class:`PPOPolicy` (residual and
+        residual_base default to the ``mode`` / ``residual_base`` of the ``config.yaml`` saved by
+        the training run).
     """
 
     name = "rllib"
 
-    def __init__(self, path, deterministic: bool = True, use_filter: bool = False, residual: bool | None = None) -> None:
+    def __init__(self, path, deterministic: bool = True, use_filter: bool = False, residual: bool | None = None,
+                 residual_base: str | None = None) -> None:
         if hasattr(path, "forward_inference"):
             self.module, self.path, cfg = path, None, {}
         else:
@@ -208,8 +223,9 @@ class RLlibPolicy(LearnedPolicy):
                 raise ConfigError(f"RLlib checkpoint {self.path}: cannot load ({type(exc).__name__}: {exc})") from exc
             cfg = saved_config(given, folders=(given, given.parent, given.parent.parent))
         residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
+        residual_base = str(cfg.get("residual_base", "voronoi")) if residual_base is None else residual_base
         super().__init__(deterministic, use_filter, residual, cfg,
-                         "RLlib module" + ("" if self.path is None else f" {self.path}"))
+                         "RLlib module" + ("" if self.path is None else f" {self.path}"), residual_base)
         self.obs_shape = tuple(self.module.observation_space.shape)
         self._dist = self.module.get_inference_action_dist_cls()
 
@@ -260,6 +276,20 @@ def make_ppo_policy(seed: int | None = None, arg: str | None = None) -> PPOPolic
                               "or pass a model as ppo:PATH")
         return PPOPolicy(SHIPPED_MODEL)
     return PPOPolicy(arg)
+
+
+def make_ppo_car_policy(seed: int | None = None, arg: str | None = None) -> PPOPolicy:
+    """Registry factory of ``ppo-car``: the shipped car policy (``arg``: another model, as for ``ppo``)."""
+    if arg is None or str(arg).strip() == "":
+        if not SHIPPED_CAR_MODEL.is_file():
+            raise ConfigError(f"policy ppo-car: no shipped model at {SHIPPED_CAR_MODEL}; train it with "
+                              "`voroflock train configs/train/ppo_car.yaml --out baselines/models/ppo_car`, "
+                              "or pass a model as ppo-car:PATH")
+        policy = PPOPolicy(SHIPPED_CAR_MODEL)
+    else:
+        policy = PPOPolicy(arg)
+    policy.name = "ppo-car"
+    return policy
 
 
 def make_rllib_policy(seed: int | None = None, arg: str | None = None) -> RLlibPolicy:

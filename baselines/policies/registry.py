@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from voroflock_env.errors import ConfigError
 
-from .learned import make_ppo_policy, make_rllib_policy
+from .learned import make_ppo_car_policy, make_ppo_policy, make_rllib_policy
 from .olfati_saber import OlfatiSaberPolicy
 from .scripted import PROGRESS_STEP_GAIN, GreedyPolicy, RandomPolicy, VoronoiCarPolicy, VoronoiPolicy
 
@@ -129,5 +129,7 @@ register_policy("random", lambda seed=None: RandomPolicy(seed))
 register_policy("olfati-saber", lambda seed=None: OlfatiSaberPolicy())
 # learned: the shipped model, or ppo:PATH (stable-baselines3 is imported only when one is made)
 register_policy("ppo", make_ppo_policy)
+# the shipped car policy (waypoint mode, a residual on voronoi-car), or ppo-car:PATH
+register_policy("ppo-car", make_ppo_car_policy)
 # an RLlib checkpoint, rllib:PATH (ray[rllib] is imported only when one is made)
 register_policy("rllib", make_rllib_policy)

@@ -17,11 +17,15 @@ from voroflock_env.errors import ConfigError
 
 from ..seeds import check_below_benchmark
 
-__all__ = ["BACKENDS", "TRAIN_MODES", "CommonTrainConfig", "read_config_file", "check_int", "check_number",
+__all__ = ["BACKENDS", "TRAIN_MODES", "RESIDUAL_BASES", "CommonTrainConfig", "read_config_file", "check_int", "check_number",
            "check_known"]
 
 BACKENDS = ("sb3", "rllib")
 TRAIN_MODES = ("none", "filter_eval", "filter", "residual")
+#: What a ``residual`` policy's action is added to: the paper's Voronoi step, or the car-aware step
+#: (``voronoi-car``: p_i(k+1) among the points a car can reach inside W_i in one period; on
+#: integrator vehicles the two are the same action).
+RESIDUAL_BASES = ("voronoi", "voronoi-car")
 
 
 #: Built-ins whose maps are held out for evaluation (``heldout-<family>``, their car variants too).
@@ -70,6 +74,9 @@ class CommonTrainConfig:
     """Seed of the learner (torch, numpy) and of the env copies (copy c: env seed seed + c)."""
     mode: str = "none"
     """``none`` | ``filter_eval`` | ``filter`` | ``residual`` (see :mod:`baselines.training.sb3`)."""
+    residual_base: str = "voronoi"
+    """``residual`` mode: the scripted policy the action is added to, ``voronoi`` | ``voronoi-car``
+    (the same on integrators; on cars in waypoint mode the car-aware step)."""
     filter_penalty: float = 1.0
     """``filter`` mode: reward penalty per unit of filter correction / u_max (per step)."""
     eval_every: int = 100_000
@@ -80,6 +87,10 @@ class CommonTrainConfig:
     """Evaluation scenarios (same observation layout); null: the training scenario with its overrides."""
     eval_max_steps: int | None = None
     """Step limit of evaluation episodes; null: the scenario's ``episode.max_steps``."""
+    eval_with_filter: bool | None = None
+    """Evaluate through the safety filter (``safe``); null: as the mode says (``filter`` and
+    ``filter_eval``: yes; ``none`` and ``residual``: no).  A residual meant to run filtered
+    (``ppo+filter``) is best judged through the filter."""
     torch_threads: int = 1
     """``torch.set_num_threads`` of the learner (one thread was faster than two on the 2-core machine)."""
     checkpoint_every: int = 0
@@ -125,8 +136,12 @@ class CommonTrainConfig:
             check_int(source, key, getattr(self, key), lo)
         if self.eval_max_steps is not None:
             check_int(source, "eval_max_steps", self.eval_max_steps, 1)
+        if self.eval_with_filter is not None and not isinstance(self.eval_with_filter, bool):
+            _fail(source, "eval_with_filter", "true, false or null", self.eval_with_filter)
         if self.mode not in TRAIN_MODES:
             _fail(source, "mode", f"one of {', '.join(TRAIN_MODES)}", self.mode)
+        if self.residual_base not in RESIDUAL_BASES:
+            _fail(source, "residual_base", f"one of {', '.join(RESIDUAL_BASES)}", self.residual_base)
         check_number(source, "filter_penalty", self.filter_penalty)
         if self.eval_scenarios is not None and (
             not isinstance(self.eval_scenarios, list) or not all(isinstance(s, str) for s in self.eval_scenarios)
@@ -144,6 +159,8 @@ class CommonTrainConfig:
     @property
     def eval_filter(self) -> bool:
         """Whether evaluation episodes run through the safety filter."""
+        if self.eval_with_filter is not None:
+            return self.eval_with_filter
         return self.mode in ("filter", "filter_eval")
 
     def resolved(self) -> dict:

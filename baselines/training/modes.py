@@ -9,9 +9,11 @@ see exactly the same environment for the same mode:
   ``-filter_penalty · info["filter_correction"] / u_max`` added to each vehicle's reward
   (:class:`FilterPenalty`); ``info`` keeps ``filter_changed`` / ``filter_correction``.
 * ``"residual"``: the executed action is the policy's plus the action of
-  :class:`baselines.policies.VoronoiPolicy`, its norm clipped to 1 (:class:`ResidualOnVoronoi`,
-  with the env's own clipping, :func:`voroflock_env.actions.clip_to_unit_disc`); observations
-  and rewards are the env's.
+  :class:`baselines.policies.VoronoiPolicy` (``residual_base="voronoi"``) or of
+  :class:`baselines.policies.VoronoiCarPolicy` (``"voronoi-car"``: the car-aware step; the same
+  action on integrators), its norm clipped to 1 (:class:`ResidualOnVoronoi`, with the env's own
+  clipping, :func:`voroflock_env.actions.clip_to_unit_disc`); observations and rewards are the
+  env's.
 """
 
 from __future__ import annotations
@@ -23,9 +25,9 @@ from voroflock_env.actions import clip_to_unit_disc
 from voroflock_env.errors import ConfigError
 from voroflock_env.safety import SafetyFilter
 
-from ..policies.scripted import VoronoiPolicy
+from ..policies.scripted import VoronoiCarPolicy, VoronoiPolicy
 
-__all__ = ["ENV_MODES", "FilterPenalty", "ResidualOnVoronoi", "wrap_for_training"]
+__all__ = ["ENV_MODES", "FilterPenalty", "ResidualOnVoronoi", "residual_base_policy", "wrap_for_training"]
 
 ENV_MODES = ("none", "filter", "residual")
 
@@ -46,6 +48,15 @@ class FilterPenalty(BaseParallelWrapper):
         return obs, rew, term, trunc, infos
 
 
+def residual_base_policy(base: str = "voronoi"):
+    """A fresh scripted policy a residual is added to (:data:`baselines.training.config.RESIDUAL_BASES`)."""
+    if base == "voronoi":
+        return VoronoiPolicy()
+    if base == "voronoi-car":
+        return VoronoiCarPolicy()
+    raise ConfigError(f"residual_base: expected voronoi or voronoi-car, got {base!r}")
+
+
 class ResidualOnVoronoi(BaseParallelWrapper):
     """Actions are residuals on the Voronoi policy: ``clip_to_unit_disc(a + a_voronoi)``.
 
@@ -54,9 +65,9 @@ class ResidualOnVoronoi(BaseParallelWrapper):
     say which agents act).
     """
 
-    def __init__(self, env) -> None:
+    def __init__(self, env, base: str = "voronoi") -> None:
         super().__init__(env)
-        self.voronoi = VoronoiPolicy()
+        self.voronoi = residual_base_policy(base)
         self._last_obs: dict = {}
 
     def reset(self, seed=None, options=None):
@@ -75,12 +86,13 @@ class ResidualOnVoronoi(BaseParallelWrapper):
         return obs, rew, term, trunc, infos
 
 
-def wrap_for_training(env, mode: str, filter_penalty: float = 1.0, filter_mode: str = "safe"):
+def wrap_for_training(env, mode: str, filter_penalty: float = 1.0, filter_mode: str = "safe",
+                      residual_base: str = "voronoi"):
     """``env`` wrapped for training ``mode`` (one of :data:`ENV_MODES`)."""
     if mode not in ENV_MODES:
         raise ConfigError(f"training env mode: expected one of {', '.join(ENV_MODES)}, got {mode!r}")
     if mode == "filter":
         return FilterPenalty(SafetyFilter(env, mode=filter_mode), filter_penalty)
     if mode == "residual":
-        return ResidualOnVoronoi(env)
+        return ResidualOnVoronoi(env, residual_base)
     return env

@@ -190,7 +190,7 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
 
     ``config`` (RLlib's ``env_config``, an ``EnvContext`` with ``worker_index`` on env runners):
     ``scenario`` (name or path), ``overrides``, ``mode`` (``none`` | ``filter`` | ``residual``),
-    ``filter_penalty``, ``seed`` (base env seed) and ``envs_per_env_runner``.  The first reset
+    ``filter_penalty``, ``residual_base``, ``seed`` (base env seed) and ``envs_per_env_runner``.  The first reset
     uses env seed ``seed + c`` (module docstring), later ones continue the env's generator.
     """
 
@@ -198,7 +198,8 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
         worker = int(getattr(config, "worker_index", 0) or 0)  # EnvContext on env runners; 0 in the driver
         config = dict(config or {})
         env = parallel_env(config.get("scenario", "random"), **dict(config.get("overrides") or {}))
-        env = wrap_for_training(env, config.get("mode", "none"), float(config.get("filter_penalty", 1.0)))
+        env = wrap_for_training(env, config.get("mode", "none"), float(config.get("filter_penalty", 1.0)),
+                                residual_base=config.get("residual_base", "voronoi"))
         super().__init__(env)
         per_runner = int(config.get("envs_per_env_runner", 1))
         base_seed = config.get("seed")
@@ -218,7 +219,8 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
 
 def _env_config(cfg: RLlibTrainConfig) -> dict:
     return {"scenario": cfg.scenario, "overrides": dict(cfg.overrides), "mode": cfg.env_mode,
-            "filter_penalty": cfg.filter_penalty, "seed": cfg.seed, "envs_per_env_runner": cfg.envs_per_env_runner}
+            "filter_penalty": cfg.filter_penalty, "residual_base": cfg.residual_base, "seed": cfg.seed,
+            "envs_per_env_runner": cfg.envs_per_env_runner}
 
 
 # ====================================================================================== the algorithm
@@ -347,7 +349,7 @@ def train(config: RLlibTrainConfig, out_dir) -> Path:
 
         def run_eval() -> dict:
             e0 = time.perf_counter()
-            policy = RLlibPolicy(learner_module(algo), residual=cfg.mode == "residual")
+            policy = RLlibPolicy(learner_module(algo), residual=cfg.mode == "residual", residual_base=cfg.residual_base)
             m = evaluate_policy(policy, cfg, evaluation_envs)
             timing["eval_s"] += time.perf_counter() - e0
             history.append({"timesteps": steps, **m})

@@ -1,6 +1,6 @@
 """Train one PPO policy shared by all vehicles (stable-baselines3), CleanRL-style in one file.
 
-    voroflock train configs/train/ppo_integrator.yaml [--out DIR] [--seed S]
+    voroflock train configs/train/ppo_families.yaml [--out DIR] [--seed S]
 
 Every vehicle of every env copy is one sub-env of :class:`baselines.training.sb3_vec_env.VoroflockVecEnv`,
 so SB3's single ``MlpPolicy`` is shared by all vehicles and ``timesteps`` are agent-transitions.
@@ -11,8 +11,10 @@ Modes (``mode`` in the config)
 * ``filter_eval``: trained as ``none``, evaluated through :class:`voroflock_env.SafetyFilter`.
 * ``filter``: the filter in the loop (each copy wrapped in the filter, reward penalty
   ``filter_penalty · filter_correction / u_max``); evaluated with the filter.
-* ``residual``: the policy's action is added to the Voronoi policy's (norm clipped to 1);
-  evaluated the same way (:class:`baselines.policies.learned.PPOPolicy` reads the saved config).
+* ``residual``: the policy's action is added to the Voronoi policy's (norm clipped to 1), or
+  with ``residual_base: voronoi-car`` to the car-aware step's (cars in waypoint mode; the same
+  action on integrators); evaluated the same way (:class:`baselines.policies.learned.PPOPolicy`
+  reads the saved config).
 
 Seeds: SB3 ``seed=`` (torch, numpy, random, the action space) and env copy ``c`` starts from env
 seed ``seed + c`` and then continues its own generator: training env seeds stay below 1 000 000
@@ -22,8 +24,10 @@ evaluation, so the learning curve compares the same episodes.  Deterministic giv
 
 Outputs in DIR: ``config.yaml`` (the resolved config, written first), ``progress.csv`` and a
 TensorBoard event file (SB3's logger; ``eval/*`` rows included), ``checkpoints/model_<steps>.zip``,
-``model.zip``, ``learning_curve.png`` (evaluation return and success vs timesteps) and
-``train_summary.json`` (wall time, timesteps, agent-transitions per second, evaluations).
+``model.zip`` (with ``keep_best: true`` the best evaluation's model, and ``final_model.zip`` the
+last), ``learning_curve.png`` (evaluation return and success vs timesteps) and
+``train_summary.json`` (wall time, timesteps, agent-transitions per second, evaluations,
+``best_eval``).  ``eval_with_filter: true`` evaluates through the safety filter whatever the mode.
 Exit status 2 and one line for a bad config or flag; Ctrl-C saves the model so far (status 130).
 
 Env stepping: for integrator scenarios the copies are one vector env
@@ -97,6 +101,10 @@ class TrainConfig(CommonTrainConfig):
     """Passes over the demonstrations (MSE of the mean action, Adam, minibatches of ``batch_size``)."""
     bc_learning_rate: float = 1e-3
     """Adam step size of the behaviour-cloning warm start."""
+    keep_best: bool = False
+    """``model.zip`` is the model of the best evaluation (highest success rate, then highest
+    return; the final evaluation included; the earliest on a tie) and ``final_model.zip`` the
+    last; false: ``model.zip`` is the last."""
     ppo: dict = field(default_factory=dict)
     """SB3 PPO arguments (``PPO_DEFAULTS`` lists them; ``policy_kwargs``: net_arch, log_std_init,
     ortho_init, activation_fn 'tanh' | 'relu'); ``n_steps`` is per sub-env."""
@@ -119,6 +127,11 @@ class TrainConfig(CommonTrainConfig):
             raise ConfigError(f"{source}: vector_env and subprocess: expected at most one of them true "
                               "(the vector env steps every copy in one array program)")
         check_number(source, "bc_learning_rate", self.bc_learning_rate)
+        if not isinstance(self.keep_best, bool):
+            raise ConfigError(f"{source}: keep_best: expected true or false, got {self.keep_best!r}")
+        if self.keep_best and (self.eval_episodes == 0 or self.eval_every == 0):
+            raise ConfigError(f"{source}: keep_best: expected false without periodic evaluations "
+                              f"(eval_every and eval_episodes > 0), got true")
         if self.bc_demos is not None:
             if not isinstance(self.bc_demos, str):
                 raise ConfigError(f"{source}: bc_demos: expected a path to a demos .npz or null, got {self.bc_demos!r}")
@@ -170,7 +183,8 @@ def _sb3_ppo_kwargs(cfg: TrainConfig) -> dict:
 
 def evaluate(model, cfg: TrainConfig, envs) -> dict:
     """Mean metrics of ``eval_episodes`` deterministic episodes per evaluation scenario."""
-    return evaluate_policy(PPOPolicy(model, deterministic=True, residual=cfg.mode == "residual"), cfg, envs)
+    return evaluate_policy(PPOPolicy(model, deterministic=True, residual=cfg.mode == "residual",
+                                     residual_base=cfg.residual_base), cfg, envs)
 
 
 def behaviour_clone(model, cfg: TrainConfig) -> dict:
@@ -217,7 +231,14 @@ def _save_model(model, path: Path) -> Path:
     return atomic_write(path, lambda tmp: model.save(tmp))
 
 
-def _make_callback(cfg: TrainConfig, out_dir: Path, eval_envs, history: list, timing: dict):
+def _better(m: dict, than: dict | None) -> bool:
+    """Whether evaluation ``m`` beats ``than`` (success rate first, then mean return)."""
+    if than is None:
+        return True
+    return (m["success"], m["return_mean"]) > (than["success"], than["return_mean"])
+
+
+def _make_callback(cfg: TrainConfig, out_dir: Path, eval_envs, history: list, timing: dict, best: dict):
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
@@ -257,6 +278,9 @@ def _make_callback(cfg: TrainConfig, out_dir: Path, eval_envs, history: list, ti
                 for key in ("success", "return_mean", "collisions"):
                     self.logger.record(f"eval/{name}/{key}", sm[key])
             self.bar.set_postfix(success=f"{m['success']:.2f}", ret=f"{m['return_mean']:.1f}")
+            if cfg.keep_best and _better(m, best.get("eval")):
+                best["eval"] = {"timesteps": int(self.num_timesteps), **m}
+                _save_model(self.model, out_dir / "model.zip")
             return m
 
         def _on_training_end(self) -> None:
@@ -290,7 +314,8 @@ def train(config: TrainConfig, out_dir) -> Path:
                                    filter_penalty=cfg.filter_penalty)
     else:
         venv = make_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
-                            filter_penalty=cfg.filter_penalty, subprocess=cfg.subprocess)
+                            filter_penalty=cfg.filter_penalty, subprocess=cfg.subprocess,
+                            residual_base=cfg.residual_base)
     try:
         evaluation_envs = eval_envs(cfg, layout) if cfg.eval_episodes > 0 else []
         model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **_sb3_ppo_kwargs(cfg))
@@ -298,7 +323,8 @@ def train(config: TrainConfig, out_dir) -> Path:
         bc = behaviour_clone(model, cfg) if cfg.bc_demos else None
         history: list = []
         timing = {"eval_s": 0.0}
-        callback = _make_callback(cfg, out_dir, evaluation_envs, history, timing)
+        best: dict = {}
+        callback = _make_callback(cfg, out_dir, evaluation_envs, history, timing, best)
         interrupted = False
         t0 = time.perf_counter()
         try:
@@ -310,7 +336,14 @@ def train(config: TrainConfig, out_dir) -> Path:
             callback.run_eval()
             model.logger.record("time/total_timesteps", model.num_timesteps)
             model.logger.dump(model.num_timesteps)
-        _save_model(model, out_dir / "model.zip")
+        if cfg.keep_best:
+            # model.zip holds the best evaluation's model (saved when it was made); an interrupted
+            # run before its first evaluation has none: its model so far
+            _save_model(model, out_dir / "final_model.zip")
+            if "eval" not in best:
+                _save_model(model, out_dir / "model.zip")
+        else:
+            _save_model(model, out_dir / "model.zip")
         wall = time.perf_counter() - t0
         steps = int(model.num_timesteps)
         train_s = max(learn_s - timing["eval_s"], 1e-9)
@@ -332,6 +365,7 @@ def train(config: TrainConfig, out_dir) -> Path:
             "vector_env": bool(use_vector),
             "behaviour_cloning": bc,
             "final_eval": history[-1] if history else None,
+            "best_eval": best.get("eval"),  # keep_best: the evaluation whose model is model.zip
             "eval_history": history,
             "interrupted": interrupted,
             "versions": _versions(),
@@ -340,6 +374,10 @@ def train(config: TrainConfig, out_dir) -> Path:
                    f"trained {steps} agent-transitions in {wall:.1f} s: "
                    f"{summary['agent_transitions_per_s']:.0f} agent-transitions/s "
                    f"({summary['agent_transitions_per_s_excluding_eval']:.0f}/s without evaluation)")
+        if best.get("eval"):
+            b = best["eval"]
+            print(f"model.zip: the best evaluation, at {b['timesteps']} agent-transitions (success "
+                  f"{b['success']:.2f}, return {b['return_mean']:.2f}); final_model.zip: the last")
         print(f"outputs: {out_dir}")
         if interrupted:
             raise TrainingInterrupted(out_dir)

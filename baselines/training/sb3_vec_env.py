@@ -37,9 +37,11 @@ Modes (the wrappers of :mod:`baselines.training.modes`, shared with the RLlib pa
   and ``-filter_penalty · info["filter_correction"] / u_max`` is added to each vehicle's reward
   (filter in the loop).  ``info`` keeps ``filter_changed`` / ``filter_correction``.
 * ``"residual"``: the executed action is the sub-env's action plus the action of
-  :class:`baselines.policies.VoronoiPolicy` on the copy, its norm clipped to 1; the observation
-  is the env's.  (A policy trained this way must add the Voronoi action when it acts:
-  :class:`baselines.policies.learned.PPOPolicy` does it for models whose saved config says ``residual``.)
+  :class:`baselines.policies.VoronoiPolicy` (or, ``residual_base="voronoi-car"``, of the car-aware
+  :class:`baselines.policies.VoronoiCarPolicy`) on the copy, its norm clipped to 1; the
+  observation is the env's.  (A policy trained this way must add the same action when it acts:
+  :class:`baselines.policies.learned.PPOPolicy` does it for models whose saved config says
+  ``residual``, with the saved ``residual_base``.)
 
 Processes
 ---------
@@ -75,10 +77,11 @@ class _Copy:
     """One env copy seen as N sub-envs: the per-vehicle bookkeeping (auto-reset, black death,
     the mode's wrapper).  Runs in the main process or in a worker."""
 
-    def __init__(self, env, mode: str, filter_penalty: float, filter_mode: str, t0: float) -> None:
+    def __init__(self, env, mode: str, filter_penalty: float, filter_mode: str, t0: float,
+                 residual_base: str = "voronoi") -> None:
         if callable(env) and not hasattr(env, "possible_agents"):
             env = env()
-        env = wrap_for_training(env, mode, filter_penalty, filter_mode)
+        env = wrap_for_training(env, mode, filter_penalty, filter_mode, residual_base)
         self.env = env
         self.base = env.unwrapped
         self.mode = mode
@@ -290,6 +293,8 @@ class VoroflockVecEnv(VecEnv):
         ``"filter"`` mode: reward penalty per unit of ``filter_correction / u_max``.
     filter_mode : {"safe", "safe+progress"}
         The :class:`~voroflock_env.SafetyFilter` mode in ``"filter"`` mode.
+    residual_base : {"voronoi", "voronoi-car"}
+        ``"residual"`` mode: the scripted policy the action is added to.
     subprocess : bool
         Step each copy in its own worker process.
     """
@@ -301,6 +306,7 @@ class VoroflockVecEnv(VecEnv):
         filter_penalty: float = 1.0,
         filter_mode: str = "safe",
         subprocess: bool = False,
+        residual_base: str = "voronoi",
     ) -> None:
         if mode not in VEC_MODES:
             raise ConfigError(f"VoroflockVecEnv mode: expected one of {', '.join(VEC_MODES)}, got {mode!r}")
@@ -312,7 +318,7 @@ class VoroflockVecEnv(VecEnv):
         self.mode = mode
         self.subprocess = bool(subprocess)
         self._t0 = time.time()
-        payloads = [(e, mode, filter_penalty, filter_mode, self._t0) for e in envs]
+        payloads = [(e, mode, filter_penalty, filter_mode, self._t0, residual_base) for e in envs]
         if self.subprocess:
             methods = mp.get_all_start_methods()
             ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
@@ -445,6 +451,7 @@ def make_vec_env(
     filter_penalty: float = 1.0,
     subprocess: bool = False,
     render_mode: str | None = None,
+    residual_base: str = "voronoi",
 ) -> VoroflockVecEnv:
     """``copies`` fresh ``voroflock_env.parallel_env(scenario, **overrides)`` as one VecEnv."""
 
@@ -452,4 +459,5 @@ def make_vec_env(
         raise ConfigError(f"copies: expected a positive integer, got {copies!r}")
     overrides = dict(overrides or {})
     envs = [parallel_env(scenario, render_mode=render_mode, **overrides) for _ in range(int(copies))]
-    return VoroflockVecEnv(envs, mode=mode, filter_penalty=filter_penalty, subprocess=subprocess)
+    return VoroflockVecEnv(envs, mode=mode, filter_penalty=filter_penalty, subprocess=subprocess,
+                           residual_base=residual_base)

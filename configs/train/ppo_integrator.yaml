@@ -1,10 +1,11 @@
-# The shipped PPO policy: integrator vehicles on the procedural `random` scenario (10 vehicles,
+# The recipe of the PPO policy shipped before issue 16 (the shipped `ppo` is now trained on the map
+# families: configs/train/ppo_families.yaml): integrator vehicles on the procedural `random` scenario (10 vehicles,
 # a new 20 m x 20 m map with 5 non-convex obstacles at every reset), trained as a residual on
 # the Voronoi policy (executed action = Voronoi action + policy action, norm clipped to 1; the
 # observation is the env's).  Evaluated the same way; `ppo:PATH+filter` in the benchmark adds
 # the safety filter on top (zero collisions by construction).
 #
-#   voroflock train configs/train/ppo_integrator.yaml --out baselines/models/ppo_integrator
+#   voroflock train configs/train/ppo_integrator.yaml --out runs/ppo_integrator
 #
 # Throughput on the 2-core development machine (one torch thread; other jobs running, +-20 %):
 # the two copies are one vector env (vector_env: true, the same transitions as two ParallelEnvs);

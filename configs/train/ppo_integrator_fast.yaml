@@ -1,4 +1,4 @@
-# The shipped recipe (configs/train/ppo_integrator.yaml) on 32 env copies of one vector env:
+# The random-maps recipe (configs/train/ppo_integrator.yaml) on 32 env copies of one vector env:
 # residual PPO on the procedural `random` scenario (10 vehicles, a new map at every reset), the
 # same 5120 transitions per PPO iteration (16 steps x 320 sub-envs instead of 256 x 20), the
 # Voronoi action of all 320 vehicles batched in one flock_step call.

@@ -1,4 +1,4 @@
-# RLlib PPO on the same task as the shipped SB3 policy (configs/train/ppo_integrator.yaml):
+# RLlib PPO on the task of the SB3 policy shipped before issue 16 (configs/train/ppo_integrator.yaml):
 # integrator vehicles on the procedural `random` scenario (10 vehicles, a new 20 m x 20 m map
 # with 5 non-convex obstacles at every reset), trained as a residual on the Voronoi policy
 # (executed action = Voronoi action + policy action, norm clipped to 1), one policy shared by all

@@ -1,18 +1,18 @@
 backend: sb3
-scenario: random
+scenario: families
 overrides: {}
 total_timesteps: 1228800
 seed: 0
 mode: residual
 filter_penalty: 1.0
 eval_every: 122880
-eval_episodes: 5
+eval_episodes: 6
 eval_scenarios:
-- random
-eval_max_steps: 400
+- families
+eval_max_steps: 600
 torch_threads: 1
 checkpoint_every: 245760
-copies: 2
+copies: 32
 subprocess: false
 vector_env: true
 bc_demos: null
@@ -20,7 +20,7 @@ bc_epochs: 10
 bc_learning_rate: 0.001
 ppo:
   learning_rate: 0.0003
-  n_steps: 256
+  n_steps: 16
   batch_size: 512
   n_epochs: 5
   gamma: 0.99

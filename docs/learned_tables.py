@@ -1,0 +1,82 @@
+"""Print the README's learned-vs-analytic tables from a benchmark's ``results.json``.
+
+    python docs/learned_tables.py docs/benchmark/learned/fixed/results.json ... \
+        [--learned ppo+filter] [--analytic voronoi,voronoi-progress] [--steps-ratio 0.6]
+
+One row per scenario (in the order they first appear; several files are concatenated, a later
+file's record replacing an earlier one of the same policy and scenario): for each policy, success rate / mean steps to gather
+[95 % interval] / collisions per episode; then whether the learned policy meets issue 16's
+targets on that row: success at least the best analytic row's, zero collisions, and mean steps
+at most ``--steps-ratio`` times the reference analytic policy's (the first of ``--analytic``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _cell(rec) -> str:
+    agg = rec["aggregate"]["steps_to_gather"]
+    steps = "–" if agg.get("mean") is None else (
+        f"{agg['mean']:.0f}" + ("" if agg.get("ci95") is None or agg["n"] < 2 else
+                               f" [{agg['ci95'][0]:.0f}, {agg['ci95'][1]:.0f}]"))
+    coll = rec["collisions_per_episode"]
+    return f"{rec['success_rate']:.2f} / {steps} / " + (f"{coll:,.0f}" if coll >= 100 else f"{coll:.3g}")
+
+
+def table(records, learned: str, analytic: list[str], steps_ratio: float) -> str:
+    by = {(r["policy"], r["scenario"]): r for r in records}
+    scenarios = list(dict.fromkeys(r["scenario"] for r in records))
+    policies = [p for p in analytic + [learned.removesuffix("+filter"), learned] if any((p, s) in by for s in scenarios)]
+    policies = list(dict.fromkeys(policies))
+    head = "| scenario | " + " | ".join(f"`{p}`" for p in policies) + f" | `{learned}` meets the targets? |"
+    lines = [head, "|" + "---|" * (len(policies) + 2)]
+    for s in scenarios:
+        cells = [_cell(by[(p, s)]) if (p, s) in by else "" for p in policies]
+        verdict = ""
+        if (learned, s) in by:
+            lr = by[(learned, s)]
+            best = max((by[(p, s)]["success_rate"] for p in analytic if (p, s) in by), default=0.0)
+            ref = by.get((analytic[0], s))
+            ok_success = lr["success_rate"] >= best - 1e-9
+            ok_coll = lr["collisions"] == 0
+            lr_steps = lr["steps_to_gather_mean"]
+            ref_steps = None if ref is None else ref["steps_to_gather_mean"]
+            if lr_steps is None or ref_steps is None:
+                ratio = "–"
+                ok_steps = False
+            else:
+                ratio = f"{lr_steps / ref_steps:.2f}×"
+                ok_steps = lr_steps <= steps_ratio * ref_steps
+            verdict = ("success " + ("yes" if ok_success else f"no (best {best:.2f})") + ", collisions "
+                       + ("0" if ok_coll else "no") + f", steps {ratio} " + ("yes" if ok_steps else "no"))
+        lines.append(f"| {s} | " + " | ".join(cells) + f" | {verdict} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("results", nargs="+",
+                    help="results.json files (records concatenated; a later file's record replaces an earlier "
+                         "one of the same policy and scenario)")
+    ap.add_argument("--learned", default="ppo+filter")
+    ap.add_argument("--analytic", default="voronoi,voronoi-progress",
+                    help="comma-separated; the first is the steps reference")
+    ap.add_argument("--steps-ratio", type=float, default=0.6)
+    args = ap.parse_args(argv)
+    records = []
+    for path in args.results:
+        p = Path(path)
+        if not p.is_file():
+            print(f"learned_tables: {p}: no such file", file=sys.stderr)
+            return 2
+        records.extend(json.loads(p.read_text()))
+    print(table(records, args.learned, [a for a in args.analytic.split(",") if a], args.steps_ratio))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
