@@ -4,10 +4,11 @@
         [--learned ppo+filter] [--analytic voronoi,voronoi-progress] [--steps-ratio 0.6]
 
 One row per scenario (in the order they first appear; several files are concatenated, a later
-file's record replacing an earlier one of the same policy and scenario): for each policy, success rate / mean steps to gather
-[95 % interval] / collisions per episode; then whether the learned policy meets issue 16's
-targets on that row: success at least the best analytic row's, zero collisions, and mean steps
-at most ``--steps-ratio`` times the reference analytic policy's (the first of ``--analytic``).
+file's record replacing an earlier one of the same policy and scenario): for each policy,
+success rate / mean steps to gather [95 % interval] / collisions per episode; then whether the
+learned policy meets issue 16's targets on that row: success at least the best analytic row's,
+zero collisions, and mean steps at most ``--steps-ratio`` times the reference analytic
+policy's (the first of ``--analytic``).
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ def _cell(rec) -> str:
 def table(records, learned: str, analytic: list[str], steps_ratio: float) -> str:
     by = {(r["policy"], r["scenario"]): r for r in records}
     scenarios = list(dict.fromkeys(r["scenario"] for r in records))
-    policies = [p for p in analytic + [learned.removesuffix("+filter"), learned] if any((p, s) in by for s in scenarios)]
+    policies = [p for p in analytic + [learned.removesuffix("+filter"), learned]
+                if any((p, s) in by for s in scenarios)]
     policies = list(dict.fromkeys(policies))
     head = "| scenario | " + " | ".join(f"`{p}`" for p in policies) + f" | `{learned}` meets the targets? |"
     lines = [head, "|" + "---|" * (len(policies) + 2)]
@@ -74,7 +76,13 @@ def main(argv=None) -> int:
             print(f"learned_tables: {p}: no such file", file=sys.stderr)
             return 2
         records.extend(json.loads(p.read_text()))
-    print(table(records, args.learned, [a for a in args.analytic.split(",") if a], args.steps_ratio))
+    try:
+        print(table(records, args.learned, [a for a in args.analytic.split(",") if a], args.steps_ratio))
+        sys.stdout.flush()
+    except BrokenPipeError:  # `| head`: the reader has gone, nothing left to say
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 

@@ -98,7 +98,8 @@ class LearnedPolicy(Policy):
         if residual_base not in ("voronoi", "voronoi-car"):
             raise ConfigError(f"{label or 'learned policy'}: residual_base: expected voronoi or voronoi-car, "
                               f"got {residual_base!r}")
-        self._voronoi = (VoronoiCarPolicy() if residual_base == "voronoi-car" else VoronoiPolicy()) if self.residual else None
+        base = VoronoiCarPolicy if residual_base == "voronoi-car" else VoronoiPolicy
+        self._voronoi = base() if self.residual else None
         self._filter = None
         self.interventions = 0
 

@@ -17,8 +17,8 @@ from voroflock_env.errors import ConfigError
 
 from ..seeds import check_below_benchmark
 
-__all__ = ["BACKENDS", "TRAIN_MODES", "RESIDUAL_BASES", "CommonTrainConfig", "read_config_file", "check_int", "check_number",
-           "check_known"]
+__all__ = ["BACKENDS", "TRAIN_MODES", "RESIDUAL_BASES", "CommonTrainConfig", "read_config_file", "check_int",
+           "check_number", "check_known"]
 
 BACKENDS = ("sb3", "rllib")
 TRAIN_MODES = ("none", "filter_eval", "filter", "residual")
