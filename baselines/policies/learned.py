@@ -30,7 +30,7 @@ from voroflock_env.errors import ConfigError
 
 from ..distributed import RayUnavailableError
 from .base import Policy
-from .scripted import VoronoiCarPolicy, VoronoiPolicy
+from .scripted import residual_base_policy
 
 __all__ = ["LearnedPolicy", "PPOPolicy", "RLlibPolicy", "make_ppo_policy", "make_ppo_car_policy", "make_rllib_policy",
            "SHIPPED_MODEL", "SHIPPED_CAR_MODEL",
@@ -95,11 +95,8 @@ class LearnedPolicy(Policy):
         self.deterministic = bool(deterministic)
         self.use_filter = bool(use_filter)
         self.label = label
-        if residual_base not in ("voronoi", "voronoi-car"):
-            raise ConfigError(f"{label or 'learned policy'}: residual_base: expected voronoi or voronoi-car, "
-                              f"got {residual_base!r}")
-        base = VoronoiCarPolicy if residual_base == "voronoi-car" else VoronoiPolicy
-        self._voronoi = base() if self.residual else None
+        base = residual_base_policy(residual_base, f"{label or 'learned policy'}: residual_base")
+        self._voronoi = base if self.residual else None
         self._filter = None
         self.interventions = 0
 
@@ -269,26 +266,25 @@ def quiet_rllib():
             lg.setLevel(level)
 
 
+def _shipped_or_given(name: str, shipped: Path, hint: str, arg: str | None) -> PPOPolicy:
+    """The PPO model ``arg`` (a zip or its folder), or the shipped one with a how-to-train error."""
+    if arg is None or str(arg).strip() == "":
+        if not shipped.is_file():
+            raise ConfigError(f"policy {name}: no shipped model at {shipped}; {hint}, "
+                              f"or pass a model as {name}:PATH")
+        return PPOPolicy(shipped)
+    return PPOPolicy(arg)
+
+
 def make_ppo_policy(seed: int | None = None, arg: str | None = None) -> PPOPolicy:
     """Registry factory: ``arg`` a model zip or its folder; default the shipped model."""
-    if arg is None or str(arg).strip() == "":
-        if not SHIPPED_MODEL.is_file():
-            raise ConfigError(f"policy ppo: no shipped model at {SHIPPED_MODEL}; {TRAIN_HINT}, "
-                              "or pass a model as ppo:PATH")
-        return PPOPolicy(SHIPPED_MODEL)
-    return PPOPolicy(arg)
+    return _shipped_or_given("ppo", SHIPPED_MODEL, TRAIN_HINT, arg)
 
 
 def make_ppo_car_policy(seed: int | None = None, arg: str | None = None) -> PPOPolicy:
     """Registry factory of ``ppo-car``: the shipped car policy (``arg``: another model, as for ``ppo``)."""
-    if arg is None or str(arg).strip() == "":
-        if not SHIPPED_CAR_MODEL.is_file():
-            raise ConfigError(f"policy ppo-car: no shipped model at {SHIPPED_CAR_MODEL}; train it with "
-                              "`voroflock train configs/train/ppo_car.yaml --out baselines/models/ppo_car`, "
-                              "or pass a model as ppo-car:PATH")
-        policy = PPOPolicy(SHIPPED_CAR_MODEL)
-    else:
-        policy = PPOPolicy(arg)
+    policy = _shipped_or_given("ppo-car", SHIPPED_CAR_MODEL, "train it with `voroflock train configs/train/ppo_car.yaml "
+                               "--out baselines/models/ppo_car`", arg)
     policy.name = "ppo-car"
     return policy
 

@@ -8,10 +8,12 @@ import time
 import numpy as np
 
 from voroflock_env.controller import ControllerParams, flock_step
+from voroflock_env.errors import ConfigError
 
 from .base import Policy
 
-__all__ = ["VoronoiPolicy", "VoronoiCarPolicy", "GreedyPolicy", "RandomPolicy", "PROGRESS_STEP_GAIN"]
+__all__ = ["VoronoiPolicy", "VoronoiCarPolicy", "GreedyPolicy", "RandomPolicy", "PROGRESS_STEP_GAIN",
+           "RESIDUAL_BASES", "residual_base_policy"]
 
 #: The ``voronoi-progress`` policy's over-relaxation (``ControllerParams.step_gain``): measured
 #: on forest, random and the stars maps (benchmarks/progress_rule.py), 1.5 takes 0.65-0.7x the
@@ -109,6 +111,18 @@ class VoronoiCarPolicy(VoronoiPolicy):
         self.compute_seconds += time.perf_counter() - t0
         self.last_step = out
         return self._per_agent((self.last_targets.targets - out.safe_sets.positions) / params.u_max, observations)
+
+
+#: The scripted policies a learned residual can be added to (training key ``residual_base``):
+#: the paper's step, or the car-aware step (the same action on integrator vehicles).
+RESIDUAL_BASES = {"voronoi": VoronoiPolicy, "voronoi-car": VoronoiCarPolicy}
+
+
+def residual_base_policy(base: str = "voronoi", label: str = "residual_base"):
+    """A fresh scripted policy of :data:`RESIDUAL_BASES`; ConfigError naming ``label`` otherwise."""
+    if base not in RESIDUAL_BASES:
+        raise ConfigError(f"{label}: expected one of {', '.join(RESIDUAL_BASES)}, got {base!r}")
+    return RESIDUAL_BASES[base]()
 
 
 class GreedyPolicy(Policy):

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from voroflock_env.errors import ConfigError
 
+from ..policies.scripted import RESIDUAL_BASES as SCRIPTED_BASES
 from ..seeds import check_below_benchmark
 
 __all__ = ["BACKENDS", "TRAIN_MODES", "RESIDUAL_BASES", "CommonTrainConfig", "read_config_file", "check_int",
@@ -22,10 +23,8 @@ __all__ = ["BACKENDS", "TRAIN_MODES", "RESIDUAL_BASES", "CommonTrainConfig", "re
 
 BACKENDS = ("sb3", "rllib")
 TRAIN_MODES = ("none", "filter_eval", "filter", "residual")
-#: What a ``residual`` policy's action is added to: the paper's Voronoi step, or the car-aware step
-#: (``voronoi-car``: p_i(k+1) among the points a car can reach inside W_i in one period; on
-#: integrator vehicles the two are the same action).
-RESIDUAL_BASES = ("voronoi", "voronoi-car")
+#: What a ``residual`` policy's action is added to (:data:`baselines.policies.scripted.RESIDUAL_BASES`).
+RESIDUAL_BASES = tuple(SCRIPTED_BASES)
 
 
 #: Built-ins whose maps are held out for evaluation (``heldout-<family>``, their car variants too).

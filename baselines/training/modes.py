@@ -25,9 +25,9 @@ from voroflock_env.actions import clip_to_unit_disc
 from voroflock_env.errors import ConfigError
 from voroflock_env.safety import SafetyFilter
 
-from ..policies.scripted import VoronoiCarPolicy, VoronoiPolicy
+from ..policies.scripted import residual_base_policy
 
-__all__ = ["ENV_MODES", "FilterPenalty", "ResidualOnVoronoi", "residual_base_policy", "wrap_for_training"]
+__all__ = ["ENV_MODES", "FilterPenalty", "ResidualOnVoronoi", "wrap_for_training"]
 
 ENV_MODES = ("none", "filter", "residual")
 
@@ -46,15 +46,6 @@ class FilterPenalty(BaseParallelWrapper):
         rew = {a: float(r) - self.penalty * float(infos.get(a, {}).get("filter_correction", 0.0)) / u_max
                for a, r in rew.items()}
         return obs, rew, term, trunc, infos
-
-
-def residual_base_policy(base: str = "voronoi"):
-    """A fresh scripted policy a residual is added to (:data:`baselines.training.config.RESIDUAL_BASES`)."""
-    if base == "voronoi":
-        return VoronoiPolicy()
-    if base == "voronoi-car":
-        return VoronoiCarPolicy()
-    raise ConfigError(f"residual_base: expected voronoi or voronoi-car, got {base!r}")
 
 
 class ResidualOnVoronoi(BaseParallelWrapper):
