@@ -283,8 +283,8 @@ def make_ppo_policy(seed: int | None = None, arg: str | None = None) -> PPOPolic
 
 def make_ppo_car_policy(seed: int | None = None, arg: str | None = None) -> PPOPolicy:
     """Registry factory of ``ppo-car``: the shipped car policy (``arg``: another model, as for ``ppo``)."""
-    policy = _shipped_or_given("ppo-car", SHIPPED_CAR_MODEL, "train it with `voroflock train configs/train/ppo_car.yaml "
-                               "--out baselines/models/ppo_car`", arg)
+    hint = "train it with `voroflock train configs/train/ppo_car.yaml --out baselines/models/ppo_car`"
+    policy = _shipped_or_given("ppo-car", SHIPPED_CAR_MODEL, hint, arg)
     policy.name = "ppo-car"
     return policy
 
