@@ -502,6 +502,29 @@ def test_add_obstacles():
     assert nf.value(nf.goal) == 0.0
 
 
+def test_copy_is_independent():
+    """copy() shares the read-only grids but not the object: obstacles added to one change its
+    values (and its compiled kernels' tables), never the other's; Scenario.navigation_function
+    hands out such copies of the validated map's function."""
+    nf = NavigationFunction((0, 0, 20, 20), (18.0, 10.0), resolution=0.1, inflation=0.2)
+    start = np.array([[2.0, 10.0], [5.0, 5.0]])
+    before = nf.value(start)
+    twin = nf.copy()
+    np.testing.assert_array_equal(twin.value(start), before)
+    twin.add_obstacles([box(9.0, 2.0, 10.0, 18.0)])
+    assert (twin.value(start)[0] > before[0] + 1.0) and twin.obstacles.area == pytest.approx(16.0)
+    np.testing.assert_array_equal(nf.value(start), before)
+    assert nf.obstacles.is_empty
+    from voroflock_env.scenario import load_scenario
+
+    sc = load_scenario("two-gaps")
+    a, b = sc.navigation_function(), sc.navigation_function()
+    assert a is not b
+    a.add_obstacles([box(1.0, 1.0, 1.5, 1.5)])
+    np.testing.assert_array_equal(b.node_values, sc.navigation_function().node_values)
+    assert not np.array_equal(a.node_values, b.node_values)
+
+
 # ---------------------------------------------------------------------------- pickle
 def test_pickle_round_trip(nf4):
     _ = nf4.clearance_grid, nf4.motion_obstacle(), nf4.inflated_obstacles

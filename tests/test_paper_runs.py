@@ -61,7 +61,8 @@ def test_fig5_script_runs(tmp_path):
 
 
 def test_benchmark_scripts_run_quickly():
-    for script in ("controller_speed.py", "navigation_build.py", "env_speed.py", "car_speed.py", "vector_speed.py"):
+    for script in ("controller_speed.py", "navigation_build.py", "env_speed.py", "car_speed.py", "vector_speed.py",
+                   "run_speed.py"):
         args = [sys.executable, str(ROOT / "benchmarks" / script)]
         if script != "navigation_build.py":
             args.append("--quick")

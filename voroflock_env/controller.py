@@ -102,6 +102,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from ._lazy import kernels as _kernels
 from .errors import ConfigError, ConfigurationError
 from .geometry import (
     candidate_pairs,
@@ -294,6 +295,9 @@ class SafeSets:
     maps : (N,) int array or None
         Each vehicle's map slot in a :class:`~voroflock_env.navigation.NavigationStack` (the
         batched controller of a vector env); None for one navigation function.
+    columns : (N,) int array or None
+        How many of its half-planes each row needs for extents up to the disc (the rest are
+        redundant there, see ``_prune_constraints``); None: all of them.
     """
 
     positions: np.ndarray
@@ -307,6 +311,7 @@ class SafeSets:
     offsets: np.ndarray
     visible_limited: np.ndarray
     maps: np.ndarray | None = None
+    columns: np.ndarray | None = None
 
     @property
     def vertices(self) -> np.ndarray:
@@ -455,6 +460,47 @@ class Terrain:
     @property
     def resolution(self) -> float:
         return self.nav.resolution
+
+    def grid_tables(self, rows):
+        """What the compiled kernels need to evaluate f for the vehicles ``rows``: (slots (n,),
+        corners, base, goal, goal_index, shape, h), or None for 8-connectivity (numpy only)."""
+        if self.nav.connectivity != 4:
+            return None
+        slots = np.zeros(len(rows), dtype=np.intp) if self.maps is None else self.maps[rows]
+        return (slots, *self.nav.kernel_tables(), float(self.nav.resolution))
+
+
+class GridExponent:
+    """The centroid's density exponent ``k (f(q) - f(p_i))`` for :func:`fan_centroid`, row r of a
+    call being vehicle ``vehicles[r]`` (all vehicles in order when None).  Beside the plain call
+    it evaluates itself on the fan's quadrature points in compiled code (4-connectivity), the
+    same numbers without the points being stored."""
+
+    on_fan = None  # 8-connectivity: fan_centroid evaluates the points itself
+    on_sub_triangles = None
+
+    def __init__(self, nav: Terrain, f0: np.ndarray, k: float, vehicles=None) -> None:
+        self.nav, self.f0, self.k, self.vehicles = nav, f0, k, vehicles
+        if nav.nav.connectivity == 4:
+            self.on_fan, self.on_sub_triangles = self._on_fan, self._on_sub_triangles
+
+    def _rows(self, owner):
+        return owner if self.vehicles is None else self.vehicles[owner]
+
+    def __call__(self, q, owner):
+        rows = self._rows(owner)
+        return self.k * (self.nav.value(q, rows) - self.f0[rows])
+
+    def _tables(self, n):
+        rows = self._rows(np.arange(n))
+        return (self.f0[rows], *self.nav.grid_tables(rows))
+
+    def _on_fan(self, centres, vertices, bary):
+        return _kernels.fan_exponent(centres, vertices, bary, self.k, *self._tables(len(centres)))
+
+    def _on_sub_triangles(self, centres, vertices, rows, cols, sub_bary):
+        return _kernels.fan_sub_exponent(centres, vertices, rows, cols, sub_bary, self.k,
+                                         *self._tables(len(centres)))
 
 
 def validate_positions(positions, nav=None, radius: float = 0.0, *, maps=None, groups=None) -> np.ndarray:
@@ -645,29 +691,7 @@ def _crossings(which, normals, offsets, disc):
     theta, radius : (m,) float arrays
         Angle (rad, in [0, 2π)) and distance (m) of the crossing; NaN for parallel lines.
     """
-    nxt = np.roll(which, -1, axis=1)
-    rows, cols = np.nonzero(which != nxt)
-    a = which[rows, cols]
-    b = nxt[rows, cols]
-    na = normals[rows, np.maximum(a, 0)]
-    nb = normals[rows, np.maximum(b, 0)]
-    ba = offsets[rows, np.maximum(a, 0)]
-    bb = offsets[rows, np.maximum(b, 0)]
-    px = np.full(len(rows), np.nan)
-    py = np.full(len(rows), np.nan)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        det = na[:, 0] * nb[:, 1] - na[:, 1] * nb[:, 0]
-        ll = (a >= 0) & (b >= 0) & (np.abs(det) > 1e-12)
-        px = np.where(ll, (ba * nb[:, 1] - bb * na[:, 1]) / det, px)
-        py = np.where(ll, (na[:, 0] * bb - nb[:, 0] * ba) / det, py)
-        # line -> disc: the counter-clockwise end of line a; disc -> line: the start of line b
-        for line_n, line_b, sel, sign in (
-            (na, ba, (a >= 0) & (b < 0), 1.0),
-            (nb, bb, (a < 0) & (b >= 0), -1.0),
-        ):
-            half = np.sqrt(np.maximum(disc * disc - line_b * line_b, 0.0))
-            px = np.where(sel, line_n[:, 0] * line_b - sign * half * line_n[:, 1], px)
-            py = np.where(sel, line_n[:, 1] * line_b + sign * half * line_n[:, 0], py)
+    rows, cols, px, py = _kernels.line_crossings(which, normals, offsets, float(disc))
     return rows, cols, np.mod(np.arctan2(py, px), _TWO_PI), np.hypot(px, py)
 
 
@@ -686,6 +710,15 @@ def _prune_constraints(directions, angles, normals, offsets, disc):
     The cell of the 8 nearest half-planes contains the true cell.  Its farthest point from p_i
     is a ray end point or a crossing of two boundary lines between rays; a half-plane whose line
     is farther than that is redundant.  In a lattice this removes all but the nearest shell.
+
+    Returns (normals, offsets, columns): every row sorted by offset and cut to the widest row's
+    need; ``columns`` (N,) how many of its own a row needs (at least 8), or None when nothing was
+    pruned.  The columns past a row's need lie beyond its bound, so along any ray they cross
+    either farther than a needed line (never binding; ties go to the lower column anyway) or
+    beyond the disc, where every extent is cut to the disc and no binding line is recorded:
+    reading only a row's own columns gives the same extents, bit for bit, at the cost of the
+    row's need instead of the flock's widest (one vehicle on the edge of a 20-vehicle flock
+    needs 36 where the others need 8).
     """
     n, c = offsets.shape
     first = 8
@@ -696,16 +729,16 @@ def _prune_constraints(directions, angles, normals, offsets, disc):
     normals = np.take_along_axis(normals, order[..., None], axis=1)
     offsets = np.take_along_axis(offsets, order, axis=1)
     if c <= first:
-        return normals, offsets
+        return normals, offsets, None
     ext, which = halfplane_extent(directions, normals[:, :first], offsets[:, :first], with_index=True)
     which = np.where(ext < disc, which, -1)
     rows, cols, theta, radius = _crossings(which, normals[:, :first], offsets[:, :first], disc)
     trusted = np.isfinite(radius) & _in_sector(theta, rows, cols, angles)
     bound = np.minimum(ext, disc).max(axis=1)
     np.maximum.at(bound, rows, np.where(trusted, np.minimum(radius, disc), np.inf))
-    needed = int((offsets < bound[:, None]).sum(axis=1).max())
-    keep = max(first, needed)
-    return normals[:, :keep], offsets[:, :keep]
+    needed = (offsets < bound[:, None]).sum(axis=1)
+    keep = max(first, int(needed.max()))
+    return normals[:, :keep], offsets[:, :keep], np.maximum(needed, first)
 
 
 def _obstacle_extent(positions, directions, limit, nav, rows=None, owners=None):
@@ -737,8 +770,8 @@ def _polar_cells(positions, normals, offsets, disc, nav, n_rays):
     base = (np.arange(k) + 0.5) * (_TWO_PI / k)  # half-step offset keeps rays off the axes
     base_dirs = np.broadcast_to(np.stack([np.cos(base), np.sin(base)], axis=1), (n, k, 2))
     base_angles = np.broadcast_to(base, (n, k))
-    normals, offsets = _prune_constraints(base_dirs, base_angles, normals, offsets, disc)
-    base_ext, which = halfplane_extent(base_dirs, normals, offsets, with_index=True)
+    normals, offsets, columns = _prune_constraints(base_dirs, base_angles, normals, offsets, disc)
+    base_ext, which = halfplane_extent(base_dirs, normals, offsets, with_index=True, columns=columns)
     which = np.where(base_ext < disc, which, -1)
     # Rays through the cell's vertices make the polar polygon exact for polygonal cells; a
     # crossing that is not a vertex (several edges between two rays) only adds a harmless ray.
@@ -750,20 +783,10 @@ def _polar_cells(positions, normals, offsets, disc, nav, n_rays):
     extra_ext = np.full((n, k), np.inf)
     if rows.size:
         vdir = np.stack([np.cos(theta), np.sin(theta)], axis=1)
-        extra_ext[rows, cols] = halfplane_extent(vdir[:, None, :], normals[rows], offsets[rows])[:, 0]
-    angles = np.concatenate([base_angles, extra], axis=1)
-    cell_ext = np.concatenate([base_ext, extra_ext], axis=1)
-    order = np.argsort(angles, axis=1, kind="stable")
-    angles = np.take_along_axis(angles, order, axis=1)
-    cell_ext = np.take_along_axis(cell_ext, order, axis=1)
-    n_valid = k + np.bincount(rows, minlength=n)
-    width = int(n_valid.max()) if n else k
-    angles, cell_ext = angles[:, :width], cell_ext[:, :width]
-    pad = np.arange(width)[None, :] >= n_valid[:, None]
-    last = np.take_along_axis(angles, (n_valid - 1)[:, None], axis=1)
-    last_ext = np.take_along_axis(cell_ext, (n_valid - 1)[:, None], axis=1)
-    angles = np.where(pad, last, angles)  # padding repeats the last ray: zero-area triangles
-    cell_ext = np.where(pad, last_ext, cell_ext)
+        extra_ext[rows, cols] = halfplane_extent(vdir[:, None, :], normals[rows], offsets[rows],
+                                                 columns=None if columns is None else columns[rows])[:, 0]
+    # in angle order; padding repeats the last ray (zero-area triangles)
+    angles, cell_ext = _kernels.merge_vertex_rays(base, base_ext, extra, extra_ext)
     directions = np.stack([np.cos(angles), np.sin(angles)], axis=2)
     extent = np.minimum(cell_ext, disc)
     near = _near_obstacles(positions, nav, disc)
@@ -771,7 +794,7 @@ def _polar_cells(positions, normals, offsets, disc, nav, n_rays):
     if rows.size:
         vis = _obstacle_extent(positions, directions, disc, nav, rows)
         extent[rows] = np.minimum(extent[rows], vis)
-    return angles, directions, extent, normals, offsets, near
+    return angles, directions, extent, normals, offsets, near, columns
 
 
 def compute_safe_sets(positions, nav, params: ControllerParams, *, halfplanes=None, maps=None,
@@ -799,7 +822,7 @@ def compute_safe_sets(positions, nav, params: ControllerParams, *, halfplanes=No
         halfplanes = _halfplanes(positions, params, groups)
         halfplanes = halfplanes[:2] + halfplanes[3:]
     normals, offsets, nbr, count, mirrored = halfplanes
-    angles, directions, extent, normals, offsets, near = _polar_cells(
+    angles, directions, extent, normals, offsets, near, columns = _polar_cells(
         positions, normals, offsets, params.disc_radius, nav, params.n_rays
     )
     # A vehicle closer than 2r to a neighbour (cars in contact) has no safe set: it stands still
@@ -817,6 +840,7 @@ def compute_safe_sets(positions, nav, params: ControllerParams, *, halfplanes=No
         offsets=offsets,
         visible_limited=near,
         maps=nav.maps,
+        columns=columns,
     )
 
 
@@ -894,7 +918,8 @@ def ray_extent(safe: SafeSets, rows: np.ndarray, directions: np.ndarray, nav, pa
     (n, J) float array of ray lengths (m).
     """
     nav = Terrain(nav, safe.maps)
-    ext = halfplane_extent(directions, safe.normals[rows], safe.offsets[rows])
+    ext = halfplane_extent(directions, safe.normals[rows], safe.offsets[rows],
+                           columns=None if safe.columns is None else safe.columns[rows])
     ext = np.minimum(ext, params.disc_radius)
     near = safe.visible_limited[rows]
     if near.any():
@@ -944,8 +969,13 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
         fv = nav.value(pts, rows)
         return pts, (ts > 0) & (fv < f_limit[:, None, None])
 
+    tables = nav.grid_tables(rows)
+
     def candidates_on_rays(dirs, ext, fractions):
         """Per ray, the feasible sample closest to C's projection: (t_best, proj, found)."""
+        if tables is not None:  # compiled: the same samples, checks and choice, one pass
+            return _kernels.ray_samples(p, dirs, ext, np.einsum("njc,nc->nj", dirs, c_rel), fractions,
+                                        f_limit, params.safety_margin, params.u_max, *tables)
         t_cap = np.maximum(_usable(ext, params), 0.0)  # (n, J)
         proj = np.clip(np.einsum("njc,nc->nj", dirs, c_rel), 0.0, t_cap)
         ts = np.concatenate([proj[..., None], t_cap[..., None] * fractions], axis=2)
@@ -985,7 +1015,9 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
     live_dirs = dirs[live_r, live_j]
     live_p = p[live_r]
     live_lim = f_limit[live_r]
-    for _ in range(_BISECTIONS):
+    if tables is not None:
+        lo = _kernels.ray_bisect(live_p, live_dirs, lo, hi, live_lim, tables[0][live_r], _BISECTIONS, *tables[1:])
+    for _ in range(_BISECTIONS if tables is None else 0):
         mid = 0.5 * (lo + hi)
         ok_mid = (mid > 0) & (nav.value(live_p + mid[:, None] * live_dirs, rows[live_r]) < live_lim)
         lo = np.where(ok_mid, mid, lo)
@@ -1127,11 +1159,8 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
     safe = compute_safe_sets(p, nav, params, halfplanes=(normals, safe_off, nbr, count, mirrored))
     f0 = nav.value(p)
     f_limit = f0 - params.epsilon
-    kk = float(params.k)
-
-    def exponent(q, owner):
-        # shift by f(p_i): exp(-k (f - f_i)) cannot underflow inside W_i (|f - f_i| <= √2 R/2)
-        return kk * (nav.value(q, owner) - f0[owner])
+    # shift by f(p_i): exp(-k (f - f_i)) cannot underflow inside W_i (|f - f_i| <= √2 R/2)
+    exponent = GridExponent(nav, f0, float(params.k))
 
     if params.centroid_cell == "point":
         cover = coverage_cells(p, nav, params, halfplanes=(normals, point_off, nbr, count, mirrored))
@@ -1147,7 +1176,7 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
         outside = np.flatnonzero(~(cdist < ext_c))
         if outside.size:
             own, _ = fan_centroid(p[outside], drop_collinear_vertices(safe.vertices[outside]),
-                                  lambda q, owner: exponent(q, outside[owner]), params.quadrature)
+                                  GridExponent(nav, f0, float(params.k), outside), params.quadrature)
             centroid[outside] = own
             width = max(cover.shape[1], safe.vertices.shape[1])
             cover = _pad_rays(cover, width)

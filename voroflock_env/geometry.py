@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._lazy import kernels as _kernels
+
 __all__ = [
     "TRIANGLE_RULES",
     "halfplane_extent",
@@ -74,7 +76,8 @@ def sequential_sum(values: np.ndarray, axis: int = -1) -> np.ndarray:
 
 
 def halfplane_extent(
-    directions: np.ndarray, normals: np.ndarray, offsets: np.ndarray, *, with_index: bool = False
+    directions: np.ndarray, normals: np.ndarray, offsets: np.ndarray, *, with_index: bool = False,
+    columns: np.ndarray | None = None,
 ):
     """Ray lengths to the boundary of an intersection of half-planes, for a batch of vehicles.
 
@@ -89,6 +92,9 @@ def halfplane_extent(
         with ``b <= 0`` (the vehicle on or beyond it) blocks every ray with ``n·u > 0`` at once.
     with_index : bool
         Also return which constraint binds.
+    columns : (N,) int array, optional
+        Read only the first ``columns[i]`` half-planes of row i (>= 1; the rest are known not to
+        cut the cell where it matters, see ``controller._prune_constraints``).
 
     Returns
     -------
@@ -102,25 +108,12 @@ def halfplane_extent(
         ext = np.full((n, k), np.inf)
         return (ext, np.full((n, k), -1, dtype=np.intp)) if with_index else ext
     # Ray k meets line m at t = b_m / (n_m·u_k) when n_m·u_k > 0: the nearest line has the
-    # largest (n_m·u_k) / b_m, which needs no division per element and no masking
-    # (padding has 1/b = 0, lines behind the ray give ratios <= 0).
-    # b <= 0: an inverse so large that any ray with n·u > 0 stops at once
-    with np.errstate(divide="ignore"):
-        inverse = np.where(offsets > 0.0, 1.0 / offsets, 1e300)
-    scaled = normals * inverse[:, :, None]
-    ratio = directions[:, :, None, 0] * scaled[:, None, :, 0]
-    ratio += directions[:, :, None, 1] * scaled[:, None, :, 1]
-    if with_index:
-        which = np.argmax(ratio, axis=2)
-        best = np.take_along_axis(ratio, which[:, :, None], axis=2)[:, :, 0]
-    else:
-        best = ratio.max(axis=2)
-    hit = best > 1e-12
-    with np.errstate(divide="ignore"):
-        ext = np.where(hit, 1.0 / np.where(hit, best, 1.0), np.inf)
-    if with_index:
-        return ext, np.where(hit, which, -1)
-    return ext
+    # largest (n_m·u_k) / b_m, which needs no division per element and no masking (padding has
+    # 1/b = 0, lines behind the ray give ratios <= 0; b <= 0 gets an inverse so large that any
+    # ray with n·u > 0 stops at once).  Compiled: one pass instead of an (N, K, M) temporary.
+    ext, which = _kernels.halfplane_bound(directions, normals, offsets, with_index,
+                                          _ALL_COLUMNS if columns is None else columns)
+    return (ext, which) if with_index else ext
 
 
 def grid_ray_cast(
@@ -167,77 +160,42 @@ def grid_ray_cast(
         blocked), or ``inf`` if the ray stays free up to ``t_max``.
     """
     n = origins.shape[0]
-    hit = np.full(n, np.inf)
     if n == 0:
-        return hit
+        return np.full(0, np.inf)
     if padded is None:
         nx, ny = free_cells.shape
         table = np.pad(free_cells, 1).reshape(-1)
         base = 0
-        x0, y0 = grid_origin[0], grid_origin[1]
     else:
         table, base, nx, ny = padded
-        x0, y0 = (grid_origin[:, 0], grid_origin[:, 1]) if np.ndim(grid_origin) == 2 else grid_origin
-    dx = directions[:, 0]
-    dy = directions[:, 1]
-    gx = (origins[:, 0] - x0) / h
-    gy = (origins[:, 1] - y0) / h
-    # The start cell is the one the ray enters first: nudging along the ray decides ties on
-    # cell boundaries in the ray's favour only when the cell it moves into is free.
-    ci = np.floor(gx + 1e-9 * dx).astype(np.intp)
-    cj = np.floor(gy + 1e-9 * dy).astype(np.intp)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv_dx = np.where(dx != 0, 1.0 / np.abs(dx), np.inf)
-        inv_dy = np.where(dy != 0, 1.0 / np.abs(dy), np.inf)
-        next_x = np.where(dx > 0, ci + 1 - gx, gx - ci) * h * inv_dx
-        next_y = np.where(dy > 0, cj + 1 - gy, gy - cj) * h * inv_dy
-    next_x = np.where(np.isnan(next_x), np.inf, next_x)
-    next_y = np.where(np.isnan(next_y), np.inf, next_y)
-    delta_x = h * inv_dx
-    delta_y = h * inv_dy
-    width = ny + 2
-    inside = (ci >= 0) & (ci < nx) & (cj >= 0) & (cj < ny)
-    cell = base + (np.where(inside, ci, -1) + 1) * width + np.where(inside, cj, -1) + 1
-    start_free = inside & table[cell]
-    hit[~start_free] = 0.0
-    active = np.flatnonzero(start_free)
-    # Per live ray: its flat cell, the flat steps along x and y, the crossing distances.  The
-    # border of the table is blocked, so a ray stops on it at the latest: no bounds checks.
-    cell = cell[active]
-    step_x = np.where(dx > 0, 1, -1)[active] * (width if np.ndim(width) == 0 else width[active])
-    step_y = np.where(dy > 0, 1, -1)[active]
-    next_x, next_y = next_x[active], next_y[active]
-    delta_x, delta_y = delta_x[active], delta_y[active]
-    tm = t_max[active]
-    while active.size:
-        along_x = next_x <= next_y
-        t_cross = np.where(along_x, next_x, next_y)
-        cell = cell + np.where(along_x, step_x, step_y)
-        next_x = np.where(along_x, next_x + delta_x, next_x)
-        next_y = np.where(along_x, next_y, next_y + delta_y)
-        going = t_cross < tm
-        free = table[cell]
-        stop = going & ~free
-        hit[active[stop]] = t_cross[stop]
-        keep = np.flatnonzero(going & free)
-        if keep.size == active.size:
-            continue
-        active, cell, next_x, next_y, tm = active[keep], cell[keep], next_x[keep], next_y[keep], tm[keep]
-        step_x, step_y, delta_x, delta_y = step_x[keep], step_y[keep], delta_x[keep], delta_y[keep]
-    return hit
+    if np.ndim(grid_origin) == 2 or np.ndim(base) or np.ndim(nx) or np.ndim(ny):
+        # a grid per ray
+        origin = np.broadcast_to(np.asarray(grid_origin, dtype=float), (n, 2))
+        shape = np.empty((n, 2), dtype=np.intp)
+        shape[:, 0] = nx
+        shape[:, 1] = ny
+        base = np.broadcast_to(np.asarray(base, dtype=np.intp), (n,))
+        slots, per = np.arange(n, dtype=np.intp), 1
+    else:
+        origin = np.asarray(grid_origin, dtype=float).reshape(1, 2)
+        shape = np.array([[nx, ny]], dtype=np.intp)
+        base = np.array([base], dtype=np.intp)
+        slots, per = _ZERO_SLOT, n
+    return grid_walk(origins, directions, t_max, table, base, origin, shape, slots, per, h)
 
 
-def _compact(vertices: np.ndarray, drop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Move the kept vertices of each row to the front (in order) and pad by repeating the
-    last kept one.  Returns (vertices (N, K', 2), kept count (N,))."""
-    drop = drop & ~np.all(drop, axis=1, keepdims=True)  # never empty a row
-    count = (~drop).sum(axis=1)
-    order = np.argsort(drop, axis=1, kind="stable")
-    width = int(count.max()) if len(count) else 0
-    out = np.take_along_axis(vertices, order[:, :width, None], axis=1)
-    pad = np.arange(width)[None, :] >= count[:, None]
-    last = np.take_along_axis(out, (count - 1)[:, None, None], axis=1)
-    return np.where(pad[..., None], last, out), count
+def grid_walk(origins, directions, t_max, table, base, origin, shape, slots, per, h) -> np.ndarray:
+    """The walk of :func:`grid_ray_cast` on grids given as tables: ray ``t`` on grid
+    ``m = slots[t // per]``, whose padded flat table starts at ``table[base[m]]``, lower-left
+    corner ``origin[m]`` (m), ``shape[m]`` cells ((M,) and (M, 2) arrays).  Returns (n,)."""
+    return _kernels.grid_walk(np.ascontiguousarray(origins, dtype=float),
+                              np.ascontiguousarray(directions, dtype=float),
+                              np.ascontiguousarray(t_max, dtype=float), table, base, origin, shape,
+                              slots, per, float(h))
+
+
+_ZERO_SLOT = np.zeros(1, dtype=np.intp)  # the one grid of every ray (per = n)
+_ALL_COLUMNS = np.zeros(0, dtype=np.intp)  # halfplane_bound: every row reads every half-plane
 
 
 def drop_collinear_vertices(vertices: np.ndarray) -> np.ndarray:
@@ -262,21 +220,7 @@ def drop_collinear_vertices(vertices: np.ndarray) -> np.ndarray:
     """
     if vertices.shape[1] == 0:
         return vertices
-    repeat = np.zeros(vertices.shape[:2], dtype=bool)
-    repeat[:, 1:] = np.all(vertices[:, 1:] == vertices[:, :-1], axis=2)
-    v, count = _compact(vertices, repeat)
-    k = np.arange(v.shape[1])[None, :]
-    cyc = np.maximum(count[:, None], 1)
-    prev = np.take_along_axis(v, ((k - 1) % cyc)[..., None], axis=1)
-    nxt = np.take_along_axis(v, ((k + 1) % cyc)[..., None], axis=1)
-    a = v - prev
-    b = nxt - v
-    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    dot = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
-    la = np.hypot(a[..., 0], a[..., 1])
-    lb = np.hypot(b[..., 0], b[..., 1])
-    straight = (np.abs(cross) <= 1e-10 * la * lb) & (dot > 0) & (k < count[:, None]) & (count[:, None] > 3)
-    return _compact(v, straight | (k >= count[:, None]))[0]
+    return _kernels.collinear_compact(np.ascontiguousarray(vertices, dtype=float))
 
 
 def star_polygon_area(vertices: np.ndarray) -> np.ndarray:
@@ -336,7 +280,7 @@ def fan_centroid(
     approximated), but a kink of f inside a triangle (a ridge behind an obstacle, the axes
     through the goal) costs accuracy.  Triangles whose nodes deviate from the linear
     interpolant of the corner values are therefore integrated again on a ``4**3`` midpoint
-    subdivision, and so are triangles over which the exponent varies by more than 2.5 (large
+    subdivision, and so are triangles over which the exponent varies by more than 1.5 (large
     k).  The measured error against a fine reference is in the README.
 
     Parameters
@@ -347,9 +291,13 @@ def fan_centroid(
         Polygon vertices relative to the centres, counter-clockwise, closing implicitly.
     density_exponent : callable
         ``g(points (n, 2), owner (n,)) -> (n,)``: the exponent of the density at absolute
-        points; ``owner`` is the row (vehicle) each point belongs to.  The caller shifts it (``k (f - f_ref)``) so
-        that ``exp(-g)`` neither underflows nor overflows; the centroid does not depend on the
-        shift (the paper's Lemma 4.6).
+        points; ``owner`` is the row (vehicle) each point belongs to.  The caller shifts it
+        (``k (f - f_ref)``) so that ``exp(-g)`` neither underflows nor overflows; the centroid
+        does not depend on the shift (the paper's Lemma 4.6).  An object that also has
+        ``on_fan(centres, vertices, bary) -> (g (N, K·Q + K + 1), area (N, K))`` and
+        ``on_sub_triangles(centres, vertices, rows, cols, sub_bary) -> (m, S)`` (its values at
+        the points of :func:`voroflock_env._kernels.fan_nodes` / ``fan_sub_nodes``) is asked
+        for those instead (``controller.GridExponent``: compiled, the points never stored).
     rule : {"deg1", "deg2", "deg5"}
         Quadrature rule per triangle.
 
@@ -361,63 +309,37 @@ def fan_centroid(
         Integral of ``exp(-g)`` over the polygon (m², in the shifted units).
     """
     bary, weights = TRIANGLE_RULES[rule]
+    centres = np.ascontiguousarray(centres, dtype=float)
+    vertices = np.ascontiguousarray(vertices, dtype=float)
     n_vehicles, k_tri = vertices.shape[:2]
     q_nodes = len(weights)
-    nxt = np.roll(vertices, -1, axis=1)
-    area = 0.5 * (vertices[:, :, 0] * nxt[:, :, 1] - vertices[:, :, 1] * nxt[:, :, 0])
-    # nodes relative to the centre: b1*v_k + b2*v_k+1 (the centre's coordinate b0 multiplies 0)
-    nodes = bary[None, None, :, 1, None] * vertices[:, :, None, :]
-    nodes = nodes + bary[None, None, :, 2, None] * nxt[:, :, None, :]
-    # one call for the nodes, the polygon vertices and the centre, grouped by vehicle
-    per_vehicle = np.concatenate(
-        [nodes.reshape(n_vehicles, -1, 2), vertices, np.zeros((n_vehicles, 1, 2))], axis=1
-    )
-    owner = np.repeat(np.arange(n_vehicles), per_vehicle.shape[1])
-    g_all = np.asarray(
-        density_exponent((per_vehicle + centres[:, None, :]).reshape(-1, 2), owner), dtype=float
-    ).reshape(n_vehicles, -1)
-    g = g_all[:, : k_tri * q_nodes].reshape(n_vehicles, k_tri, q_nodes)
-    g_vert = g_all[:, k_tri * q_nodes : -1]
-    g_centre = g_all[:, -1:]
-    # linear interpolant of g at the nodes, from the triangle's corner values
-    g_lin = bary[None, None, :, 0] * g_centre[:, :, None]
-    g_lin = g_lin + bary[None, None, :, 1] * g_vert[:, :, None]
-    g_lin = g_lin + bary[None, None, :, 2] * np.roll(g_vert, -1, axis=1)[:, :, None]
-    scale = 1.0 + np.abs(g_lin)
-    kinked = (np.abs(g - g_lin) > 1e-9 * scale).any(axis=2)
-    # a steep density (large k) is not polynomial enough for one triangle either
-    corners = np.stack([np.broadcast_to(g_centre, g_vert.shape), g_vert, np.roll(g_vert, -1, axis=1)])
-    steep = (corners.max(axis=0) - corners.min(axis=0)) > _STEEP
-    kinked = (kinked | steep) & (area != 0.0)
-
-    w = np.exp(-g) * weights[None, None, :] * area[:, :, None]
-    tri_mass = sequential_sum(w, axis=2)
-    tri_mx = sequential_sum(w * nodes[..., 0], axis=2)
-    tri_my = sequential_sum(w * nodes[..., 1], axis=2)
-    if kinked.any():
-        rows, cols = np.nonzero(kinked)
+    # Compiled (voroflock_env._kernels): the rule's nodes, the triangle sums and the
+    # refinement test in single passes; exp is numpy's.  One density call for the nodes, the
+    # polygon vertices and the centre, grouped by vehicle.
+    # A density that can evaluate itself on the fan (controller's grid exponent, compiled) gets
+    # the same numbers without the points being stored.
+    fused = getattr(density_exponent, "on_fan", None)
+    if fused is not None:
+        g_all, area = fused(centres, vertices, bary)
+    else:
+        points, area = _kernels.fan_nodes(centres, vertices, bary)
+        owner = np.repeat(np.arange(n_vehicles), points.shape[1])
+        g_all = np.asarray(density_exponent(points.reshape(-1, 2), owner), dtype=float).reshape(n_vehicles, -1)
+    dens = np.exp(-g_all[:, : k_tri * q_nodes])
+    tri_mass, tri_mx, tri_my, refine = _kernels.fan_sums(vertices, area, g_all, dens, bary, weights, _STEEP)
+    if refine.any():
+        # a kink of f inside the triangle, or a steep density (large k): the 4**3 subdivision
+        rows, cols = np.nonzero(refine)
         rb, rw = _refined_rule(rule)
-        a = vertices[rows, cols]
-        b = nxt[rows, cols]
-        sub_nodes = rb[None, :, 1, None] * a[:, None, :] + rb[None, :, 2, None] * b[:, None, :]
-        sub_owner = np.repeat(rows, sub_nodes.shape[1])
-        g_sub = np.asarray(
-            density_exponent((sub_nodes + centres[rows][:, None, :]).reshape(-1, 2), sub_owner),
-            dtype=float,
-        ).reshape(len(rows), -1)
-        ws = np.exp(-g_sub) * rw[None, :] * area[rows, cols][:, None]
-        tri_mass[rows, cols] = sequential_sum(ws, axis=1)
-        tri_mx[rows, cols] = sequential_sum(ws * sub_nodes[..., 0], axis=1)
-        tri_my[rows, cols] = sequential_sum(ws * sub_nodes[..., 1], axis=1)
-    zero = area == 0.0  # padding triangles contribute exactly nothing
-    tri_mass[zero] = tri_mx[zero] = tri_my[zero] = 0.0
-    mass = sequential_sum(tri_mass, axis=1)
-    mx = sequential_sum(tri_mx, axis=1)
-    my = sequential_sum(tri_my, axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rel = np.stack([mx / mass, my / mass], axis=1)
-    rel = np.where((mass > 0)[:, None] & np.isfinite(rel), rel, 0.0)
-    return centres + rel, mass
+        if fused is not None:
+            g_sub = density_exponent.on_sub_triangles(centres, vertices, rows, cols, rb)
+        else:
+            sub_points = _kernels.fan_sub_nodes(centres, vertices, rows, cols, rb)
+            g_sub = np.asarray(
+                density_exponent(sub_points.reshape(-1, 2), np.repeat(rows, sub_points.shape[1])), dtype=float,
+            ).reshape(len(rows), -1)
+        _kernels.fan_sub_sums(vertices, area, rows, cols, np.exp(-g_sub), rb, rw, tri_mass, tri_mx, tri_my)
+    return _kernels.fan_total(centres, area, tri_mass, tri_mx, tri_my)
 
 
 def _entering_hits(segments, origins, directions):

@@ -87,7 +87,10 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import MultiPolygon, Polygon, box
 
+from ._lazy import kernels as _kernels
 from .errors import ConfigError, GoalError
+
+_ZERO_SLOT = np.zeros(1, dtype=np.intp)  # one map for every point (per = n)
 
 __all__ = ["NavigationFunction"]
 
@@ -319,6 +322,15 @@ class NavigationFunction:
         self._motion_obstacle = None
         self._obstacles_union = None
         self._inflated_union = None
+        self._tables = None
+
+    def copy(self) -> "NavigationFunction":
+        """An independent NavigationFunction of the same map, at the cost of a dict copy: the
+        grids are read-only and shared, and :meth:`add_obstacles` on either replaces that one's
+        grids (and clears its caches) without touching the other's."""
+        new = object.__new__(NavigationFunction)
+        new.__dict__.update(self.__dict__)
+        return new
 
     def _inflate(self, polys: list) -> list:
         """Inflate polygons by the vehicle radius; returns the list of polygon parts."""
@@ -556,7 +568,23 @@ class NavigationFunction:
         return _grid_local(P, self.goal[0], self.goal[1], self.goal_index[0], self.goal_index[1],
                            self.shape[0], self.shape[1], self.resolution)
 
+    def kernel_tables(self):
+        """The grid as the compiled kernels read it (one map: slot 0): (corners (cells, 4),
+        base (1,), goal (1, 2), goal_index (1, 2), shape (1, 2))."""
+        tables = getattr(self, "_tables", None)  # built on first use (and after unpickling)
+        if tables is None:
+            tables = self._tables = (self._corners, _ZERO_SLOT, np.array(self.goal, dtype=float).reshape(1, 2),
+                                     np.array([self.goal_index], dtype=np.intp),
+                                     np.array([self.shape], dtype=np.intp))
+        return tables
+
     def _eval(self, P: np.ndarray, want_grad: bool):
+        if self.connectivity == 4:
+            if len(P) == 0:
+                return np.empty(0), (np.empty((0, 2)) if want_grad else None)
+            f, g = _kernels.grid_eval4(np.ascontiguousarray(P, dtype=np.float64), *self.kernel_tables(),
+                                       _ZERO_SLOT, len(P), float(self.resolution), want_grad)
+            return f, (g if want_grad else None)
         return _grid_eval(P, self._corners, 0, self.goal[0], self.goal[1], self.goal_index[0],
                           self.goal_index[1], self.shape[0], self.shape[1], self.resolution,
                           self.connectivity, want_grad)
@@ -721,7 +749,7 @@ class NavigationFunction:
     # ------------------------------------------------------------------ pickling
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        for k in ("_clearance", "_motion_obstacle", "_obstacles_union", "_inflated_union"):
+        for k in ("_clearance", "_motion_obstacle", "_obstacles_union", "_inflated_union", "_tables"):
             state[k] = None
         return state
 
@@ -822,9 +850,26 @@ class NavigationStack:
 
     def _eval(self, points, maps, want_grad):
         P = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        gx, gy, gi, gj, nx, ny, m = self._params(maps)
+        m = np.asarray(maps, dtype=np.intp).reshape(-1)
+        if self.connectivity == 4:
+            return self._eval4(P, m, want_grad)
+        gx, gy, gi, gj, nx, ny, m = self._params(m)
         return _grid_eval(P, self._corners.reshape(-1, 4), m * self._cap, gx, gy, gi, gj, nx, ny,
                           self.resolution, self.connectivity, want_grad)
+
+    def kernel_tables(self):
+        """The maps as the compiled kernels read them: (corners (M·cap, 4), base (M,) (each
+        slot's first cell), goal (M, 2), goal_index (M, 2), shape (M, 2))."""
+        return (self._corners.reshape(-1, 4), np.arange(len(self), dtype=np.intp) * self._cap, self.goal,
+                self.goal_index, self.shape)
+
+    def _eval4(self, P, maps, want_grad):
+        """The compiled 4-connectivity evaluation: point t on slot ``maps[t // per]``."""
+        if len(P) == 0:
+            return np.empty(0), (np.empty((0, 2)) if want_grad else None)
+        f, g = _kernels.grid_eval4(np.ascontiguousarray(P), *self.kernel_tables(), maps, len(P) // len(maps),
+                                   float(self.resolution), want_grad)
+        return f, (g if want_grad else None)
 
     def value(self, points, maps) -> np.ndarray:
         """f (m) at points (n, 2) on maps (n,) (slot indices); see :meth:`NavigationFunction.value`."""
@@ -840,6 +885,9 @@ class NavigationStack:
         controller's calls: many points per vehicle).  Same arithmetic as :meth:`value`.  With
         ``want_grad``, (f, ∇f (n·…, 2))."""
         P = np.asarray(points, dtype=np.float64)
+        if self.connectivity == 4:
+            f, g = self._eval4(P.reshape(-1, 2), np.asarray(maps, dtype=np.intp).reshape(-1), want_grad)
+            return (f, g) if want_grad else f
         m = np.asarray(maps, dtype=np.intp).reshape((-1,) + (1,) * (P.ndim - 2))
         gx, gy, gi, gj, nx, ny, m = self._params(m)
         f, g = _grid_eval(P, self._corners.reshape(-1, 4), m * self._cap, gx, gy, gi, gj, nx, ny,
@@ -881,10 +929,14 @@ class NavigationStack:
         return ok
 
     def ray_cast(self, origins, directions, t_max, maps) -> np.ndarray:
-        """Grid ray cast among each map's valid cells (see :func:`geometry.grid_ray_cast`)."""
-        from .geometry import grid_ray_cast
+        """Grid ray cast among each map's valid cells (see :func:`geometry.grid_ray_cast`);
+        ``maps``: the slot of every ray (n,), or of every ``n / len(maps)`` consecutive rays."""
+        from .geometry import grid_walk
 
-        m = np.asarray(maps, dtype=np.intp)
-        return grid_ray_cast(origins, directions, t_max, None, self.origin[m], self.resolution,
-                             padded=(self._padded.reshape(-1), m * self._pcap, self.shape[m, 0] - 1,
-                                     self.shape[m, 1] - 1))
+        m = np.asarray(maps, dtype=np.intp).reshape(-1)
+        if len(origins) == 0:
+            return np.full(0, np.inf)
+        per = len(origins) // len(m)  # maps per ray, or per row of ``per`` rays
+        return grid_walk(origins, directions, t_max, self._padded.reshape(-1),
+                         np.arange(len(self), dtype=np.intp) * self._pcap, self.origin, self.shape - 1,
+                         m, per, self.resolution)

@@ -9,7 +9,9 @@
 #
 # Measured on the 2-core development machine (the shipped run, a car training and benchmarks on the
 # other core): 44.6 min, 464 agent-transitions/s with evaluation (584 without); last evaluation
-# (the best) success 1.00, return 32.8.  Benchmarks: README, "Learned policies".
+# (the best) success 1.00, return 32.8.  Rerun alone with the compiled controller (issue 14):
+# 4.7 min, 4,392/s with evaluation (5,395 without), the same model bit for bit.
+# Benchmarks: README, "Learned policies".
 scenario: families
 overrides: {}
 copies: 32                     # one vector env: 32 copies x 10 vehicles = 320 sub-envs

@@ -1,0 +1,301 @@
+"""The compiled kernels (voroflock_env._kernels) equal the numpy formulations they replaced,
+bit for bit, on random and adversarial inputs (ties, rays along the grid lines, origins on cell
+boundaries, padding, NaN, inf), and the per-row half-plane cut gives the cells of the full set.
+The oracle is tests/numpy_reference.py (the pre-kernel code)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import numpy_reference as ref
+from voroflock_env import controller as ctl
+from voroflock_env.controller import ControllerParams, compute_safe_sets, flock_step, ray_extent
+from voroflock_env.geometry import (drop_collinear_vertices, fan_centroid, grid_ray_cast,
+                                    halfplane_extent)
+from voroflock_env.navigation import NavigationStack
+from voroflock_env.scenario import load_scenario
+
+# the adversarial inputs (NaN, inf, points off the map) make numpy warn in both formulations
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+
+def _same(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape and a.dtype == b.dtype
+    # bit for bit, NaN included (the sign of zero too)
+    assert np.array_equal(a.view(np.uint8) if a.dtype.kind == "f" else a,
+                          b.view(np.uint8) if b.dtype.kind == "f" else b)
+
+
+def _nav(name, seed):
+    scen = load_scenario(name)
+    if scen.map is None:  # procedural
+        scen = scen.realize(np.random.default_rng(seed))
+    return scen.navigation_function()
+
+
+@pytest.fixture(scope="module")
+def navs():
+    return [_nav(name, seed) for name, seed in (("random", 3), ("stars", 5), ("paper-fig3", 0))]
+
+
+def _map_points(nav, rng, n):
+    """Points over the map and past it, on grid nodes and cell edges, NaN and inf."""
+    x0, y0, x1, y1 = nav.bounds
+    h = nav.resolution
+    pts = rng.uniform([x0 - 1, y0 - 1], [x1 + 1, y1 + 1], (n, 2))
+    on_nodes = nav.goal + h * rng.integers(-60, 60, (n // 4, 2))
+    on_edges = on_nodes + np.c_[rng.uniform(0, h, n // 4), np.zeros(n // 4)]
+    odd = np.array([[np.nan, 0.0], [0.0, np.inf], [-np.inf, np.nan], [x0, y0], [x1, y1]])
+    return np.concatenate([pts, on_nodes, on_edges, odd])
+
+
+def test_grid_eval_equals_numpy(navs):
+    rng = np.random.default_rng(0)
+    for nav in navs:
+        P = _map_points(nav, rng, 4000)
+        want = ref._grid_eval(P.copy(), nav._corners, 0, nav.goal[0], nav.goal[1], nav.goal_index[0],
+                              nav.goal_index[1], nav.shape[0], nav.shape[1], nav.resolution, 4, True)
+        f, g = nav.value_and_gradient(P)
+        _same(f, want[0])
+        _same(g, want[1])
+        _same(nav.value(P), want[0])
+
+
+def test_stacked_grid_eval_equals_numpy(navs):
+    rng = np.random.default_rng(1)
+    stack = NavigationStack(navs)
+    P = np.concatenate([_map_points(nav, rng, 600) for nav in navs])
+    maps = rng.integers(0, len(navs), len(P))
+    m = maps
+    want = ref._grid_eval(P.copy(), stack._corners.reshape(-1, 4), m * stack._cap, stack.goal[m, 0],
+                          stack.goal[m, 1], stack.goal_index[m, 0], stack.goal_index[m, 1],
+                          stack.shape[m, 0], stack.shape[m, 1], stack.resolution, 4, True)
+    f, g = stack.value_and_gradient(P, maps)
+    _same(f, want[0])
+    _same(g, want[1])
+    # rows of points on one map each
+    rows = P[: 60 * 7].reshape(60, 7, 2)
+    row_maps = rng.integers(0, len(navs), 60)
+    per_point = np.repeat(row_maps, 7)
+    _same(stack.value_rows(rows, row_maps), stack.value(rows.reshape(-1, 2), per_point))
+
+
+def _ray_batch(nav, rng, n):
+    x0, y0, x1, y1 = nav.bounds
+    h = nav.resolution
+    origins = rng.uniform([x0, y0], [x1, y1], (n, 2))
+    origins[: n // 5] = nav.origin + h * rng.integers(0, 100, (n // 5, 2))  # on cell corners
+    ang = rng.uniform(0, 2 * np.pi, n)
+    ang[: n // 4] = rng.integers(0, 8, n // 4) * (np.pi / 4)  # along the axes and diagonals
+    dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    dirs[: n // 8, 1] = 0.0  # exactly axis-aligned: dy = 0
+    dirs[: n // 8, 0] = np.sign(dirs[: n // 8, 0]) + (dirs[: n // 8, 0] == 0)
+    t_max = rng.uniform(0.0, 4.0, n)
+    return origins, dirs, t_max
+
+
+def test_grid_walk_equals_numpy(navs):
+    rng = np.random.default_rng(2)
+    for nav in navs:
+        o, d, t = _ray_batch(nav, rng, 3000)
+        want = ref.grid_ray_cast(o, d, t, nav.valid_cells, nav.origin, nav.resolution)
+        _same(grid_ray_cast(o, d, t, nav.valid_cells, nav.origin, nav.resolution), want)
+        nx, ny = nav.valid_cells.shape
+        padded = (nav._valid_padded.reshape(-1), 0, nx, ny)
+        _same(grid_ray_cast(o, d, t, None, nav.origin, nav.resolution, padded=padded), want)
+
+
+def test_stacked_grid_walk_equals_numpy(navs):
+    rng = np.random.default_rng(3)
+    stack = NavigationStack(navs)
+    batches = [_ray_batch(nav, rng, 500) for nav in navs]
+    o, d, t = (np.concatenate(x) for x in zip(*batches))
+    maps = np.repeat(np.arange(len(navs)), 500)
+    want = np.concatenate([ref.grid_ray_cast(*b, nav.valid_cells, nav.origin, nav.resolution)
+                           for b, nav in zip(batches, navs)])
+    _same(stack.ray_cast(o, d, t, maps), want)
+
+
+def _halfplanes(rng, n, k, c):
+    directions = rng.normal(size=(n, k, 2))
+    directions /= np.linalg.norm(directions, axis=2, keepdims=True)
+    normals = rng.normal(size=(n, c, 2))
+    normals /= np.linalg.norm(normals, axis=2, keepdims=True)
+    offsets = rng.uniform(-0.2, 2.0, (n, c))
+    offsets[rng.random((n, c)) < 0.2] = np.inf          # padding
+    offsets[rng.random((n, c)) < 0.05] = 0.0            # on the line
+    normals[:, 1::3] = normals[:, ::3][:, : normals[:, 1::3].shape[1]]  # coinciding lines: ties
+    offsets[:, 1::3] = offsets[:, ::3][:, : offsets[:, 1::3].shape[1]]
+    directions[:, : k // 4] = normals[:, :1]            # rays along a normal
+    return directions, normals, offsets
+
+
+@pytest.mark.parametrize("shape", [(50, 64, 1), (40, 16, 9), (30, 1, 24), (5, 3, 40)])
+def test_halfplane_extent_equals_numpy(shape):
+    rng = np.random.default_rng(sum(shape))
+    d, nrm, off = _halfplanes(rng, *shape)
+    d[0, 0, 0] = np.nan  # numpy's NaN rule: the first NaN wins the argmax
+    nrm[1, 0, 1] = np.nan
+    for with_index in (False, True):
+        got = halfplane_extent(d, nrm, off, with_index=with_index)
+        want = ref.halfplane_extent(d, nrm, off, with_index=with_index)
+        for a, b in zip(got if with_index else (got,), want if with_index else (want,)):
+            _same(a, b)
+    # broadcast (stride-0) directions, as the controller passes its uniform rays
+    base = np.broadcast_to(d[:1], d.shape)
+    _same(halfplane_extent(base, nrm, off), ref.halfplane_extent(base, nrm, off))
+
+
+def test_halfplane_columns_read_only_the_first_columns():
+    rng = np.random.default_rng(7)
+    d, nrm, off = _halfplanes(rng, 40, 20, 12)
+    cols = rng.integers(1, 13, 40)
+    ext, which = halfplane_extent(d, nrm, off, with_index=True, columns=cols)
+    for i in range(40):
+        e, w = ref.halfplane_extent(d[i:i + 1], nrm[i:i + 1, :cols[i]], off[i:i + 1, :cols[i]], with_index=True)
+        _same(ext[i], e[0])
+        _same(which[i], w[0])
+
+
+def _stars(rng, n, k):
+    """Star polygons with repeated vertices (padding), collinear runs and zero-area rows."""
+    ang = np.sort(rng.uniform(0, 2 * np.pi, (n, k)), axis=1)
+    rad = rng.uniform(0.05, 1.5, (n, k))
+    v = np.stack([np.cos(ang), np.sin(ang)], axis=2) * rad[..., None]
+    v[:, k // 2:k // 2 + 3] = v[:, k // 2:k // 2 + 1]               # repeats
+    t = np.linspace(0, 1, 5)[None, :, None]
+    v[:, 2:7] = v[:, 1:2] + t * (v[:, 7:8] - v[:, 1:2])             # a straight edge
+    v[:, -3:] = v[:, -4:-3]                                          # padding
+    v[0] = 0.0                                                       # an empty cell
+    v[1, :, 1] = 0.0                                                 # all on a line
+    return v
+
+
+def test_drop_collinear_equals_numpy():
+    rng = np.random.default_rng(4)
+    for k in (1, 3, 4, 9, 40):
+        v = _stars(rng, 30, k) if k >= 9 else rng.normal(size=(30, k, 2))
+        _same(drop_collinear_vertices(v), ref.drop_collinear_vertices(v))
+
+
+@pytest.mark.parametrize("rule", ["deg1", "deg2", "deg5"])
+def test_fan_centroid_equals_numpy(navs, rule):
+    rng = np.random.default_rng(5)
+    nav = navs[0]
+    x0, y0, x1, y1 = nav.bounds
+    centres = rng.uniform([x0 + 2, y0 + 2], [x1 - 2, y1 - 2], (60, 2))
+    verts = _stars(rng, 60, 40)
+    f0 = nav.value(centres)
+
+    def exponent(q, owner, k=3.0):
+        # steep (k = 3) and kinked (the grid's min-plus ridges): both refinement triggers
+        return k * (nav.value(q) - f0[owner])
+
+    got = fan_centroid(centres, verts, exponent, rule)
+    want = ref.fan_centroid(centres, verts, exponent, rule)
+    _same(got[0], want[0])
+    _same(got[1], want[1])
+
+
+def test_crossings_equal_numpy():
+    rng = np.random.default_rng(6)
+    d, nrm, off = _halfplanes(rng, 80, 64, 10)
+    ext, which = halfplane_extent(d, nrm, off, with_index=True)
+    which = np.where(ext < 1.2, which, -1)
+    for a, b in zip(ctl._crossings(which, nrm, off, 1.2), ref._crossings(which, nrm, off, 1.2)):
+        _same(a, b)
+
+
+def _no_column_cut(monkeypatch):
+    real = ctl._prune_constraints
+    monkeypatch.setattr(ctl, "_prune_constraints", lambda *a: real(*a)[:2] + (None,))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(2, 30), spread=st.floats(0.3, 4.0))
+def test_per_row_columns_give_the_full_cells(seed, n, spread):
+    """Reading each row's own needed half-planes gives the cells, extents along any ray and
+    steps that the flock's widest set gives (the cut is exact, not an approximation)."""
+    rng = np.random.default_rng(seed)
+    nav = _nav("random", seed % 50)
+    params = ControllerParams(d=1.0, R=3.0, radius=0.1)
+    centre = nav.goal + rng.uniform(-8, 8, 2)
+    p = centre + rng.normal(scale=spread, size=(n, 2))
+    p = p[nav.is_admissible(p)]
+    if len(p) < 2:
+        return
+    try:
+        a = compute_safe_sets(p, nav, params)
+        step_a = flock_step(p, nav, params)
+    except Exception as exc:  # an invalid configuration is rejected the same way in both
+        a, step_a = exc, None
+    with pytest.MonkeyPatch.context() as mp:
+        _no_column_cut(mp)
+        try:
+            b = compute_safe_sets(p, nav, params)
+            step_b = flock_step(p, nav, params)
+        except Exception as exc:
+            b, step_b = exc, None
+    if isinstance(a, Exception) or isinstance(b, Exception):
+        assert type(a) is type(b)
+        return
+    _same(a.extent, b.extent)
+    _same(a.angles, b.angles)
+    dirs = rng.normal(size=(len(p), 33, 2))
+    dirs /= np.linalg.norm(dirs, axis=2, keepdims=True)
+    rows = np.arange(len(p))
+    _same(ray_extent(a, rows, dirs, nav, params), ray_extent(b, rows, dirs, nav, params))
+    _same(step_a.next_positions, step_b.next_positions)
+    _same(step_a.centroid, step_b.centroid)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(2, 25), spread=st.floats(0.3, 3.0),
+       descent=st.booleans())
+def test_compiled_solver_equals_numpy(seed, n, spread, descent):
+    """Problem (3)'s solver (the safety filter's projection): the compiled ray samples and
+    bisection give the numpy path's points and feasibility, bit for bit (the numpy path stays
+    for 8-connectivity grids)."""
+    rng = np.random.default_rng(seed)
+    nav = _nav("stars", seed % 40)
+    params = ControllerParams(d=1.0, R=3.0, radius=0.1)
+    p = nav.goal + rng.uniform(-8, 8, 2) + rng.normal(scale=spread, size=(n, 2))
+    p = p[nav.is_admissible(p)]
+    if len(p) < 2:
+        return
+    try:
+        safe = compute_safe_sets(ctl.validate_positions(p, nav, params.radius), nav, params)
+    except Exception:
+        return
+    proposals = p + rng.uniform(-1, 1, p.shape) * params.u_max * 1.5
+    got = ctl.nearest_safe_points(safe, proposals, nav, params, descent=descent)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ctl.Terrain, "grid_tables", lambda self, rows: None)
+        want = ctl.nearest_safe_points(safe, proposals, nav, params, descent=descent)
+    for a, b in zip(got, want):
+        _same(a, b)
+
+
+@pytest.mark.parametrize("k", [1.0, 3.3])
+def test_fused_grid_exponent_equals_its_points(navs, k):
+    """The controller's density evaluated on the fan in compiled code (GridExponent.on_fan,
+    .on_sub_triangles) gives the centroid that evaluating it at the stored points gives, one
+    map and a stack of maps, all vehicles and a subset (the fallback's rows)."""
+    rng = np.random.default_rng(8)
+    stack = NavigationStack(navs)
+    for nav, maps in ((navs[1], None), (stack, rng.integers(0, len(navs), 50))):
+        terrain = ctl.Terrain(nav, maps)
+        mine = navs[1] if maps is None else None
+        owners = maps if maps is not None else range(50)
+        centres = np.array([(mine or navs[m]).goal + rng.uniform(-6, 6, 2) for m in owners])
+        verts = _stars(rng, 50, 30)
+        f0 = terrain.value(centres)
+        for vehicles in (None, np.sort(rng.choice(50, 20, replace=False))):
+            ge = ctl.GridExponent(terrain, f0, k, vehicles)
+            c, v = (centres, verts) if vehicles is None else (centres[vehicles], verts[vehicles])
+            got = fan_centroid(c, v, ge, "deg5")
+            want = fan_centroid(c, v, lambda q, owner: ge(q, owner), "deg5")
+            _same(got[0], want[0])
+            _same(got[1], want[1])
