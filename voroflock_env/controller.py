@@ -1015,13 +1015,14 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
     live_dirs = dirs[live_r, live_j]
     live_p = p[live_r]
     live_lim = f_limit[live_r]
-    if tables is not None:
+    if tables is not None:  # compiled: the same bisection, f inline
         lo = _kernels.ray_bisect(live_p, live_dirs, lo, hi, live_lim, tables[0][live_r], _BISECTIONS, *tables[1:])
-    for _ in range(_BISECTIONS if tables is None else 0):
-        mid = 0.5 * (lo + hi)
-        ok_mid = (mid > 0) & (nav.value(live_p + mid[:, None] * live_dirs, rows[live_r]) < live_lim)
-        lo = np.where(ok_mid, mid, lo)
-        hi = np.where(ok_mid, hi, mid)
+    else:
+        for _ in range(_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            ok_mid = (mid > 0) & (nav.value(live_p + mid[:, None] * live_dirs, rows[live_r]) < live_lim)
+            lo = np.where(ok_mid, mid, lo)
+            hi = np.where(ok_mid, hi, mid)
     live_pts, live_d2 = point_and_d2(live_p, lo, live_dirs, c_abs[live_r])
     dist2 = np.full(found.shape, np.inf)
     dist2[live_r, live_j] = live_d2

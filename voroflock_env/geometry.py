@@ -111,8 +111,9 @@ def halfplane_extent(
     # largest (n_m·u_k) / b_m, which needs no division per element and no masking (padding has
     # 1/b = 0, lines behind the ray give ratios <= 0; b <= 0 gets an inverse so large that any
     # ray with n·u > 0 stops at once).  Compiled: one pass instead of an (N, K, M) temporary.
-    ext, which = _kernels.halfplane_bound(directions, normals, offsets, with_index,
-                                          _ALL_COLUMNS if columns is None else columns)
+    ext, which = _kernels.halfplane_bound(
+        np.asarray(directions, dtype=float), np.asarray(normals, dtype=float), np.asarray(offsets, dtype=float),
+        with_index, _ALL_COLUMNS if columns is None else np.asarray(columns, dtype=np.intp))
     return (ext, which) if with_index else ext
 
 

@@ -936,7 +936,7 @@ class NavigationStack:
         m = np.asarray(maps, dtype=np.intp).reshape(-1)
         if len(origins) == 0:
             return np.full(0, np.inf)
-        per = len(origins) // len(m)  # maps per ray, or per row of ``per`` rays
+        per = len(origins) // len(m)  # rays per entry of maps (1: a slot per ray)
         return grid_walk(origins, directions, t_max, self._padded.reshape(-1),
                          np.arange(len(self), dtype=np.intp) * self._pcap, self.origin, self.shape - 1,
                          m, per, self.resolution)
