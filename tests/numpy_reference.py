@@ -2,16 +2,18 @@
 tests/test_kernels.py (the compiled kernels must equal them bit for bit).
 
 These are the pre-kernel bodies of ``geometry.halfplane_extent``, ``grid_ray_cast``,
-``drop_collinear_vertices``, ``fan_centroid``, ``navigation._grid_eval`` and
-``controller._crossings`` (main at 2c1b377), unchanged but for their docstrings.  Not used by
-the package.
+``drop_collinear_vertices``, ``fan_centroid`` and ``controller._crossings`` (main at 2c1b377),
+and the 4-connectivity branch of ``navigation._grid_eval``, unchanged but for their
+docstrings.  Not used by the package.
 """
 
 import numpy as np
 
 from voroflock_env.geometry import _STEEP, _refined_rule, sequential_sum, TRIANGLE_RULES
+from voroflock_env.navigation import _grid_local
 
 _TWO_PI = 2.0 * np.pi
+#: Gradient of each min-plus candidate, in corner order (i,j), (i+1,j), (i,j+1), (i+1,j+1).
 _CORNER_GRAD = np.array([[1.0, 1.0], [-1.0, 1.0], [1.0, -1.0], [-1.0, -1.0]])
 
 
@@ -171,68 +173,6 @@ def fan_centroid(centres: np.ndarray, vertices: np.ndarray, density_exponent, ru
     rel = np.where((mass > 0)[:, None] & np.isfinite(rel), rel, 0.0)
     return (centres + rel, mass)
 
-def _grid_local(P, gx, gy, gi, gj, nx, ny, h):
-    inv_h = 1.0 / h
-    u = P[..., 0] - gx
-    u *= inv_h
-    u += gi
-    v = P[..., 1] - gy
-    v *= inv_h
-    v += gj
-    inside = (u >= 0.0) & (u <= nx - 1) & (v >= 0.0) & (v <= ny - 1)
-    i = np.fmin(np.fmax(u, 0.0), nx - 2).astype(np.intp)
-    j = np.fmin(np.fmax(v, 0.0), ny - 2).astype(np.intp)
-    u -= i
-    v -= j
-    return (i, j, u, v, inside)
-
-def _grid_eval(P, corners, base, gx, gy, gi, gj, nx, ny, h, connectivity, want_grad):
-    i, j, s, t, inside = _grid_local(P, gx, gy, gi, gj, nx, ny, h)
-    kc = i * (ny - 1)
-    kc += j
-    kc += base
-    if kc.ndim != 1:
-        kc, s, t, inside = (kc.ravel(), s.ravel(), t.ravel(), inside.ravel())
-    n = kc.shape[0]
-    if connectivity == 4:
-        C = corners.take(kc, axis=0)
-        s *= h
-        t *= h
-        ab = s + t
-        amb = s - t
-        C[:, 0] += ab
-        C[:, 1] += h - amb
-        C[:, 2] += h + amb
-        ab -= 2.0 * h
-        C[:, 3] -= ab
-        k = C.argmin(axis=1)
-        f = C[np.arange(n), k]
-        f[~inside] = np.inf
-        if not want_grad:
-            return (f, None)
-        g = _CORNER_GRAD.take(k, axis=0)
-        g[~np.isfinite(f)] = np.nan
-        return (f, g)
-    C = corners.take(kc, axis=0)
-    fin = np.isfinite(C)
-    Cz = np.where(fin, C, 0.0)
-    s1, t1 = (1.0 - s, 1.0 - t)
-    w = np.stack([s1 * t1, s * t1, s1 * t, s * t], axis=1) * fin
-    ws = np.stack([-t1, t1, -t, t], axis=1) * fin
-    wt = np.stack([-s1, -s, s1, s], axis=1) * fin
-    D = w.sum(axis=1)
-    N = (w * Cz).sum(axis=1)
-    ok = inside & (D > 0)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        f = np.where(ok, N / D, np.inf)
-        if not want_grad:
-            return (f, None)
-        Ds, Dt = (ws.sum(axis=1), wt.sum(axis=1))
-        Ns, Nt = ((ws * Cz).sum(axis=1), (wt * Cz).sum(axis=1))
-        g = np.stack([(Ns * D - N * Ds) / (D * D), (Nt * D - N * Dt) / (D * D)], axis=1) / h
-    g[~ok] = np.nan
-    return (f, g)
-
 def _crossings(which, normals, offsets, disc):
     nxt = np.roll(which, -1, axis=1)
     rows, cols = np.nonzero(which != nxt)
@@ -254,3 +194,31 @@ def _crossings(which, normals, offsets, disc):
             px = np.where(sel, line_n[:, 0] * line_b - sign * half * line_n[:, 1], px)
             py = np.where(sel, line_n[:, 1] * line_b + sign * half * line_n[:, 0], py)
     return (rows, cols, np.mod(np.arctan2(py, px), _TWO_PI), np.hypot(px, py))
+
+
+def grid_eval4(P, corners, base, gx, gy, gi, gj, nx, ny, h, want_grad):
+    i, j, s, t, inside = _grid_local(P, gx, gy, gi, gj, nx, ny, h)
+    kc = i * (ny - 1)
+    kc += j
+    kc += base
+    if kc.ndim != 1:
+        kc, s, t, inside = (kc.ravel(), s.ravel(), t.ravel(), inside.ravel())
+    n = kc.shape[0]
+    C = corners.take(kc, axis=0)
+    s *= h
+    t *= h
+    ab = s + t
+    amb = s - t
+    C[:, 0] += ab
+    C[:, 1] += h - amb
+    C[:, 2] += h + amb
+    ab -= 2.0 * h
+    C[:, 3] -= ab
+    k = C.argmin(axis=1)
+    f = C[np.arange(n), k]
+    f[~inside] = np.inf
+    if not want_grad:
+        return (f, None)
+    g = _CORNER_GRAD.take(k, axis=0)
+    g[~np.isfinite(f)] = np.nan
+    return (f, g)

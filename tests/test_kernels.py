@@ -55,8 +55,8 @@ def test_grid_eval_equals_numpy(navs):
     rng = np.random.default_rng(0)
     for nav in navs:
         P = _map_points(nav, rng, 4000)
-        want = ref._grid_eval(P.copy(), nav._corners, 0, nav.goal[0], nav.goal[1], nav.goal_index[0],
-                              nav.goal_index[1], nav.shape[0], nav.shape[1], nav.resolution, 4, True)
+        want = ref.grid_eval4(P.copy(), nav._corners, 0, nav.goal[0], nav.goal[1], nav.goal_index[0],
+                              nav.goal_index[1], nav.shape[0], nav.shape[1], nav.resolution, True)
         f, g = nav.value_and_gradient(P)
         _same(f, want[0])
         _same(g, want[1])
@@ -69,9 +69,9 @@ def test_stacked_grid_eval_equals_numpy(navs):
     P = np.concatenate([_map_points(nav, rng, 600) for nav in navs])
     maps = rng.integers(0, len(navs), len(P))
     m = maps
-    want = ref._grid_eval(P.copy(), stack._corners.reshape(-1, 4), m * stack._cap, stack.goal[m, 0],
+    want = ref.grid_eval4(P.copy(), stack._corners.reshape(-1, 4), m * stack._cap, stack.goal[m, 0],
                           stack.goal[m, 1], stack.goal_index[m, 0], stack.goal_index[m, 1],
-                          stack.shape[m, 0], stack.shape[m, 1], stack.resolution, 4, True)
+                          stack.shape[m, 0], stack.shape[m, 1], stack.resolution, True)
     f, g = stack.value_and_gradient(P, maps)
     _same(f, want[0])
     _same(g, want[1])

@@ -100,8 +100,6 @@ _QUAD_SEGS = 16
 _CIRCUMSCRIBE = 1.0 / math.cos(math.pi / (4 * _QUAD_SEGS))
 #: Largest grid accepted (nodes); protects against absurd resolutions.
 _MAX_NODES = 60_000_000
-#: Gradient of each min-plus candidate, in corner order (i,j), (i+1,j), (i,j+1), (i+1,j+1).
-_CORNER_GRAD = np.array([[1.0, 1.0], [-1.0, 1.0], [1.0, -1.0], [-1.0, -1.0]])
 
 
 def _check_positive_finite(name: str, value: Any, *, allow_zero: bool = False) -> float:
@@ -161,34 +159,18 @@ def _grid_local(P, gx, gy, gi, gj, nx, ny, h):
 def _grid_eval(P, corners, base, gx, gy, gi, gj, nx, ny, h, connectivity, want_grad):
     """f (and its gradient) at P (..., 2) from a corner table, flat: (P.size / 2,); ``base`` is
     the index of the map's first cell in ``corners`` (0, or an array broadcasting against
-    P[..., 0] for a stack, like the other grid parameters).  See :func:`_grid_local`."""
+    P[..., 0] for a stack, like the other grid parameters).  See :func:`_grid_local`.
+    8-connectivity (bilinear) only: 4-connectivity is the compiled ``_kernels.grid_eval4``
+    (its numpy formulation is the oracle of tests/test_kernels.py)."""
+    if connectivity != 8:
+        raise ValueError("navigation._grid_eval: 8-connectivity only (4 is _kernels.grid_eval4)")
     i, j, s, t, inside = _grid_local(P, gx, gy, gi, gj, nx, ny, h)
     kc = i * (ny - 1)
     kc += j
     kc += base
     if kc.ndim != 1:
         kc, s, t, inside = kc.ravel(), s.ravel(), t.ravel(), inside.ravel()
-    n = kc.shape[0]
-    if connectivity == 4:
-        C = corners.take(kc, axis=0)          # (n, 4) fresh copy
-        s *= h                                # a = s h, b = t h (in m)
-        t *= h
-        ab = s + t
-        amb = s - t
-        C[:, 0] += ab
-        C[:, 1] += h - amb
-        C[:, 2] += h + amb
-        ab -= 2.0 * h
-        C[:, 3] -= ab
-        k = C.argmin(axis=1)
-        f = C[np.arange(n), k]
-        f[~inside] = np.inf
-        if not want_grad:
-            return f, None
-        g = _CORNER_GRAD.take(k, axis=0)
-        g[~np.isfinite(f)] = np.nan
-        return f, g
-    # 8-connectivity: bilinear over finite corners
+    # bilinear over finite corners
     C = corners.take(kc, axis=0)
     fin = np.isfinite(C)
     Cz = np.where(fin, C, 0.0)
