@@ -208,6 +208,23 @@ def test_crossings_equal_numpy():
         _same(a, b)
 
 
+def _flock(nav, rng, n, spread, radius):
+    """A valid flock around an admissible point of the map: admissible positions, more than
+    2·radius (+1 mm) apart (greedy thinning), so every drawn example is compared, none skipped."""
+    x0, y0, x1, y1 = nav.bounds
+    spots = rng.uniform([x0, y0], [x1, y1], (200, 2))
+    centre = spots[nav.is_admissible(spots)][0]
+    p = np.concatenate([centre[None], centre + rng.normal(scale=spread, size=(4 * n, 2))])
+    p = p[nav.is_admissible(p)]
+    kept = []
+    for q in p:
+        if all(np.hypot(*(q - k)) > 2.0 * radius + 1e-3 for k in kept):
+            kept.append(q)
+        if len(kept) == n:
+            break
+    return ctl.validate_positions(np.array(kept).reshape(-1, 2), nav, radius)
+
+
 def _no_column_cut(monkeypatch):
     real = ctl._prune_constraints
     monkeypatch.setattr(ctl, "_prune_constraints", lambda *a: real(*a)[:2] + (None,))
@@ -221,26 +238,14 @@ def test_per_row_columns_give_the_full_cells(seed, n, spread):
     rng = np.random.default_rng(seed)
     nav = _nav("random", seed % 50)
     params = ControllerParams(d=1.0, R=3.0, radius=0.1)
-    centre = nav.goal + rng.uniform(-8, 8, 2)
-    p = centre + rng.normal(scale=spread, size=(n, 2))
-    p = p[nav.is_admissible(p)]
-    if len(p) < 2:
-        return
-    try:
-        a = compute_safe_sets(p, nav, params)
-        step_a = flock_step(p, nav, params)
-    except Exception as exc:  # an invalid configuration is rejected the same way in both
-        a, step_a = exc, None
+    p = _flock(nav, rng, n, spread, params.radius)
+    assert len(p) >= 1  # the centre at least
+    a = compute_safe_sets(p, nav, params)
+    step_a = flock_step(p, nav, params)
     with pytest.MonkeyPatch.context() as mp:
         _no_column_cut(mp)
-        try:
-            b = compute_safe_sets(p, nav, params)
-            step_b = flock_step(p, nav, params)
-        except Exception as exc:
-            b, step_b = exc, None
-    if isinstance(a, Exception) or isinstance(b, Exception):
-        assert type(a) is type(b)
-        return
+        b = compute_safe_sets(p, nav, params)
+        step_b = flock_step(p, nav, params)
     _same(a.extent, b.extent)
     _same(a.angles, b.angles)
     dirs = rng.normal(size=(len(p), 33, 2))
@@ -261,14 +266,9 @@ def test_compiled_solver_equals_numpy(seed, n, spread, descent):
     rng = np.random.default_rng(seed)
     nav = _nav("stars", seed % 40)
     params = ControllerParams(d=1.0, R=3.0, radius=0.1)
-    p = nav.goal + rng.uniform(-8, 8, 2) + rng.normal(scale=spread, size=(n, 2))
-    p = p[nav.is_admissible(p)]
-    if len(p) < 2:
-        return
-    try:
-        safe = compute_safe_sets(ctl.validate_positions(p, nav, params.radius), nav, params)
-    except Exception:
-        return
+    p = _flock(nav, rng, n, spread, params.radius)
+    assert len(p) >= 1  # the centre at least
+    safe = compute_safe_sets(p, nav, params)
     proposals = p + rng.uniform(-1, 1, p.shape) * params.u_max * 1.5
     got = ctl.nearest_safe_points(safe, proposals, nav, params, descent=descent)
     with pytest.MonkeyPatch.context() as mp:

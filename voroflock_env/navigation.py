@@ -804,6 +804,9 @@ class NavigationStack:
             padded[:, :self._pcap] = self._padded
         self._corners, self._valid, self._clearance, self._padded = corners, valid, clearance, padded
         self._cap, self._pcap = cap, pcap
+        # each slot's first entry in the flat tables, as the compiled kernels index them
+        self._cell_base = np.arange(m, dtype=np.intp) * cap
+        self._pad_base = np.arange(m, dtype=np.intp) * pcap
 
     def set(self, slot: int, nav: "NavigationFunction") -> None:
         """Put ``nav`` in ``slot`` (same resolution and connectivity as the stack)."""
@@ -842,8 +845,7 @@ class NavigationStack:
     def kernel_tables(self):
         """The maps as the compiled kernels read them: (corners (M·cap, 4), base (M,) (each
         slot's first cell), goal (M, 2), goal_index (M, 2), shape (M, 2))."""
-        return (self._corners.reshape(-1, 4), np.arange(len(self), dtype=np.intp) * self._cap, self.goal,
-                self.goal_index, self.shape)
+        return self._corners.reshape(-1, 4), self._cell_base, self.goal, self.goal_index, self.shape
 
     def _eval4(self, P, maps, want_grad):
         """The compiled 4-connectivity evaluation: point t on slot ``maps[t // per]``."""
@@ -919,6 +921,5 @@ class NavigationStack:
         if len(origins) == 0:
             return np.full(0, np.inf)
         per = len(origins) // len(m)  # rays per entry of maps (1: a slot per ray)
-        return grid_walk(origins, directions, t_max, self._padded.reshape(-1),
-                         np.arange(len(self), dtype=np.intp) * self._pcap, self.origin, self.shape - 1,
-                         m, per, self.resolution)
+        return grid_walk(origins, directions, t_max, self._padded.reshape(-1), self._pad_base, self.origin,
+                         self.shape - 1, m, per, self.resolution)
