@@ -3,11 +3,17 @@ tests/test_kernels.py (the compiled kernels must equal them bit for bit).
 
 These are the pre-kernel bodies of ``geometry.halfplane_extent``, ``grid_ray_cast``,
 ``drop_collinear_vertices``, ``fan_centroid`` and ``controller._crossings`` (main at 2c1b377),
-and the 4-connectivity branch of ``navigation._grid_eval``, unchanged but for their
-docstrings.  Not used by the package.
+the 4-connectivity branch of ``navigation._grid_eval``, and ``NavigationFunction._block_parts``
+and ``_bfs4`` (main at a134896; ``self`` renamed ``nav``), ``WaypointTracker.__call__`` and the
+force part of ``CarWorld._substep`` (main at a134896), unchanged but for their docstrings.
+Not used by the package.
 """
 
 import numpy as np
+import shapely
+from pymunk.batch import BodyFields as _F
+
+from voroflock_env.dynamics.car import ROLLING_V_EPS, STEER_RATE
 
 from voroflock_env.geometry import _STEEP, _refined_rule, sequential_sum, TRIANGLE_RULES
 from voroflock_env.navigation import _grid_local
@@ -222,3 +228,236 @@ def grid_eval4(P, corners, base, gx, gy, gi, gj, nx, ny, h, want_grad):
     g = _CORNER_GRAD.take(k, axis=0)
     g[~np.isfinite(f)] = np.nan
     return (f, g)
+
+
+def block_parts(nav, blocked: np.ndarray, parts: list) -> None:
+    if not parts:
+        return
+    h = nav.resolution
+    h2 = 0.5 * h
+    arr = np.asarray(parts, dtype=object)
+    rings, ring_part = shapely.get_rings(arr, return_index=True)
+    coords, ring_of_pt = shapely.get_coordinates(rings, return_index=True)
+    same = ring_of_pt[:-1] == ring_of_pt[1:]
+    a, c = coords[:-1][same], coords[1:][same]
+    edge_part = ring_part[ring_of_pt[:-1][same]]
+    off = np.array([[-h2, -h2], [h2, -h2], [h2, h2], [-h2, h2]])
+    pts = np.concatenate([a[:, None, :] + off, c[:, None, :] + off], axis=1)  # (m, 8, 2)
+    hulls = shapely.convex_hull(shapely.multipoints(pts))
+    order = np.argsort(edge_part, kind="stable")
+    splits = np.searchsorted(edge_part[order], np.arange(len(parts) + 1))
+    x, y = nav.node_x, nav.node_y
+    nx, ny = nav.shape
+    for k, part in enumerate(parts):
+        sums = hulls[order[splits[k]:splits[k + 1]]]
+        msum = shapely.union_all(np.concatenate([[part], sums]))
+        x0, y0, x1, y1 = msum.bounds
+        i0 = max(int(np.searchsorted(x, x0, side="left")), 0)
+        i1 = min(int(np.searchsorted(x, x1, side="right")), nx)
+        j0 = max(int(np.searchsorted(y, y0, side="left")), 0)
+        j1 = min(int(np.searchsorted(y, y1, side="right")), ny)
+        if i0 >= i1 or j0 >= j1:
+            continue
+        sub = blocked[i0:i1, j0:j1]
+        todo = ~sub
+        if not todo.any():
+            continue
+        ii, jj = np.nonzero(todo)
+        shapely.prepare(msum)
+        hit = shapely.intersects_xy(msum, x[i0 + ii], y[j0 + jj])
+        sub[ii[hit], jj[hit]] = True
+
+
+def bfs4(nav, blocked: np.ndarray) -> np.ndarray:
+    nx, ny = nav.shape
+    S = ny + 2
+    open_ = np.zeros((nx + 2, S), dtype=bool)
+    open_[1:-1, 1:-1] = ~blocked
+    open_ = open_.ravel()
+    level = np.full(open_.size, -1, dtype=np.int64)
+    start = (nav.goal_index[0] + 1) * S + nav.goal_index[1] + 1
+    open_[start] = False
+    level[start] = 0
+    offs = np.array([1, -1, S, -S], dtype=np.intp)
+    owner = np.empty(open_.size, dtype=np.intp)
+    ar = np.arange(4 * 1024, dtype=np.intp)
+    frontier = np.array([start], dtype=np.intp)
+    k = 0
+    while frontier.size:
+        nb = (frontier[:, None] + offs).ravel()
+        nb = nb[open_[nb]]
+        if nb.size == 0:
+            break
+        if nb.size > ar.size:
+            ar = np.arange(2 * nb.size, dtype=np.intp)
+        idx = ar[:nb.size]
+        owner[nb] = idx
+        nb = nb[owner[nb] == idx]          # de-duplicate in O(n)
+        open_[nb] = False
+        k += 1
+        level[nb] = k
+        frontier = nb
+    level = level.reshape(nx + 2, S)[1:-1, 1:-1]
+    F = np.where(level >= 0, level * nav.resolution, np.inf)
+    return F
+
+
+def _clip(x, lo, hi):
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def tracker_call(self, world):
+    pos = np.asarray(world.positions, float)
+    th = np.asarray(world.headings, float)
+    v = np.asarray(world.speeds, float)
+    delta_now = np.asarray(world.steering, float)
+    prm = self.params
+    rows = self._rows
+    e = np.stack([np.cos(th), np.sin(th)], axis=1)
+    rear = pos - self.b * e
+
+    paths, arcs, tangents = self._paths, self._arcs, self._tangents
+    # segment switching at cusps / end
+    for _ in range(2):
+        d_seg = self.sdir[rows, self.end]
+        fwd = d_seg > 0
+        which = fwd.astype(np.intp)
+        which_col = which[:, None]
+        p_tr = np.where(fwd[:, None], pos, rear)
+        # projection in a window ahead of the current index, within the segment
+        w = self.idx[:, None] + np.arange(self.window)[None, :]
+        w = np.minimum(w, self.end[:, None])
+        pw = paths[which_col, rows[:, None], w]
+        dist = np.sum((pw - p_tr[:, None, :]) ** 2, axis=2)
+        j = w[rows, np.argmin(dist, axis=1)]
+        self.idx = np.maximum(self.idx, j)
+        pj = paths[which, rows, self.idx]
+        tj = tangents[which, rows, self.idx]
+        s_proj = arcs[which, rows, self.idx] + d_seg * np.sum((p_tr - pj) * tj, axis=1)
+        rem = arcs[which, rows, self.end] - s_proj
+        stopped = np.abs(v) < self.stop_speed
+        final = self.end >= self.last
+        at_end = (np.abs(rem) < np.where(final, self.end_tol, self.cusp_tol)) & stopped & ~self.done
+        if self._any_flow:
+            flow_end = final & self.flowing
+            at_end = np.where(flow_end, (rem < self.end_tol) & ~self.done, at_end)
+        newly_done = at_end & final
+        self.done |= newly_done
+        switch = at_end & ~final
+        if not switch.any():
+            break
+        self.start = np.where(switch, self.end, self.start)
+        self.idx = np.where(switch, self.end, self.idx)
+        self.end = np.where(switch, self.seg_end_of[rows, np.minimum(self.end + 1, self.last)], self.end)
+        self.launched &= ~switch
+
+    # lookahead point: at s_proj + ld on the tracked path, extended along the end tangent
+    ld = _clip(0.07 + 0.05 * np.abs(v), *self.lookahead)
+    s_target = s_proj + ld
+    w = self.idx[:, None] + np.arange(self.la_window)[None, :]
+    w = np.minimum(w, self.end[:, None])
+    sw = arcs[which_col, rows[:, None], w]
+    beyond = sw >= s_target[:, None]
+    has = beyond.any(axis=1)
+    k = np.argmax(beyond, axis=1)
+    j1 = w[rows, k]
+    j0 = np.maximum(j1 - 1, self.idx)
+    s0, s1 = arcs[which, rows, j0], arcs[which, rows, j1]
+    frac = np.where(s1 > s0, _clip((s_target - s0) / np.maximum(s1 - s0, 1e-12), 0.0, 1.0), 1.0)
+    p0, p1 = paths[which, rows, j0], paths[which, rows, j1]
+    look = p0 + frac[:, None] * (p1 - p0)
+    endp = paths[which, rows, self.end]
+    ext = endp + (d_seg * np.maximum(s_target - arcs[which, rows, self.end], 0.0))[:, None] \
+        * tangents[which, rows, self.end]
+    look = np.where(has[:, None], look, ext)
+
+    rel = look - p_tr
+    lx = rel[:, 0] * e[:, 0] + rel[:, 1] * e[:, 1]
+    ly = -rel[:, 0] * e[:, 1] + rel[:, 1] * e[:, 0]
+    d2 = lx * lx + ly * ly
+    wb = prm.wheelbase
+    den_f = np.maximum(d2 + wb * lx, 0.3 * d2)
+    tan_f = 2.0 * wb * ly / np.maximum(den_f, 1e-9)
+    tan_r = 2.0 * wb * ly / np.maximum(d2, 1e-9)
+    delta = np.arctan(np.where(fwd, tan_f, tan_r))
+    steer = _clip(delta / prm.max_steer, -1.0, 1.0)
+
+    # speed reference on the current segment
+    # (the remaining length one physics step ahead; on the braking branch a feedforward of the
+    # planned deceleration, so the P term does not lag behind the curve)
+    rem_ahead = rem - d_seg * v * prm.physics_dt
+    v_stop = np.sqrt(2.0 * self.a_brake * np.abs(rem_ahead))
+    if self._any_flow:
+        ahead = np.maximum(rem_ahead, 0.0)
+        v_stop = np.where(flow_end, np.sqrt(self.end_speed ** 2 + 2.0 * self.a_brake * ahead), v_stop)
+        time_left = np.maximum(self.deadline - self.elapsed, prm.physics_dt)
+        v_sched = np.maximum(self.cruise, ahead / time_left)
+        v_mag = np.minimum(np.where(flow_end, np.minimum(v_sched, prm.max_speed), prm.max_speed), v_stop)
+    else:
+        v_mag = np.minimum(prm.max_speed, v_stop)
+    # cornering: |v| ≤ sqrt(lateral_accel / κ_centre) over the samples up to the lookahead point
+    kw = np.abs(self.plans.kappa[rows[:, None], w])
+    kw = np.where(w <= j1[:, None], kw, 0.0).max(axis=1)
+    kc = kw / np.sqrt(1.0 + (self.b * kw) ** 2)
+    v_mag = np.minimum(v_mag, np.sqrt(self.lateral_accel / np.maximum(kc, 1e-9)))
+    direction = np.where(flow_end, 1.0, np.sign(rem_ahead)) if self._any_flow else np.sign(rem_ahead)
+    v_ref = d_seg * direction * v_mag
+    braking = (v_stop <= v_mag) & (v_stop < prm.max_speed) & (v * v_ref > 0) & (np.abs(v) > self.stop_speed)
+    if self._any_flow:
+        braking &= ~flow_end | (v_stop < v_sched)
+    ff = np.where(braking, -np.sign(v_ref) * self.a_brake * prm.mass / prm.engine_force, 0.0)
+    thr = _clip(self.gain * (v_ref - v) + ff, -1.0, 1.0)
+    # set the steering at standstill before driving off
+    steer_err = np.abs(_clip(delta, -prm.max_steer, prm.max_steer) - delta_now)
+    self.launched |= (steer_err < self.steer_tol) | ~stopped
+    wait = ~self.launched
+    hold = self.done | wait
+    thr = np.where(hold, _clip(-self.gain * v, -1.0, 1.0), thr)
+    steer = np.where(self.done, 0.0, steer)
+    self.elapsed += prm.physics_dt
+    return thr, steer
+
+
+def car_forces(self, thr: np.ndarray, delta_cmd: np.ndarray):
+    prm = self.params
+    dt = self.dt
+    rec = self._records()
+    col = self._col
+    th = rec[:, col[_F.ANGLE]]
+    cp = col[_F.VELOCITY]
+    vx, vy = rec[:, cp], rec[:, cp + 1]
+    w = rec[:, col[_F.ANGULAR_VELOCITY]]
+
+    # 1. steering servo
+    rate = STEER_RATE * dt
+    delta = self._steer
+    delta += _clip(delta_cmd - delta, -rate, rate)
+
+    c, s = np.cos(th), np.sin(th)
+    # 2. longitudinal force along the heading
+    v_long = vx * c + vy * s
+    f_long = thr * prm.engine_force - self._f_roll * _clip(v_long * (1.0 / ROLLING_V_EPS), -1.0, 1.0)
+    v_pred = v_long + f_long * self._dv_step
+    over = np.abs(v_pred) > prm.max_speed
+    if over.any():
+        f_gov = (_clip(v_pred, -prm.max_speed, prm.max_speed) - v_long) / self._dv_step
+        f_long = np.where(over, _clip(f_gov, -self._f_long_max, self._f_long_max), f_long)
+
+    # 3. lateral tyre forces; axle point velocities v + ω × (±a e)
+    a = self._a
+    aw = a * w
+    # front axle point velocity: (vx - aw s, vy + aw c); rear: (vx + aw s, vy - aw c)
+    cd, sd = np.cos(th + delta), np.sin(th + delta)
+    # lateral axes: front n_f = (-sd, cd), rear n = (-s, c)
+    slip_f = -(vx - aw * s) * sd + (vy + aw * c) * cd
+    slip_r = -(vx + aw * s) * s + (vy - aw * c) * c
+    k = -prm.cornering_stiffness
+    ff = _clip(k * slip_f, -self._f_axle, self._f_axle)
+    fr = _clip(k * slip_r, -self._f_axle, self._f_axle)
+
+    # 4. net force and torque (r × F with r_f = a e, r_r = -a e; e × n_f = cos δ, e × n = 1)
+    out = self._set_arr[: self.n] if self._rec_is_prefix else np.empty((self.n, 3))
+    out[:, 0] = f_long * c - ff * sd - fr * s
+    out[:, 1] = f_long * s + ff * cd + fr * c
+    out[:, 2] = a * (ff * np.cos(delta) - fr)
+    return out

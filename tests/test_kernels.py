@@ -299,3 +299,131 @@ def test_fused_grid_exponent_equals_its_points(navs, k):
             want = fan_centroid(c, v, lambda q, owner: ge(q, owner), "deg5")
             _same(got[0], want[0])
             _same(got[1], want[1])
+
+
+# ------------------------------------------------------------------ map building: blocking, BFS
+def _blocked_both(nav, parts=None):
+    """(shapely's blocked set, the compiled one) of ``parts`` (default: the map's own) on nav's grid."""
+    parts = nav._inflated_parts if parts is None else parts
+    want = nav._blocked_by_frame()
+    ref.block_parts(nav, want, parts)
+    got = nav._blocked_by_frame()
+    nav._block_parts(got, parts)
+    return want, got
+
+
+@pytest.mark.parametrize("name, seeds", [("families", range(16)), ("random", range(4)), ("stars", [0]),
+                                         ("u-trap", [0]), ("paper-fig3", [0]), ("paper-fig6", [0]),
+                                         ("forest", [0]), ("two-gaps", [0]), ("corridor", [0])])
+def test_blocking_and_bfs_equal_shapely_on_maps(name, seeds):
+    """The blocked nodes (a node's closed square meets an inflated obstacle) and the BFS levels
+    are the shapely/numpy code's on the built-in maps and generated family maps."""
+    for seed in seeds:
+        nav = _nav(name, seed)
+        want, got = _blocked_both(nav)
+        assert np.array_equal(want, got), f"{name} seed {seed}: {int((want != got).sum())} nodes differ"
+        assert np.array_equal(got, nav._blocked)
+        if nav.connectivity == 4:
+            _same(ref.bfs4(nav, nav._blocked), nav._F)
+
+
+def _polygon(rng, centre, size, k, snap):
+    """A random simple polygon (star-shaped about ``centre``, non-convex), vertices optionally
+    snapped to a lattice of pitch ``snap`` (ties: edges along and through node squares' sides)."""
+    from shapely.geometry import Polygon
+
+    ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+    rad = size * rng.uniform(0.3, 1.0, k)
+    pts = centre + np.c_[rad * np.cos(ang), rad * np.sin(ang)]
+    if snap:
+        pts = np.round(pts / snap) * snap
+    poly = Polygon(pts)
+    return poly if poly.is_valid and poly.area > 0 else poly.buffer(0)
+
+
+def _square_truth(nav, parts):
+    """The definition, node by node: the node's closed square (its sides at node ± h/2) meets a
+    part, by GEOS's exact intersection predicate (a single touching point counts)."""
+    import shapely
+
+    h2 = 0.5 * nav.resolution
+    X, Y = np.meshgrid(nav.node_x, nav.node_y, indexing="ij")
+    boxes = shapely.box(X - h2, Y - h2, X + h2, Y + h2).ravel()
+    hit, _ = shapely.STRtree(parts).query(boxes, predicate="intersects")
+    truth = nav._blocked_by_frame()
+    truth.ravel()[np.unique(hit)] = True
+    return truth
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 100_000), k=st.integers(3, 14), snap=st.sampled_from([0.0, 0.125, 0.25, 0.5]),
+       h=st.sampled_from([0.1, 0.125, 0.25, 0.3, 0.5]), with_hole=st.booleans())
+def test_blocking_is_exact_on_drawn_polygons(seed, k, snap, h, with_hole):
+    """Random non-convex polygons (with holes, unions of overlapping parts, vertices on the grid's
+    half-lattice so that square sides run along edges and touch polygon vertices exactly): the
+    compiled blocked set is the definition's, node by node, a touching corner included, wherever
+    the arithmetic is exact (dyadic h).  (The shapely union it replaced could miss such a touch:
+    its overlay rounds where hulls cross, e.g. seed 0, k 5, snap 0.125, h 0.125: one node.)  Off
+    the lattice it is also the union's."""
+    from voroflock_env.navigation import NavigationFunction
+
+    rng = np.random.default_rng(seed)
+    polys = []
+    for _ in range(int(rng.integers(1, 4))):
+        p = _polygon(rng, rng.uniform(3, 9, 2), rng.uniform(0.3, 3.0), k, snap)
+        if with_hole and p.area > 1.0:
+            p = p.difference(p.centroid.buffer(0.2 * np.sqrt(p.area), quad_segs=3))
+        polys.append(p)
+    nav = NavigationFunction((0.0, 0.0, 12.0, 12.0), (0.5, 0.5), [], resolution=h, inflation=0.0)
+    parts = [q for p in polys for q in getattr(p, "geoms", [p]) if not q.is_empty]
+    want, got = _blocked_both(nav, parts)
+    truth = _square_truth(nav, parts)
+    if h in (0.125, 0.25, 0.5):
+        # every coordinate and every ± h/2 is exact: the definition has one answer
+        assert np.array_equal(got, truth), f"{int((got != truth).sum())} nodes differ from the definition"
+    if snap == 0.0:
+        assert np.array_equal(want, got), f"{int((want != got).sum())} nodes differ from the union's"
+    # a tie on the lattice with an inexact h/2 is decided by rounding, which each formulation does
+    # at its own place (node ± h/2, vertex ± h/2, the union's overlay): a node may differ from
+    # the definition only where its square just touches (within 1e-9 m) a part
+    _differ_only_at_ties(nav, parts, got, truth)
+
+
+def _differ_only_at_ties(nav, parts, got, truth, tol=1e-9):
+    import shapely
+
+    h2 = 0.5 * nav.resolution
+    for i, j in np.argwhere(got != truth):
+        x, y = nav.node_x[i], nav.node_y[j]
+        if got[i, j]:   # blocked, but the rounded square misses: it must miss by less than tol
+            near = shapely.box(x - h2, y - h2, x + h2, y + h2)
+            assert min(shapely.distance(near, p) for p in parts) < tol, (x, y)
+        else:           # free, but the rounded square meets: a square smaller by tol must not
+            inner = shapely.box(x - h2 + tol, y - h2 + tol, x + h2 - tol, y + h2 - tol)
+            assert not any(shapely.intersects(inner, p) for p in parts), (x, y)
+
+
+def test_blocking_decides_nodes_on_hull_sides_exactly():
+    """Slanted edges whose hull sides pass exactly through grid nodes: the double evaluation
+    cannot certify those tests, the rational fallback decides them, as the definition says."""
+    from shapely.geometry import Polygon
+    from voroflock_env.navigation import NavigationFunction
+
+    h = 0.25
+    nav = NavigationFunction((0.0, 0.0, 8.0, 8.0), (0.5, 0.5), [], resolution=h, inflation=0.0)
+    # slope-1 and slope-2 edges from vertices a half-node off the grid: the hull's slanted sides
+    # run through the corners of node squares, i.e. through nodes
+    tri = Polygon([(2.125, 2.125), (5.125, 5.125), (5.125, 2.125)])
+    kite = Polygon([(3.0, 1.0), (4.0, 3.0), (3.5, 6.0), (2.0, 3.0)])
+    for parts in ([tri], [kite], [tri, kite]):
+        want, got = _blocked_both(nav, parts)
+        assert np.array_equal(got, _square_truth(nav, parts))
+    # and the fallback was needed: the compiled pass alone leaves such tests undecided
+    from voroflock_env import _kernels
+
+    ring = np.asarray(tri.exterior.coords)
+    a, c = ring[:-1], ring[1:]
+    undecided = np.empty((64, 3), dtype=np.int64)
+    n = _kernels.block_edge_hulls(np.zeros(nav.shape, bool), nav.node_x, nav.node_y, a[:, 0].copy(),
+                                  a[:, 1].copy(), c[:, 0].copy(), c[:, 1].copy(), 0.5 * h, undecided)
+    assert n > 0

@@ -454,3 +454,55 @@ def test_keep_best_ships_the_best_evaluation_and_eval_with_filter(tmp_path):
         TrainConfig.from_dict({"keep_best": "yes"})
     with pytest.raises(ConfigError, match="eval_with_filter: expected true, false or null"):
         TrainConfig.from_dict({"eval_with_filter": "yes"})
+
+
+@pytest.mark.parametrize("mode, scenario", [("residual", "families"), ("filter_eval", "random")])
+def test_vector_evaluation_is_the_per_env_evaluation(mode, scenario):
+    """Training-time evaluation in one vector env (all episodes stepped together, finished
+    copies no longer computed) gives the metrics of one ParallelEnv at a time, exactly: episodes
+    of different lengths, a procedural map per episode, with and without the filter."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from baselines.training.run import eval_envs, evaluate_policy
+    from voroflock_env.vector import VectorEnv
+
+    torch.set_num_threads(1)
+    over = {"vehicles": {"count": 4}, "procedural": {"size": 14.0}} if scenario == "families" else SMALL
+    cfg = TrainConfig(scenario=scenario, overrides=over, mode=mode, eval_episodes=4, eval_max_steps=70)
+    venv = make_vec_env(scenario, copies=1, overrides=over, mode=cfg.env_mode)
+    model = PPO("MlpPolicy", venv, seed=5, device="cpu",
+                policy_kwargs={"net_arch": [16], "log_std_init": 0.0})
+    layout = voroflock_env.parallel_env(scenario, **over).layout
+    policy = PPOPolicy(model, residual=mode == "residual")
+    vec = eval_envs(cfg, layout, vector=True)
+    assert isinstance(vec[0][1], VectorEnv) and (vec[0][1].filter == "safe") == (mode == "filter_eval")
+    got = evaluate_policy(policy, cfg, vec)
+    want = evaluate_policy(policy, cfg, eval_envs(cfg, layout, vector=False))
+    assert got == want
+    steps = got["steps"]
+    assert 0 < steps <= 70
+
+
+def test_background_evaluation_is_the_in_line_evaluation(tmp_path):
+    """``eval_in_background``: the evaluations run in a worker process on policy snapshots; the
+    history, the best evaluation and model.zip's weights are those of in-line evaluation."""
+    from stable_baselines3 import PPO
+
+    base = dict(scenario="random", overrides={**SMALL, "episode": {"max_steps": 40}}, copies=2,
+                total_timesteps=1152, eval_every=384, eval_episodes=2, eval_max_steps=20, keep_best=True,
+                mode="residual", ppo={"n_steps": 64, "batch_size": 64, "n_epochs": 2, "learning_rate": 3e-3,
+                                      "policy_kwargs": {"net_arch": [16], "log_std_init": 0.0}})
+    runs = {}
+    for flag in (False, True):
+        out = train(TrainConfig(eval_in_background=flag, **base), tmp_path / f"bg{flag}")
+        s = json.loads((out / "train_summary.json").read_text())
+        runs[flag] = (s, PPO.load(str(out / "model.zip")).policy.state_dict())
+        assert s["eval_in_background"] is flag
+    (s0, w0), (s1, w1) = runs[False], runs[True]
+    assert len(s0["eval_history"]) == 3 and s1["eval_history"] == s0["eval_history"]
+    assert s1["best_eval"] == s0["best_eval"]
+    assert all(np.array_equal(w0[k].numpy(), w1[k].numpy()) for k in w0)
+    assert s1["eval_worker_time_s"] > 0
+    with pytest.raises(ConfigError, match="eval_in_background: expected true or false"):
+        TrainConfig.from_dict({"eval_in_background": 1})

@@ -59,6 +59,10 @@ def test_each_copy_is_its_parallel_env(scenario, filt, policy):
             act = rng.uniform(-1.2, 1.2, (E, len(agents), 2)).astype(np.float32)
         else:
             act = venv.voronoi_actions()
+            some = [k for k in range(E) if (k + t) % 2]   # a changing subset of the copies
+            part = venv.voronoi_actions(copies=some)
+            for k in range(E):
+                assert np.array_equal(part[k], act[k] if k in some else np.zeros_like(act[k])), "copies="
         obs, rew, term, trunc, infos = venv.step(act)
         assert rew.shape == term.shape == trunc.shape == (E, len(agents))
         for k, env in enumerate(envs):
@@ -72,6 +76,7 @@ def test_each_copy_is_its_parallel_env(scenario, filt, policy):
             if ended:
                 resets += 1
                 assert infos["episode_length"][k] == base.step_count
+                assert np.array_equal(infos["final_positions"][k], base.positions)
                 o, _ = env.reset()
                 for i, a in enumerate(agents):
                     assert np.array_equal(o[a], obs[k, i]), "the auto-reset observation"

@@ -136,6 +136,25 @@ def _as_polygon_list(obstacles: Iterable[Any], what: str = "obstacles") -> list:
     return out
 
 
+def _in_edge_hull(x0: float, y0: float, x1: float, y1: float, h2: float, px: float,
+                  py: float) -> bool:
+    """Whether (px, py), inside the bounding box of the hull of the squares of half-side ``h2``
+    at the ends of segment (x0, y0) -> (x1, y1) (the compiled pass checked that exactly), is
+    on its two slanted sides, in exact rational arithmetic on the corners as doubles round
+    them.  Decides what ``_kernels.block_edge_hulls`` leaves undecided."""
+    from fractions import Fraction as Q
+
+    ox = h2 if y1 > y0 else -h2
+    oy = -h2 if x1 > x0 else h2
+
+    def orient(sign):
+        ux, uy = Q(x0 + sign * ox), Q(y0 + sign * oy)     # the double corner, then exact
+        vx, vy = Q(x1 + sign * ox), Q(y1 + sign * oy)
+        return (vx - ux) * (Q(py) - uy) - (vy - uy) * (Q(px) - ux)
+
+    return orient(1.0) >= 0 and orient(-1.0) <= 0
+
+
 def _grid_local(P, gx, gy, gi, gj, nx, ny, h):
     """Grid coordinates of points P (..., 2): clipped cell indices, fractional offsets and the
     inside mask.  The grid's parameters are scalars (one map) or arrays broadcasting against
@@ -332,42 +351,38 @@ class NavigationFunction:
         return bx[:, None] | by[None, :]
 
     def _block_parts(self, blocked: np.ndarray, parts: list) -> None:
-        """Mark nodes whose closed square meets one of the polygon ``parts`` (in place)."""
+        """Mark nodes whose closed square meets one of the polygon ``parts`` (in place).
+
+        A node is blocked iff it lies in the Minkowski sum of a part and its square: inside the
+        part (compiled even-odd pass), or in the convex hull of the squares at an edge's two ends
+        (compiled hull pass, exact on the corners as numpy rounds them; the few tests its error
+        bound cannot certify are decided here in rational arithmetic).  Was shapely's union of
+        each part with its edge hulls and a point-in-polygon test per node: 47.6 ms per map,
+        now 0.55; the same blocked sets on the built-in maps and 1,207 generated ones, and the
+        definition's where the union's overlay rounded a touching corner away
+        (tests/test_kernels.py)."""
         if not parts:
             return
-        h = self.resolution
-        h2 = 0.5 * h
-        arr = np.asarray(parts, dtype=object)
-        rings, ring_part = shapely.get_rings(arr, return_index=True)
+        h2 = 0.5 * self.resolution
+        rings, ring_part = shapely.get_rings(np.asarray(parts, dtype=object), return_index=True)
         coords, ring_of_pt = shapely.get_coordinates(rings, return_index=True)
         same = ring_of_pt[:-1] == ring_of_pt[1:]
-        a, c = coords[:-1][same], coords[1:][same]
-        edge_part = ring_part[ring_of_pt[:-1][same]]
-        off = np.array([[-h2, -h2], [h2, -h2], [h2, h2], [-h2, h2]])
-        pts = np.concatenate([a[:, None, :] + off, c[:, None, :] + off], axis=1)  # (m, 8, 2)
-        hulls = shapely.convex_hull(shapely.multipoints(pts))
-        order = np.argsort(edge_part, kind="stable")
-        splits = np.searchsorted(edge_part[order], np.arange(len(parts) + 1))
+        a = np.ascontiguousarray(coords[:-1][same])
+        c = np.ascontiguousarray(coords[1:][same])
+        edge_part = ring_part[ring_of_pt[:-1][same]]          # non-decreasing: rings in part order
+        part_start = np.searchsorted(edge_part, np.arange(len(parts) + 1))
         x, y = self.node_x, self.node_y
-        nx, ny = self.shape
-        for k, part in enumerate(parts):
-            sums = hulls[order[splits[k]:splits[k + 1]]]
-            msum = shapely.union_all(np.concatenate([[part], sums]))
-            x0, y0, x1, y1 = msum.bounds
-            i0 = max(int(np.searchsorted(x, x0, side="left")), 0)
-            i1 = min(int(np.searchsorted(x, x1, side="right")), nx)
-            j0 = max(int(np.searchsorted(y, y0, side="left")), 0)
-            j1 = min(int(np.searchsorted(y, y1, side="right")), ny)
-            if i0 >= i1 or j0 >= j1:
-                continue
-            sub = blocked[i0:i1, j0:j1]
-            todo = ~sub
-            if not todo.any():
-                continue
-            ii, jj = np.nonzero(todo)
-            shapely.prepare(msum)
-            hit = shapely.intersects_xy(msum, x[i0 + ii], y[j0 + jj])
-            sub[ii[hit], jj[hit]] = True
+        ax, ay, cx, cy = a[:, 0].copy(), a[:, 1].copy(), c[:, 0].copy(), c[:, 1].copy()
+        _kernels.block_interiors(blocked, x, y, ax, ay, cx, cy, part_start)
+        undecided = np.empty((256, 3), dtype=np.int64)
+        while True:
+            n = _kernels.block_edge_hulls(blocked, x, y, ax, ay, cx, cy, h2, undecided)
+            if n <= len(undecided):
+                break
+            undecided = np.empty((2 * n, 3), dtype=np.int64)   # the pass is idempotent
+        for i, j, e in undecided[:n]:
+            if not blocked[i, j] and _in_edge_hull(ax[e], ay[e], cx[e], cy[e], h2, x[i], y[j]):
+                blocked[i, j] = True
 
     def _build(self, obstacle_list: list) -> dict:
         """Compute blocking, grid values and cell tables for ``obstacle_list``."""
@@ -414,38 +429,15 @@ class NavigationFunction:
         self._clear_caches()
 
     def _bfs4(self, blocked: np.ndarray) -> np.ndarray:
-        """Vectorised BFS wavefront on the 4-neighbour graph (unit cost h)."""
+        """Breadth-first levels on the 4-neighbour graph (unit cost h), compiled."""
         nx, ny = self.shape
         S = ny + 2
         open_ = np.zeros((nx + 2, S), dtype=bool)
         open_[1:-1, 1:-1] = ~blocked
-        open_ = open_.ravel()
-        level = np.full(open_.size, -1, dtype=np.int64)
         start = (self.goal_index[0] + 1) * S + self.goal_index[1] + 1
-        open_[start] = False
-        level[start] = 0
-        offs = np.array([1, -1, S, -S], dtype=np.intp)
-        owner = np.empty(open_.size, dtype=np.intp)
-        ar = np.arange(4 * 1024, dtype=np.intp)
-        frontier = np.array([start], dtype=np.intp)
-        k = 0
-        while frontier.size:
-            nb = (frontier[:, None] + offs).ravel()
-            nb = nb[open_[nb]]
-            if nb.size == 0:
-                break
-            if nb.size > ar.size:
-                ar = np.arange(2 * nb.size, dtype=np.intp)
-            idx = ar[:nb.size]
-            owner[nb] = idx
-            nb = nb[owner[nb] == idx]          # de-duplicate in O(n)
-            open_[nb] = False
-            k += 1
-            level[nb] = k
-            frontier = nb
+        level = _kernels.bfs4_levels(open_.ravel(), start, S)
         level = level.reshape(nx + 2, S)[1:-1, 1:-1]
-        F = np.where(level >= 0, level * self.resolution, np.inf)
-        return F
+        return np.where(level >= 0, level * self.resolution, np.inf)
 
     def _dijkstra8(self, blocked: np.ndarray) -> np.ndarray:
         """Dijkstra on the 8-neighbour graph (costs h, √2 h, no corner cutting)."""

@@ -38,6 +38,8 @@ returns, for it:
 * ``obs[e]``: the first observation of the new episode;
 * ``infos["final_obs"][e]``: the last observation of the episode that ended
   (``infos["_final_obs"][e]`` True; the other rows are zero);
+* ``infos["final_positions"][e]``: its vehicles' last positions, (N, 2) float64 m (zero where
+  ``_final_obs`` is False), what ``positions`` showed before the reset replaced them;
 * ``rewards[e]``, ``terminations[e]``, ``truncations[e]`` and the per-vehicle info columns: the
   final step's;
 * ``infos["episode_return"][e]`` (mean over vehicles of the summed reward) and
@@ -62,8 +64,8 @@ from gymnasium import spaces
 
 from .actions import ActionError, clip_to_unit_disc
 from .controller import Terrain, compute_safe_sets, flock_step, nearest_safe_points
-from .dynamics.integrator import Walls, WallStack, resolve_moves
-from .environment import INFO_KEYS, REWARD_TERMS, VoroflockEnv, _flatten_overrides, _World
+from .dynamics.integrator import WallStack, resolve_moves
+from .environment import REWARD_TERMS, VoroflockEnv, _flatten_overrides, _World
 from .errors import ConfigError, EnvStateError
 from .geometry import SegmentStack
 from .navigation import NavigationStack
@@ -276,6 +278,11 @@ class VectorEnv(_Spaces):
         return self.params
 
     @property
+    def template(self) -> Scenario:
+        """The scenario every copy is made from (a procedural one unrealised)."""
+        return self._template
+
+    @property
     def terrain(self) -> Terrain:
         """The maps as the controller reads them (one NavigationFunction, or a stack with each
         vehicle's slot)."""
@@ -381,12 +388,14 @@ class VectorEnv(_Spaces):
         done = gathered | truncated
         infos["_final_obs"] = done
         infos["final_obs"] = np.zeros((e, n, self.layout.size), dtype=np.float32)
+        infos["final_positions"] = np.zeros((e, n, 2))
         infos["episode_return"] = self._return.reshape(e, n).mean(axis=1)
         infos["episode_length"] = self._steps.copy()
         obs = obs.reshape(e, n, -1)
         if done.any():
             finished = np.flatnonzero(done)
             infos["final_obs"][finished] = obs[finished]
+            infos["final_positions"][finished] = self._positions.reshape(e, n, 2)[finished]
             self._reset_copies(finished)
             rows = (finished[:, None] * n + np.arange(n)).ravel()
             self._f[rows], grad_rows = Terrain(self._nav, self._maps).value_and_gradient(self._positions[rows], rows)
@@ -424,20 +433,39 @@ class VectorEnv(_Spaces):
         return lay.pack(len(rows), **fields, neighbours=np.clip(rel, -1, 1), neighbour_mask=mask, ranges=ranges)
 
     # ---------------------------------------------------------------- the analytic policy, batched
-    def voronoi_actions(self, progress: str | None = None, step_gain: float | None = None) -> np.ndarray:
+    def voronoi_actions(self, progress: str | None = None, step_gain: float | None = None,
+                        copies=None) -> np.ndarray:
         """(E, N, 2) float64: the Voronoi policy's action of every vehicle of every copy, from
         one :func:`~voroflock_env.controller.flock_step` call (``progress`` / ``step_gain``
         override the scenario's, like :class:`baselines.policies.VoronoiPolicy`; the
         ``voronoi-progress`` policy is ``progress="descent", step_gain=1.5``).  float64 on
-        purpose: a float32 action rounds the step by more than ε."""
+        purpose: a float32 action rounds the step by more than ε.
+
+        ``copies``: compute only these copies' actions (the others are zero), e.g. the copies
+        an evaluation still records; each copy's actions are the same either way (a vehicle's
+        step depends only on its own copy).  ``last_flock_step`` holds the computed rows.
+        """
         self._require_reset()
         params = self.params
         over = {k: v for k, v in (("progress", progress), ("step_gain", step_gain)) if v is not None}
         if over:
             params = dataclasses.replace(params, **over)
-        self.last_flock_step = flock_step(self._positions, self._nav, params, validate=False, maps=self._maps,
-                                          groups=self._groups)
-        return (self.last_flock_step.steps / params.u_max).reshape(self.num_envs, self.num_agents, 2)
+        e, n = self.num_envs, self.num_agents
+        if copies is None:
+            self.last_flock_step = flock_step(self._positions, self._nav, params, validate=False, maps=self._maps,
+                                              groups=self._groups)
+            return (self.last_flock_step.steps / params.u_max).reshape(e, n, 2)
+        copies = np.unique(np.asarray(copies, dtype=np.intp))
+        if copies.size and (copies[0] < 0 or copies[-1] >= e):
+            raise ConfigError(f"voronoi_actions: copies must lie in 0..{e - 1}, got {copies.tolist()}")
+        rows = (copies[:, None] * n + np.arange(n)).ravel()
+        out = np.zeros((e * n, 2))
+        if rows.size:
+            self.last_flock_step = flock_step(self._positions[rows], self._nav, params, validate=False,
+                                              maps=None if self._maps is None else self._maps[rows],
+                                              groups=self._groups[rows])
+            out[rows] = self.last_flock_step.steps / params.u_max
+        return out.reshape(e, n, 2)
 
     def close(self) -> None:
         self._closed = True
@@ -503,6 +531,7 @@ class LoopVectorEnv(_Spaces):
         term = np.ones((e, n), dtype=bool)
         trunc = np.zeros((e, n), dtype=bool)
         final = np.zeros((e, n, self.layout.size), dtype=np.float32)
+        final_positions = np.zeros((e, n, 2))
         done = np.zeros(e, dtype=bool)
         for k, env in enumerate(self._copies):
             base = env.unwrapped
@@ -517,12 +546,14 @@ class LoopVectorEnv(_Spaces):
             if not base.agents:
                 done[k] = True
                 final[k] = obs[k]
+                final_positions[k] = base.positions
                 o, _ = env.reset()
                 obs[k] = 0.0
                 for agent, ob in o.items():
                     obs[k, base._index[agent]] = ob
         columns["_final_obs"] = done
         columns["final_obs"] = final
+        columns["final_positions"] = final_positions
         columns["episode_return"] = self._return.mean(axis=1)
         columns["episode_length"] = self._steps.copy()
         self._return[done] = 0.0

@@ -22,8 +22,8 @@ from voroflock_env.scenario import load_scenario
 
 from ..policies.registry import parse_policy
 
-__all__ = ["EpisodeResult", "EpisodeRecord", "run_episode", "run_one", "headings_from_trajectory",
-           "load_with_overrides", "load_scenarios", "check_run_arguments"]
+__all__ = ["EpisodeResult", "EpisodeRecord", "run_episode", "run_episodes_vector", "vector_metrics",
+           "run_one", "headings_from_trajectory", "load_with_overrides", "load_scenarios", "check_run_arguments"]
 
 #: Manoeuvre codes of a car-step without a move.
 _NO_MOVE = (KIND_CODES["none"], KIND_CODES["stay"])
@@ -89,9 +89,13 @@ class EpisodeResult:
 
     def metrics(self, env) -> dict:
         """Episode metrics (see :func:`voroflock_env.metrics.summarize_episode`)."""
+        base = env.unwrapped
+        return self.metrics_of(base.scenario, base.controller_params, base.obstacles)
+
+    def metrics_of(self, sc, params, obstacles) -> dict:
+        """:meth:`metrics` from the episode's (realised) scenario, controller parameters and
+        obstacle union instead of its env (an episode of a vector env's copy)."""
         a = self.arrays()
-        sc = env.unwrapped.scenario
-        params = env.unwrapped.controller_params
         m = summarize_episode(
             a["positions"],
             goal=sc.map.goal,
@@ -100,7 +104,7 @@ class EpisodeResult:
             R=params.R,
             radius=params.radius,
             u_max=params.u_max,
-            obstacles=env.unwrapped.obstacles,
+            obstacles=obstacles,
             bounds=sc.map.bounds,
             f=a["f"],
             collisions_vehicle=a["collisions_vehicle"],
@@ -202,6 +206,74 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
     except KeyboardInterrupt:
         res.interrupted = True
     return res
+
+
+def run_episodes_vector(venv, policy, seed: int, max_steps: int | None = None) -> list:
+    """One episode in each copy of a vector env, stepped together: copy ``e`` plays the episode
+    that :func:`run_episode` plays on ``parallel_env(...)`` from seed ``seed + e`` (the vector
+    env's copies equal ParallelEnvs bit for bit), so the results are the same, in one batched
+    step for all copies instead of one env at a time.
+
+    ``policy`` needs ``reset_vector(venv, seed)`` and ``predict_vector(obs (E, N, D), venv,
+    copies)`` -> (E, N, 2) (:class:`~baselines.policies.learned.LearnedPolicy` has them), acting
+    for ``copies`` only.  A copy whose episode has ended is auto-reset by the env and stepped on
+    with zero actions (not computed) until the last copy ends; what it does then is not
+    recorded.  Returns [(EpisodeResult, realised Scenario)] per copy (compute_seconds: the
+    batched predict's time, shared by the copies).
+    """
+    obs, infos = venv.reset(seed=int(seed))
+    policy.reset_vector(venv, seed=int(seed))
+    e_count = venv.num_envs
+    scenarios = venv.scenarios
+    positions = venv.positions
+    results = [EpisodeResult(seed=int(seed) + k) for k in range(e_count)]
+    for k, res in enumerate(results):
+        res.positions.append(positions[k])
+        res.f.append(np.asarray(infos["f"][k], dtype=float))
+    live = np.ones(e_count, dtype=bool)
+    step = 0
+    try:
+        while live.any() and (max_steps is None or step < max_steps):
+            t0 = time.perf_counter()
+            actions = policy.predict_vector(obs, venv, copies=np.flatnonzero(live))
+            spent = time.perf_counter() - t0
+            obs, rewards, _, _, infos = venv.step(actions)
+            done = infos["_final_obs"]
+            positions = np.where(done[:, None, None], infos["final_positions"], venv.positions)
+            changed = infos.get("filter_changed")
+            n = venv.num_agents
+            for k in np.flatnonzero(live):
+                res = results[k]
+                res.compute_seconds.append(spent)
+                res.positions.append(positions[k])
+                res.f.append(np.asarray(infos["f"][k], dtype=float))
+                res.collisions_vehicle.append(np.asarray(infos["collisions_vehicle"][k], dtype=np.int64))
+                res.collisions_obstacle.append(np.asarray(infos["collisions_obstacle"][k], dtype=np.int64))
+                res.rewards.append(np.asarray(rewards[k], dtype=float))
+                res.interventions.append(int(np.sum(changed[k])) if changed is not None else 0)
+                res.excursions.append(np.full(n, np.nan))
+                res.braked.append(np.zeros(n, dtype=bool))
+                res.stood.append(np.zeros(n, dtype=bool))
+                res.flowed.append(np.zeros(n, dtype=bool))
+                res.stall_causes.append(None)
+            live &= ~done
+            step += 1
+    except KeyboardInterrupt:
+        for res in results:
+            res.interrupted = True
+    return list(zip(results, scenarios))
+
+
+def vector_metrics(venv, policy, seed: int, max_steps: int | None = None) -> list:
+    """The :meth:`EpisodeResult.metrics` of :func:`run_episodes_vector`'s episodes, one per copy."""
+    import shapely
+
+    out = []
+    for res, sc in run_episodes_vector(venv, policy, seed, max_steps):
+        polygons = sc.map.polygons()
+        union = shapely.union_all(polygons) if polygons else shapely.Polygon()
+        out.append(res.metrics_of(sc, venv.controller_params, union))
+    return out
 
 
 def _stall_cause(policy, before, n: int):

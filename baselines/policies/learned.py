@@ -139,6 +139,39 @@ class LearnedPolicy(Policy):
         return actions
 
 
+    def reset_vector(self, venv, seed: int | None = None) -> None:
+        """Start episodes in every copy of a vector env (:func:`voroflock_env.vector_env`):
+        the observation-size check and torch's seed, as :meth:`reset` does for one env."""
+        if tuple(self.obs_shape) != tuple(venv.single_observation_space.shape):
+            raise ConfigError(
+                f"{self.label}: observation size {self.obs_shape[0]} does not match the vector env's "
+                f"{venv.single_observation_space.shape[0]}")
+        # a residual's base: the vector env has integrator vehicles only, on which both bases
+        # (voronoi, voronoi-car) are the Voronoi action, venv.voronoi_actions()
+        if self.use_filter:
+            raise ConfigError(f"{self.label}: use_filter with a vector env: make it with filter='safe' instead")
+        if seed is not None and not self.deterministic:
+            import torch
+
+            torch.manual_seed(int(seed))
+
+    def predict_vector(self, observations: np.ndarray, venv, copies=None) -> np.ndarray:
+        """(E, N, 2) float64 actions for a vector env's (E, N, D) observations: copy ``e`` gets
+        what :meth:`predict` returns in a ParallelEnv in copy ``e``'s state.  ``copies``: act
+        only for these (the others get zeros).  One network call per copy on purpose: a batch
+        of E·N rows may round differently from N rows (the matrix kernels block by batch size),
+        and an evaluation must not depend on how many episodes run beside it; the residual's
+        Voronoi actions are one batched call."""
+        obs = np.asarray(observations, dtype=np.float32)
+        e, n = obs.shape[:2]
+        act = np.zeros((e, n, 2))
+        for k in range(e) if copies is None else copies:
+            act[k] = np.clip(np.asarray(self._act(obs[k]), dtype=np.float64).reshape(n, 2), -1.0, 1.0)
+        if self.residual:
+            act = clip_to_unit_disc(act + venv.voronoi_actions(copies=copies))
+        return act
+
+
 class PPOPolicy(LearnedPolicy):
     """A trained SB3 PPO model as a policy for every vehicle of a voroflock env.
 

@@ -16,30 +16,42 @@ from voroflock_env.environment import parallel_env
 from voroflock_env.errors import ConfigError
 from voroflock_env.io import atomic_write, write_json_atomic, write_text_atomic
 from voroflock_env.safety import SafetyFilter
+from voroflock_env.vector import VectorEnv, vector_env
 from voroflock_env.scenario import load_scenario
 
-from ..evaluation.episode import run_episode
+from ..evaluation.episode import run_episode, vector_metrics
 from ..seeds import TRAIN_EVAL_OFFSET
 from .config import CommonTrainConfig
 
 __all__ = ["eval_envs", "evaluate_policy", "learning_curve", "prepare_run", "finish_run", "TrainingInterrupted"]
 
 
-def eval_envs(cfg: CommonTrainConfig, layout) -> list:
-    """(name, env) per evaluation scenario, wrapped in the filter where the mode says so."""
+def eval_envs(cfg: CommonTrainConfig, layout, vector: bool = False) -> list:
+    """(name, env) per evaluation scenario, wrapped in the filter where the mode says so.
+
+    ``vector``: integrator scenarios get one vector env of ``cfg.eval_episodes`` copies instead
+    (:func:`voroflock_env.vector_env`, filter inside), whose episodes :func:`evaluate_policy`
+    plays together — the same episodes and metrics as one ParallelEnv at a time
+    (tests/test_sb3.py checks it), in a batched step; car scenarios stay ParallelEnvs.
+    """
     specs = cfg.eval_scenarios if cfg.eval_scenarios is not None else [cfg.scenario]
     out = []
     for spec in specs:
-        if spec == cfg.scenario:
-            env = parallel_env(spec, **cfg.overrides)
+        overrides = cfg.overrides if spec == cfg.scenario else {}
+        sc = load_scenario(spec)
+        if vector and sc.dynamics.model == "integrator":
+            env = vector_env(sc, num_envs=cfg.eval_episodes, filter="safe" if cfg.eval_filter else None,
+                             **overrides)
+            name = env.template.name
         else:
-            env = parallel_env(load_scenario(spec))
+            env = parallel_env(sc, **overrides)
+            name = env.unwrapped.scenario.name
         if env.layout != layout:
             raise ConfigError(f"eval_scenarios: {spec!r} has another observation layout than the training "
                               "scenario (neighbours, rays or dynamics differ)")
-        if cfg.eval_filter:
+        if cfg.eval_filter and not isinstance(env, VectorEnv):
             env = SafetyFilter(env, mode="safe")
-        out.append((env.unwrapped.scenario.name, env))
+        out.append((name, env))
     return out
 
 
@@ -50,7 +62,9 @@ def evaluate_policy(policy, cfg: CommonTrainConfig, envs) -> dict:
     allm = []
     for name, env in envs:
         ms = []
-        for e in range(cfg.eval_episodes):
+        if isinstance(env, VectorEnv):
+            ms = vector_metrics(env, policy, TRAIN_EVAL_OFFSET, max_steps=cfg.eval_max_steps)
+        for e in range(0 if isinstance(env, VectorEnv) else cfg.eval_episodes):
             res = run_episode(env, policy, TRAIN_EVAL_OFFSET + e, max_steps=cfg.eval_max_steps)
             ms.append(res.metrics(env))
         per[name] = _means(ms)

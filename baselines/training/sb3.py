@@ -28,6 +28,10 @@ TensorBoard event file (SB3's logger; ``eval/*`` rows included), ``checkpoints/m
 last), ``learning_curve.png`` (evaluation return and success vs timesteps) and
 ``train_summary.json`` (wall time, timesteps, agent-transitions per second, evaluations,
 ``best_eval``).  ``eval_with_filter: true`` evaluates through the safety filter whatever the mode.
+Evaluation of integrator scenarios steps its episodes together in one vector env
+(:func:`baselines.evaluation.episode.run_episodes_vector`: the per-env metrics, exactly);
+``eval_in_background: true`` runs it in a worker process on policy snapshots while training
+goes on (the same history and best model).
 Exit status 2 and one line for a bad config or flag; Ctrl-C saves the model so far (status 130).
 
 Env stepping: for integrator scenarios the copies are one vector env
@@ -101,6 +105,12 @@ class TrainConfig(CommonTrainConfig):
     """Passes over the demonstrations (MSE of the mean action, Adam, minibatches of ``batch_size``)."""
     bc_learning_rate: float = 1e-3
     """Adam step size of the behaviour-cloning warm start."""
+    eval_in_background: bool = False
+    """Run the periodic evaluations in a worker process on a snapshot of the policy, while
+    training goes on (RLlib's ``evaluation_parallel_to_training``): the same episodes, metrics
+    and ``keep_best`` model as in-line evaluation, bit for bit (the worker uses
+    ``torch_threads`` too), off the training loop's clock; results are logged when they arrive.
+    Pays where a core is free beside the learner (one-threaded here on two cores)."""
     keep_best: bool = False
     """``model.zip`` is the model of the best evaluation (highest success rate, then highest
     return; the final evaluation included; the earliest on a tie) and ``final_model.zip`` the
@@ -127,6 +137,8 @@ class TrainConfig(CommonTrainConfig):
             raise ConfigError(f"{source}: vector_env and subprocess: expected at most one of them true "
                               "(the vector env steps every copy in one array program)")
         check_number(source, "bc_learning_rate", self.bc_learning_rate)
+        if not isinstance(self.eval_in_background, bool):
+            raise ConfigError(f"{source}: eval_in_background: expected true or false, got {self.eval_in_background!r}")
         if not isinstance(self.keep_best, bool):
             raise ConfigError(f"{source}: keep_best: expected true or false, got {self.keep_best!r}")
         if self.keep_best and (self.eval_episodes == 0 or self.eval_every == 0):
@@ -238,7 +250,102 @@ def _better(m: dict, than: dict | None) -> bool:
     return (m["success"], m["return_mean"]) > (than["success"], than["return_mean"])
 
 
-def _make_callback(cfg: TrainConfig, out_dir: Path, eval_envs, history: list, timing: dict, best: dict):
+def _model_bytes(model) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    model.save(buf)
+    return buf.getvalue()
+
+
+_WORKER: dict = {}
+
+
+def _eval_worker_init(cfg: TrainConfig, vector: bool) -> None:
+    """Worker of ``eval_in_background``: the evaluation envs, built once per worker."""
+    import torch
+
+    torch.set_num_threads(cfg.torch_threads)   # the learner's threads: the same actions, bit for bit
+    layout = parallel_env(cfg.scenario, **cfg.overrides).layout
+    _WORKER.update(cfg=cfg, envs=eval_envs(cfg, layout, vector=vector))
+
+
+def _eval_worker_run(snapshot: bytes) -> tuple:
+    """(metrics, seconds) of :func:`evaluate` on a model snapshot (``model.save`` bytes)."""
+    import io
+
+    from stable_baselines3 import PPO
+
+    t0 = time.perf_counter()
+    model = PPO.load(io.BytesIO(snapshot), device="cpu")
+    m = evaluate(model, _WORKER["cfg"], _WORKER["envs"])
+    return m, time.perf_counter() - t0
+
+
+class _Evaluations:
+    """Periodic evaluations, in line or in a worker process (``eval_in_background``), and what
+    follows each: the history, ``eval/*`` log rows, the progress bar, the best model."""
+
+    def __init__(self, cfg: TrainConfig, out_dir: Path, envs, history: list, timing: dict, best: dict,
+                 vector: bool) -> None:
+        self.cfg, self.out_dir, self.envs = cfg, out_dir, envs
+        self.history, self.timing, self.best = history, timing, best
+        self.pending: list = []       # (timesteps, snapshot bytes, future), oldest first
+        self.pool = None
+        if cfg.eval_in_background and cfg.eval_episodes > 0:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            # spawn: a fresh interpreter (torch and numba do not survive a fork reliably)
+            self.pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_eval_worker_init,
+                                            initargs=(cfg, vector))
+
+    def submit(self, model, logger, bar) -> None:
+        if self.cfg.eval_episodes == 0:
+            return
+        t = int(model.num_timesteps)
+        t0 = time.perf_counter()
+        if self.pool is None:
+            m = evaluate(model, self.cfg, self.envs)
+            self.timing["eval_s"] += time.perf_counter() - t0
+            self._record(t, m, lambda: _save_model(model, self.out_dir / "model.zip"), logger, bar)
+            return
+        snapshot = _model_bytes(model)
+        self.pending.append((t, snapshot, self.pool.submit(_eval_worker_run, snapshot)))
+        self.timing["eval_s"] += time.perf_counter() - t0
+        self.collect(logger, bar, wait=False)
+
+    def collect(self, logger, bar, wait: bool) -> None:
+        """Record the finished background evaluations in order (all of them with ``wait``)."""
+        t0 = time.perf_counter()
+        while self.pending and (wait or self.pending[0][2].done()):
+            t, snapshot, fut = self.pending.pop(0)
+            m, seconds = fut.result()
+            self.timing["eval_worker_s"] = self.timing.get("eval_worker_s", 0.0) + seconds
+            self._record(t, m, lambda: atomic_write(self.out_dir / "model.zip",
+                                                    lambda tmp: Path(tmp).write_bytes(snapshot)), logger, bar)
+        self.timing["eval_s"] += time.perf_counter() - t0
+
+    def _record(self, t: int, m: dict, save_best, logger, bar) -> None:
+        self.history.append({"timesteps": t, **m})
+        for key, value in m.items():
+            if key != "scenarios":
+                logger.record(f"eval/{key}", value)
+        for name, sm in m.get("scenarios", {}).items():
+            for key in ("success", "return_mean", "collisions"):
+                logger.record(f"eval/{name}/{key}", sm[key])
+        bar.set_postfix(success=f"{m['success']:.2f}", ret=f"{m['return_mean']:.1f}")
+        if self.cfg.keep_best and _better(m, self.best.get("eval")):
+            self.best["eval"] = {"timesteps": t, **m}
+            save_best()
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = None
+
+
+def _make_callback(cfg: TrainConfig, out_dir: Path, evaluations: _Evaluations):
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
@@ -264,24 +371,15 @@ def _make_callback(cfg: TrainConfig, out_dir: Path, eval_envs, history: list, ti
                     self.next_ckpt += cfg.checkpoint_every
             return True
 
-        def run_eval(self) -> dict:
-            if cfg.eval_episodes == 0:
-                return {}
-            t0 = time.perf_counter()
-            m = evaluate(self.model, cfg, eval_envs)
-            timing["eval_s"] += time.perf_counter() - t0
-            history.append({"timesteps": int(self.num_timesteps), **m})
-            for key, value in m.items():
-                if key != "scenarios":
-                    self.logger.record(f"eval/{key}", value)
-            for name, sm in m.get("scenarios", {}).items():
-                for key in ("success", "return_mean", "collisions"):
-                    self.logger.record(f"eval/{name}/{key}", sm[key])
-            self.bar.set_postfix(success=f"{m['success']:.2f}", ret=f"{m['return_mean']:.1f}")
-            if cfg.keep_best and _better(m, best.get("eval")):
-                best["eval"] = {"timesteps": int(self.num_timesteps), **m}
-                _save_model(self.model, out_dir / "model.zip")
-            return m
+        def run_eval(self) -> None:
+            evaluations.submit(self.model, self.logger, self.bar)
+
+        def finish_evals(self) -> None:
+            """Wait for the background evaluations still running and record them."""
+            evaluations.collect(self.logger, self.bar, wait=True)
+
+        def _on_rollout_end(self) -> None:
+            evaluations.collect(self.logger, self.bar, wait=False)
 
         def _on_training_end(self) -> None:
             self.bar.close()
@@ -316,15 +414,17 @@ def train(config: TrainConfig, out_dir) -> Path:
         venv = make_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
                             filter_penalty=cfg.filter_penalty, subprocess=cfg.subprocess,
                             residual_base=cfg.residual_base)
+    evaluations = None
     try:
-        evaluation_envs = eval_envs(cfg, layout) if cfg.eval_episodes > 0 else []
+        evaluation_envs = eval_envs(cfg, layout, vector=use_vector) if cfg.eval_episodes > 0 else []
         model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0, **_sb3_ppo_kwargs(cfg))
         model.set_logger(configure(str(out_dir), ["csv", "tensorboard"]))
         bc = behaviour_clone(model, cfg) if cfg.bc_demos else None
         history: list = []
         timing = {"eval_s": 0.0}
         best: dict = {}
-        callback = _make_callback(cfg, out_dir, evaluation_envs, history, timing, best)
+        evaluations = _Evaluations(cfg, out_dir, evaluation_envs, history, timing, best, vector=use_vector)
+        callback = _make_callback(cfg, out_dir, evaluations)
         interrupted = False
         t0 = time.perf_counter()
         try:
@@ -332,8 +432,12 @@ def train(config: TrainConfig, out_dir) -> Path:
         except KeyboardInterrupt:
             interrupted = True
         learn_s = time.perf_counter() - t0
+        eval_in_learn_s = timing["eval_s"]  # the evaluations' share of learn_s (not the final one's)
         if not interrupted and cfg.eval_episodes > 0:
             callback.run_eval()
+        callback.finish_evals()   # every evaluation submitted is recorded, also after Ctrl-C
+        evaluations.close()
+        if not interrupted and cfg.eval_episodes > 0:
             model.logger.record("time/total_timesteps", model.num_timesteps)
             model.logger.dump(model.num_timesteps)
         if cfg.keep_best:
@@ -346,7 +450,7 @@ def train(config: TrainConfig, out_dir) -> Path:
             _save_model(model, out_dir / "model.zip")
         wall = time.perf_counter() - t0
         steps = int(model.num_timesteps)
-        train_s = max(learn_s - timing["eval_s"], 1e-9)
+        train_s = max(learn_s - eval_in_learn_s, 1e-9)
         summary = {
             "scenario": cfg.scenario,
             "mode": cfg.mode,
@@ -357,7 +461,9 @@ def train(config: TrainConfig, out_dir) -> Path:
             "timesteps": steps,
             "wall_time_s": wall,
             "learn_time_s": learn_s,
-            "eval_time_s": timing["eval_s"],
+            "eval_time_s": timing["eval_s"],     # in background: the learner's share (snapshots, the final wait)
+            "eval_in_background": cfg.eval_in_background,
+            "eval_worker_time_s": timing.get("eval_worker_s"),
             "agent_transitions_per_s": steps / max(learn_s, 1e-9),
             "agent_transitions_per_s_excluding_eval": steps / train_s,
             "torch_threads": cfg.torch_threads,
@@ -382,6 +488,8 @@ def train(config: TrainConfig, out_dir) -> Path:
         if interrupted:
             raise TrainingInterrupted(out_dir)
     finally:
+        if evaluations is not None:
+            evaluations.close()
         venv.close()
     return out_dir
 

@@ -35,6 +35,8 @@ eval_every: 122880             # 10 % of the run
 eval_episodes: 6               # env seeds 2 000 000 .. 2 000 005 (one map per family on average)
 eval_max_steps: 600
 checkpoint_every: 245760
+eval_in_background: true       # evaluations in a worker process on a policy snapshot, beside the
+                               # learner (the same results as in line; off the training clock)
 keep_best: true                # model.zip: the best evaluation's model (success, then return); the
                                # unfiltered residual's return falls late in this run (more contacts)
 torch_threads: 1

@@ -57,8 +57,10 @@ closing speed × dt; :func:`collision_slop` is chosen as 2·max_speed·dt so tha
 of two cars at full speed stay within the slop.  Chipmunk does not push overlaps shallower than
 the slop apart, so overlaps stay ≤ slop afterwards.
 
-Performance: the per-substep Python work is a fixed number of numpy operations on (N,)
-arrays, one batched get and one batched set; no per-body Python callbacks (collision
+Performance: per substep, one compiled pass over the cars for steps 1–4
+(:mod:`~voroflock_env.dynamics._car_kernels`, bit for bit the numpy formulation's arithmetic; the
+trigonometry stays numpy's, five calls), one batched get (skipped when the tracker's read of
+the same state is still current) and one batched set; no per-body Python callbacks (collision
 callbacks run only at begin events).
 
 Pickling
@@ -99,6 +101,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
+from .._lazy import car_kernels as _car_kernels
 from ..errors import ConfigError
 from .car_params import CarParams
 
@@ -493,6 +496,14 @@ class CarWorld:
 
     def _commands(self, throttle, steer):
         n = self.n
+        if throttle is not None and steer is not None:
+            a, b = np.asarray(throttle), np.asarray(steer)
+            if a.shape == b.shape == (n,) and a.dtype == b.dtype == np.float64:
+                # the controller's path, every physics step: one compiled pass (the same values)
+                thr, st = np.empty(n), np.empty(n)
+                if not _car_kernels.commands(a, b, self.params.max_steer, self._crashed, thr, st):
+                    raise ValueError("throttle/steer: expected finite commands")
+                return thr, st
         thr = np.zeros(n) if throttle is None else np.broadcast_to(np.asarray(throttle, float), (n,))
         st = np.zeros(n) if steer is None else np.broadcast_to(np.asarray(steer, float), (n,))
         if not (np.isfinite(thr).all() and np.isfinite(st).all()):
@@ -507,45 +518,25 @@ class CarWorld:
     def _substep(self, thr: np.ndarray, delta_cmd: np.ndarray) -> None:
         prm = self.params
         dt = self.dt
-        rec = self._records()
+        # the state as the last read left it (the tracker reads it before every physics step;
+        # nothing moved since) or a fresh read (which also rebuilds the batch buffers after unpickling)
+        rec = self._cache if self._cache is not None and self._get_buf is not None else self._records()
         col = self._col
         th = rec[:, col[_F.ANGLE]]
         cp = col[_F.VELOCITY]
         vx, vy = rec[:, cp], rec[:, cp + 1]
         w = rec[:, col[_F.ANGULAR_VELOCITY]]
-
-        # 1. steering servo
-        rate = STEER_RATE * dt
+        # 1. steering servo, then the angles; the trigonometry is numpy's (module _car_kernels)
         delta = self._steer
-        delta += _clip(delta_cmd - delta, -rate, rate)
-
+        front = np.empty(self.n)
+        _car_kernels.servo_angles(th, delta, delta_cmd, STEER_RATE * dt, front)
         c, s = np.cos(th), np.sin(th)
-        # 2. longitudinal force along the heading
-        v_long = vx * c + vy * s
-        f_long = thr * prm.engine_force - self._f_roll * _clip(v_long * (1.0 / ROLLING_V_EPS), -1.0, 1.0)
-        v_pred = v_long + f_long * self._dv_step
-        over = np.abs(v_pred) > prm.max_speed
-        if over.any():
-            f_gov = (_clip(v_pred, -prm.max_speed, prm.max_speed) - v_long) / self._dv_step
-            f_long = np.where(over, _clip(f_gov, -self._f_long_max, self._f_long_max), f_long)
-
-        # 3. lateral tyre forces; axle point velocities v + ω × (±a e)
-        a = self._a
-        aw = a * w
-        # front axle point velocity: (vx - aw s, vy + aw c); rear: (vx + aw s, vy - aw c)
-        cd, sd = np.cos(th + delta), np.sin(th + delta)
-        # lateral axes: front n_f = (-sd, cd), rear n = (-s, c)
-        slip_f = -(vx - aw * s) * sd + (vy + aw * c) * cd
-        slip_r = -(vx + aw * s) * s + (vy - aw * c) * c
-        k = -prm.cornering_stiffness
-        ff = _clip(k * slip_f, -self._f_axle, self._f_axle)
-        fr = _clip(k * slip_r, -self._f_axle, self._f_axle)
-
-        # 4. net force and torque (r × F with r_f = a e, r_r = -a e; e × n_f = cos δ, e × n = 1)
+        cd, sd = np.cos(front), np.sin(front)
+        # 2.-4. longitudinal force and governor, lateral tyre forces, net force and torque
         out = self._set_arr[: self.n] if self._rec_is_prefix else np.empty((self.n, 3))
-        out[:, 0] = f_long * c - ff * sd - fr * s
-        out[:, 1] = f_long * s + ff * cd + fr * c
-        out[:, 2] = a * (ff * np.cos(delta) - fr)
+        _car_kernels.tyre_forces(vx, vy, w, c, s, cd, sd, np.cos(delta), thr, out, prm.engine_force,
+                                 self._f_roll, 1.0 / ROLLING_V_EPS, self._dv_step, prm.max_speed,
+                                 self._f_long_max, self._a, -prm.cornering_stiffness, self._f_axle)
         if not self._rec_is_prefix:
             self._set_arr[self._rec] = out
         pb.set_space_bodies(self.space, _SET_FIELDS, self._set_buf)

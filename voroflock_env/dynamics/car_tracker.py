@@ -18,6 +18,10 @@ so the car arrives at the period's end at about the end speed; passing the end i
 straight (the braking path the planner checked).  A launch (a plan that starts moving) never
 stops to set its steering.
 
+The tracker runs every physics step (200 times a control period), so it is two compiled passes
+over the cars (:mod:`~voroflock_env.dynamics._car_kernels`) around numpy's ``arctan`` of the
+steering angle: the numpy formulation's arithmetic, bit for bit (``tests/test_car_kernels.py``).
+
 :func:`drive_to_targets` is the env's waypoint step: plan, track for one control period, and
 report the outcome (see there for what ``excursion`` measures); it drives a
 :class:`~voroflock_env.dynamics.car.CarWorld` or a
@@ -28,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .car import _clip  # np.clip at a fraction of its call overhead: the tracker runs every physics step
+from .._lazy import car_kernels as _car_kernels
 from .car_params import CarParams
 from .car_planner import LATERAL_ACCEL, Plans, plan_acceleration, plan_manoeuvres
 
@@ -136,113 +140,23 @@ class WaypointTracker:
         return np.concatenate([np.zeros((len(p), 1)), np.cumsum(d, axis=1)], axis=1)
 
     def __call__(self, world):
-        pos = np.asarray(world.positions, float)
+        pos = np.ascontiguousarray(world.positions, dtype=float)
         th = np.asarray(world.headings, float)
-        v = np.asarray(world.speeds, float)
-        delta_now = np.asarray(world.steering, float)
+        v = np.ascontiguousarray(world.speeds, dtype=float)
         prm = self.params
-        rows = self._rows
-        e = np.stack([np.cos(th), np.sin(th)], axis=1)
-        rear = pos - self.b * e
-
-        paths, arcs, tangents = self._paths, self._arcs, self._tangents
-        # segment switching at cusps / end
-        for _ in range(2):
-            d_seg = self.sdir[rows, self.end]
-            fwd = d_seg > 0
-            which = fwd.astype(np.intp)
-            which_col = which[:, None]
-            p_tr = np.where(fwd[:, None], pos, rear)
-            # projection in a window ahead of the current index, within the segment
-            w = self.idx[:, None] + np.arange(self.window)[None, :]
-            w = np.minimum(w, self.end[:, None])
-            pw = paths[which_col, rows[:, None], w]
-            dist = np.sum((pw - p_tr[:, None, :]) ** 2, axis=2)
-            j = w[rows, np.argmin(dist, axis=1)]
-            self.idx = np.maximum(self.idx, j)
-            pj = paths[which, rows, self.idx]
-            tj = tangents[which, rows, self.idx]
-            s_proj = arcs[which, rows, self.idx] + d_seg * np.sum((p_tr - pj) * tj, axis=1)
-            rem = arcs[which, rows, self.end] - s_proj
-            stopped = np.abs(v) < self.stop_speed
-            final = self.end >= self.last
-            at_end = (np.abs(rem) < np.where(final, self.end_tol, self.cusp_tol)) & stopped & ~self.done
-            if self._any_flow:
-                flow_end = final & self.flowing
-                at_end = np.where(flow_end, (rem < self.end_tol) & ~self.done, at_end)
-            newly_done = at_end & final
-            self.done |= newly_done
-            switch = at_end & ~final
-            if not switch.any():
-                break
-            self.start = np.where(switch, self.end, self.start)
-            self.idx = np.where(switch, self.end, self.idx)
-            self.end = np.where(switch, self.seg_end_of[rows, np.minimum(self.end + 1, self.last)], self.end)
-            self.launched &= ~switch
-
-        # lookahead point: at s_proj + ld on the tracked path, extended along the end tangent
-        ld = _clip(0.07 + 0.05 * np.abs(v), *self.lookahead)
-        s_target = s_proj + ld
-        w = self.idx[:, None] + np.arange(self.la_window)[None, :]
-        w = np.minimum(w, self.end[:, None])
-        sw = arcs[which_col, rows[:, None], w]
-        beyond = sw >= s_target[:, None]
-        has = beyond.any(axis=1)
-        k = np.argmax(beyond, axis=1)
-        j1 = w[rows, k]
-        j0 = np.maximum(j1 - 1, self.idx)
-        s0, s1 = arcs[which, rows, j0], arcs[which, rows, j1]
-        frac = np.where(s1 > s0, _clip((s_target - s0) / np.maximum(s1 - s0, 1e-12), 0.0, 1.0), 1.0)
-        p0, p1 = paths[which, rows, j0], paths[which, rows, j1]
-        look = p0 + frac[:, None] * (p1 - p0)
-        endp = paths[which, rows, self.end]
-        ext = endp + (d_seg * np.maximum(s_target - arcs[which, rows, self.end], 0.0))[:, None] \
-            * tangents[which, rows, self.end]
-        look = np.where(has[:, None], look, ext)
-
-        rel = look - p_tr
-        lx = rel[:, 0] * e[:, 0] + rel[:, 1] * e[:, 1]
-        ly = -rel[:, 0] * e[:, 1] + rel[:, 1] * e[:, 0]
-        d2 = lx * lx + ly * ly
-        wb = prm.wheelbase
-        den_f = np.maximum(d2 + wb * lx, 0.3 * d2)
-        tan_f = 2.0 * wb * ly / np.maximum(den_f, 1e-9)
-        tan_r = 2.0 * wb * ly / np.maximum(d2, 1e-9)
-        delta = np.arctan(np.where(fwd, tan_f, tan_r))
-        steer = _clip(delta / prm.max_steer, -1.0, 1.0)
-
-        # speed reference on the current segment
-        # (the remaining length one physics step ahead; on the braking branch a feedforward of the
-        # planned deceleration, so the P term does not lag behind the curve)
-        rem_ahead = rem - d_seg * v * prm.physics_dt
-        v_stop = np.sqrt(2.0 * self.a_brake * np.abs(rem_ahead))
-        if self._any_flow:
-            ahead = np.maximum(rem_ahead, 0.0)
-            v_stop = np.where(flow_end, np.sqrt(self.end_speed ** 2 + 2.0 * self.a_brake * ahead), v_stop)
-            time_left = np.maximum(self.deadline - self.elapsed, prm.physics_dt)
-            v_sched = np.maximum(self.cruise, ahead / time_left)
-            v_mag = np.minimum(np.where(flow_end, np.minimum(v_sched, prm.max_speed), prm.max_speed), v_stop)
-        else:
-            v_mag = np.minimum(prm.max_speed, v_stop)
-        # cornering: |v| ≤ sqrt(lateral_accel / κ_centre) over the samples up to the lookahead point
-        kw = np.abs(self.plans.kappa[rows[:, None], w])
-        kw = np.where(w <= j1[:, None], kw, 0.0).max(axis=1)
-        kc = kw / np.sqrt(1.0 + (self.b * kw) ** 2)
-        v_mag = np.minimum(v_mag, np.sqrt(self.lateral_accel / np.maximum(kc, 1e-9)))
-        direction = np.where(flow_end, 1.0, np.sign(rem_ahead)) if self._any_flow else np.sign(rem_ahead)
-        v_ref = d_seg * direction * v_mag
-        braking = (v_stop <= v_mag) & (v_stop < prm.max_speed) & (v * v_ref > 0) & (np.abs(v) > self.stop_speed)
-        if self._any_flow:
-            braking &= ~flow_end | (v_stop < v_sched)
-        ff = np.where(braking, -np.sign(v_ref) * self.a_brake * prm.mass / prm.engine_force, 0.0)
-        thr = _clip(self.gain * (v_ref - v) + ff, -1.0, 1.0)
-        # set the steering at standstill before driving off
-        steer_err = np.abs(_clip(delta, -prm.max_steer, prm.max_steer) - delta_now)
-        self.launched |= (steer_err < self.steer_tol) | ~stopped
-        wait = ~self.launched
-        hold = self.done | wait
-        thr = np.where(hold, _clip(-self.gain * v, -1.0, 1.0), thr)
-        steer = np.where(self.done, 0.0, steer)
+        n = self.N
+        tan_delta, thr, stopped = np.empty(n), np.empty(n), np.empty(n, dtype=bool)
+        # one compiled pass per car; the trigonometry stays numpy's (module _car_kernels)
+        _car_kernels.track_before_steer(
+            pos, np.cos(th), np.sin(th), v, self._paths, self._arcs, self._tangents, self.sdir, self.seg_end_of,
+            self.last, self.plans.kappa, self.idx, self.start, self.end, self.launched, self.done, self.flowing,
+            self.end_speed, self.cruise, self.deadline, self.elapsed, self._any_flow, self.b, prm.wheelbase,
+            prm.physics_dt, self.a_brake, prm.max_speed, self.gain, prm.mass, prm.engine_force, self.lateral_accel,
+            self.lookahead[0], self.lookahead[1], self.window, self.la_window, self.cusp_tol, self.end_tol,
+            self.stop_speed, tan_delta, thr, stopped)
+        steer = np.empty(n)
+        _car_kernels.track_after_steer(np.arctan(tan_delta), np.asarray(world.steering, float), prm.max_steer,
+                                       self.steer_tol, self.gain, v, stopped, self.launched, self.done, thr, steer)
         self.elapsed += prm.physics_dt
         return thr, steer
 
