@@ -170,9 +170,18 @@ def test_cars_get_the_looped_vector_env():
     o, _ = env.reset(seed=5)
     assert np.array_equal(obs[1, 0], o["vehicle_0"])
     act = venv.voronoi_actions()
+    part = venv.voronoi_actions(copies=[1])
+    assert np.array_equal(part[1], act[1]) and not part[0].any()
     obs, rew, term, trunc, infos = venv.step(act)
     o, r, *_ = env.step({a: act[1, i] for i, a in enumerate(env.possible_agents)})
     assert np.array_equal(obs[1, 0], o["vehicle_0"]) and rew[1, 0] == r["vehicle_0"]
+    for _ in range(3):   # to the episode end (max_cycles 3): the last positions before the reset
+        obs, rew, term, trunc, infos = venv.step(np.zeros_like(act))
+        if infos["_final_obs"].all():
+            break
+    assert infos["_final_obs"].all()
+    assert infos["final_positions"].shape == (2, venv.num_agents, 2)
+    assert not np.array_equal(infos["final_positions"], venv.positions)   # the new episode's starts
 
 
 def test_integrators_get_the_array_program():

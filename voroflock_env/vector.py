@@ -560,11 +560,16 @@ class LoopVectorEnv(_Spaces):
         self._steps[done] = 0
         return obs, rewards, term, trunc, columns
 
-    def voronoi_actions(self, progress: str | None = None, step_gain: float | None = None) -> np.ndarray:
-        """(E, N, 2): the Voronoi policy's actions, one flock_step per copy (cars: see the class)."""
+    def voronoi_actions(self, progress: str | None = None, step_gain: float | None = None,
+                        copies=None) -> np.ndarray:
+        """(E, N, 2): the Voronoi policy's actions, one flock_step per copy (cars: see the class);
+        ``copies``: only these (the others zero), as :meth:`VectorEnv.voronoi_actions`."""
         out = np.zeros((self.num_envs, self.num_agents, 2))
         over = {k: v for k, v in (("progress", progress), ("step_gain", step_gain)) if v is not None}
+        wanted = range(self.num_envs) if copies is None else {int(k) for k in np.asarray(copies).ravel()}
         for k, env in enumerate(self._copies):
+            if k not in wanted:
+                continue
             base = env.unwrapped
             params = dataclasses.replace(base.controller_params, **over) if over else base.controller_params
             step = flock_step(base.positions, base.navigation_function, params, validate=False)
