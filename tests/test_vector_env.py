@@ -380,3 +380,46 @@ def test_grouped_contacts_equal_each_flock_alone(sizes):
             qg = q[groups == g]
             d = np.linalg.norm(qg[:, None] - qg[None], axis=2) + np.eye(len(qg)) * 1e9
             assert d.min() >= 2 * radius - 1e-9
+
+
+def test_segment_stack_casts_each_slot_as_its_own_caster_through_replacements():
+    """SegmentStack (one STRtree over every copy's outline, a small one for slots replaced since,
+    each slot's line geometries cached): after every replacement — a few slots (the small tree),
+    many (a rebuild), a map wider than all before (the slots move) — every origin's rays give
+    the distances its own map's SegmentRayCaster gives, bit for bit."""
+    from shapely.geometry import box
+
+    from voroflock_env.geometry import SegmentRayCaster, SegmentStack
+
+    rng = np.random.default_rng(8)
+
+    def outline(width):
+        holes = [box(*(c - 0.5), *(c + 0.5)) for c in rng.uniform(1.5, width - 1.5, (3, 2))]
+        return SegmentRayCaster.from_geometry(box(0, 0, width, width).difference(box(1, 1, width - 1, width - 1))
+                                              .union(holes[0]).union(holes[1]).union(holes[2]))
+
+    e = 12
+    casters = [outline(8.0) for _ in range(e)]
+    stack = SegmentStack(casters, reach=3.0)
+    ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    dirs = np.stack([np.cos(ang), np.sin(ang)], 1)
+
+    def check():
+        maps = np.repeat(np.arange(e), 20)
+        pts = np.concatenate([rng.uniform(0.5, 7.5, (20, 2)) for _ in range(e)])
+        got = stack.cast(pts, dirs, 3.0, maps)
+        lengths = rng.uniform(0.1, 3.0, len(pts))
+        one = dirs[rng.integers(0, 16, len(pts))]
+        each = stack.cast_each(pts, one, lengths, maps)
+        for k in range(e):
+            rows = maps == k
+            assert np.array_equal(got[rows], casters[k].cast(pts[rows], dirs, 3.0)), k
+            assert np.array_equal(each[rows], casters[k].cast_each(pts[rows], one[rows], lengths[rows])), k
+
+    check()
+    for slots, width in (([3], 8.0), ([5, 7], 8.0), ([0, 1, 2, 4], 8.0), ([6], 11.0), ([9, 10], 8.0)):
+        new = [outline(width) for _ in slots]
+        for k, c in zip(slots, new):
+            casters[k] = c
+        stack.replace(list(zip(slots, new)))
+        check()

@@ -528,12 +528,25 @@ class SegmentStack:
 
     def __init__(self, casters, reach: float) -> None:
         self._slots = [np.asarray(c.segments, dtype=float).reshape(-1, 2, 2) for c in casters]
+        self._lines = [None] * len(self._slots)   # each slot's shifted segments as shapely lines
         self._reach = float(reach)
         self._span = None
         self._rebuild()
 
     def __len__(self) -> int:
         return len(self._slots)
+
+    def _slot_lines(self, slot: int):
+        """The slot's segments, moved by slot × span along x, as shapely LineStrings (cached:
+        making the geometries costs more than building a tree of them, and a tree is rebuilt
+        over the same slots many times)."""
+        import shapely
+
+        if self._lines[slot] is None:
+            shifted = self._slots[slot].copy()
+            shifted[..., 0] += slot * self._span
+            self._lines[slot] = shapely.linestrings(shifted) if len(shifted) else np.empty(0, dtype=object)
+        return self._lines[slot]
 
     def _tree(self, slots):
         """(tree or None, segments (S, 2, 2), slot of each segment (S,)) over ``slots``."""
@@ -544,15 +557,16 @@ class SegmentStack:
         owner = np.repeat(np.asarray(slots, dtype=np.intp), [len(p) for p in parts]).astype(np.intp)
         if len(segs) == 0:
             return None, segs, owner
-        shifted = segs.copy()
-        shifted[..., 0] += (owner * self._span)[:, None]
-        return shapely.STRtree(shapely.linestrings(shifted)), segs, owner
+        return shapely.STRtree(np.concatenate([self._slot_lines(s) for s in slots])), segs, owner
 
     def _rebuild(self) -> None:
         lo = [s[..., 0].min() for s in self._slots if len(s)]
         hi = [s[..., 0].max() for s in self._slots if len(s)]
         self._lo, self._hi = (min(lo), max(hi)) if lo else (0.0, 0.0)
-        self._span = (self._hi - self._lo) + 2.0 * self._reach + 1.0
+        span = (self._hi - self._lo) + 2.0 * self._reach + 1.0
+        if span != self._span:
+            self._lines = [None] * len(self._slots)   # every slot moves
+        self._span = span
         self._main = self._tree(range(len(self._slots)))
         self._stale = np.zeros(len(self._slots), dtype=bool)  # slots whose main-tree segments are old
         self._fresh = (None, np.zeros((0, 2, 2)), np.zeros(0, dtype=np.intp))
@@ -563,6 +577,7 @@ class SegmentStack:
         for slot, caster in items:
             segs = np.asarray(caster.segments, dtype=float).reshape(-1, 2, 2)
             self._slots[slot] = segs
+            self._lines[slot] = None
             self._stale[slot] = True
             if len(segs):
                 fits &= bool(segs[..., 0].min() >= self._lo and segs[..., 0].max() <= self._hi)
