@@ -5,8 +5,9 @@ These are the pre-kernel bodies of ``geometry.halfplane_extent``, ``grid_ray_cas
 ``drop_collinear_vertices``, ``fan_centroid`` and ``controller._crossings`` (main at 2c1b377),
 the 4-connectivity branch of ``navigation._grid_eval``, and ``NavigationFunction._block_parts``
 and ``_bfs4`` (main at a134896; ``self`` renamed ``nav``), ``WaypointTracker.__call__`` and the
-force part of ``CarWorld._substep`` (main at a134896), unchanged but for their docstrings.
-Not used by the package.
+force part of ``CarWorld._substep`` (main at a134896), and the STRtree candidate query of
+``SegmentRayCaster.cast`` / ``cast_each`` (main at 906415f, as :func:`tree_cast` /
+:func:`tree_cast_each`), unchanged but for their docstrings.  Not used by the package.
 """
 
 import numpy as np
@@ -460,4 +461,39 @@ def car_forces(self, thr: np.ndarray, delta_cmd: np.ndarray):
     out[:, 0] = f_long * c - ff * sd - fr * s
     out[:, 1] = f_long * s + ff * cd + fr * c
     out[:, 2] = a * (ff * np.cos(delta) - fr)
+    return out
+
+
+def _tree(segments):
+    return shapely.STRtree(shapely.linestrings(segments)) if len(segments) else None
+
+
+def tree_cast(segments, origins, directions, max_range):
+    from voroflock_env.geometry import _fan_cast
+
+    tree = _tree(segments)
+    n = len(origins)
+    out = np.full((n, len(directions)), float(max_range))
+    if tree is None or n == 0:
+        return out
+    pts, segs = tree.query(shapely.points(origins), predicate="dwithin", distance=max_range)
+    if len(pts) == 0:
+        return out
+    return _fan_cast(out, origins, directions, max_range, pts, segments[segs])
+
+
+def tree_cast_each(segments, origins, directions, lengths):
+    from voroflock_env.geometry import _entering_hits
+
+    tree = _tree(segments)
+    n = len(origins)
+    out = np.full(n, np.inf)
+    if tree is None or n == 0:
+        return out
+    pts, segs = tree.query(shapely.points(origins), predicate="dwithin", distance=float(np.max(lengths, initial=0.0)))
+    if len(pts) == 0:
+        return out
+    t = _entering_hits(segments[segs], origins[pts], directions[pts][:, None, :])[:, 0]
+    t = np.where(t <= lengths[pts], t, np.inf)
+    np.minimum.at(out, pts, t)
     return out

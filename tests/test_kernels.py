@@ -4,6 +4,7 @@ boundaries, padding, NaN, inf), and the per-row half-plane cut gives the cells o
 The oracle is tests/numpy_reference.py (the pre-kernel code)."""
 
 import numpy as np
+import shapely
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -427,3 +428,83 @@ def test_blocking_decides_nodes_on_hull_sides_exactly():
     n = _kernels.block_edge_hulls(np.zeros(nav.shape, bool), nav.node_x, nav.node_y, a[:, 0].copy(),
                                   a[:, 1].copy(), c[:, 0].copy(), c[:, 1].copy(), 0.5 * h, undecided)
     assert n > 0
+
+
+def _random_segments(rng, n_short=300, n_long=12, size=20.0):
+    """Short staircase-like edges and a few long slanted segments, some far outside the rest."""
+    a = rng.uniform(0, size, (n_short, 2))
+    step = rng.choice([-1.0, 1.0], (n_short, 1)) * rng.uniform(0.05, 0.3, (n_short, 1))
+    axis = rng.integers(0, 2, n_short)
+    b = a + np.where(axis[:, None] == 0, np.hstack([step, 0 * step]), np.hstack([0 * step, step]))
+    c = rng.uniform(-5, size + 5, (n_long, 2))
+    d = c + rng.uniform(-15, 15, (n_long, 2))
+    seg = np.concatenate([np.stack([a, b], 1), np.stack([c, d], 1), [[[0.0, 0.0], [0.0, 0.0]]]])  # + a point
+    return seg[rng.permutation(len(seg))]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_segment_candidates_hold_every_segment_within_reach(seed):
+    """The grid's candidates of each origin contain every segment whose exact distance (shapely)
+    is within the query distance — origins inside, on segments, at their ends, outside the
+    segments' box, far away, NaN — each pair once; and the casts equal the STRtree's."""
+    from voroflock_env.geometry import SegmentRayCaster
+
+    rng = np.random.default_rng(seed)
+    segs = _random_segments(rng)
+    caster = SegmentRayCaster(segs)
+    origins = np.concatenate([rng.uniform(-8, 28, (400, 2)), segs[:50, 0], 0.5 * (segs[50:80, 0] + segs[50:80, 1]),
+                              [[1e4, -1e4], [np.nan, 3.0]]])
+    lines = shapely.linestrings(segs)
+    for dist in (0.0, 0.07, 1.0, 3.0, 9.5):
+        pts, idx = caster.candidates(origins, dist)
+        pairs = set(zip(pts.tolist(), idx.tolist()))
+        assert len(pairs) == len(pts)  # each pair once
+        d = shapely.distance(shapely.points(origins)[:, None], lines[None, :])
+        want = set(zip(*np.nonzero(d <= dist)))
+        assert want <= pairs, sorted(want - pairs)[:5]
+    ang = np.arange(16) * (2 * np.pi / 16)
+    dirs = np.stack([np.cos(ang), np.sin(ang)], 1)
+    for rng_m in (0.3, 3.0):
+        assert np.array_equal(caster.cast(origins[:-1], dirs, rng_m), ref.tree_cast(segs, origins[:-1], dirs, rng_m))
+    one = dirs[rng.integers(0, 16, len(origins) - 1)]
+    lengths = rng.uniform(0.0, 2.0, len(origins) - 1)
+    assert np.array_equal(caster.cast_each(origins[:-1], one, lengths),
+                          ref.tree_cast_each(segs, origins[:-1], one, lengths))
+
+
+@pytest.mark.parametrize("name", ["paper-fig3", "two-gaps", "u-trap", "forest", "random", "families"])
+def test_outline_casts_equal_the_strtree_query(name):
+    """On the built-in maps' motion-obstacle outlines (per edge, and merged for the range
+    rays): the grid-candidate casts equal the STRtree-candidate casts bit for bit."""
+    from voroflock_env.geometry import SegmentRayCaster
+    from voroflock_env.scenario import load_scenario
+
+    rng = np.random.default_rng(5)
+    s = load_scenario(name)
+    s = s.realize(rng) if s.procedural is not None else s
+    outline = s.navigation_function().motion_obstacle()
+    xmin, ymin, xmax, ymax = s.map.bounds
+    origins = rng.uniform([xmin - 1, ymin - 1], [xmax + 1, ymax + 1], (1500, 2))
+    ang = np.arange(16) * (2 * np.pi / 16)
+    dirs = np.stack([np.cos(ang), np.sin(ang)], 1)
+    for geom in (outline, shapely.simplify(outline, 0.0)):
+        caster = SegmentRayCaster.from_geometry(geom)
+        assert np.array_equal(caster.cast(origins, dirs, 3.0), ref.tree_cast(caster.segments, origins, dirs, 3.0))
+        one = dirs[rng.integers(0, 16, len(origins))]
+        lengths = rng.uniform(0.0, 0.5, len(origins))
+        assert np.array_equal(caster.cast_each(origins, one, lengths),
+                              ref.tree_cast_each(caster.segments, origins, one, lengths))
+
+
+def test_empty_segment_sets_cast_nothing():
+    from voroflock_env.geometry import SegmentRayCaster, SegmentStack
+
+    empty = SegmentRayCaster(np.zeros((0, 2, 2)))
+    full = SegmentRayCaster(np.array([[[1.0, -1.0], [1.0, 1.0]]]))  # blocked side: x < 1
+    o = np.array([[2.0, 0.0], [5.0, 0.0]])
+    d = np.array([[-1.0, 0.0]])
+    assert np.array_equal(empty.cast(o, d, 3.0), np.full((2, 1), 3.0))
+    stack = SegmentStack([empty, full], reach=3.0)
+    assert np.array_equal(stack.cast(o, d, 3.0, np.array([0, 1])), [[3.0], [3.0]])
+    assert np.array_equal(stack.cast(o, d, 3.0, np.array([1, 1])), [[1.0], [3.0]])
+    assert np.array_equal(stack.cast_each(o, d.repeat(2, 0), np.array([2.0, 2.0]), np.array([1, 0])), [1.0, np.inf])

@@ -73,3 +73,44 @@ def test_shipped_car_policy_loads_by_name_and_keeps_the_cars_safe_with_the_filte
 
     with pytest.raises(ConfigError, match="observation size"):
         spec.make(seed=0).reset(voroflock_env.parallel_env("random"), seed=0)
+
+
+def test_learned_policy_acts_with_its_own_torch_threads_whatever_the_callers():
+    """A network's outputs depend on torch's thread count; a policy acts with its saved config's
+    ``torch_threads`` (the shipped model's: 1), so its episodes are the same whether the caller
+    runs torch with 1 or 2 threads (they differ when the policy follows the caller's count), and
+    the caller's count is restored."""
+    import pytest
+    import torch
+
+    from baselines.policies.learned import PPOPolicy
+    from voroflock_env.errors import ConfigError
+
+    before = torch.get_num_threads()
+    runs, seen = {}, []
+    try:
+        for caller in (1, 2):
+            torch.set_num_threads(caller)
+            policy = PPOPolicy(SHIPPED_MODEL)
+            assert policy.torch_threads == 1
+            act = policy._act
+            policy._act = lambda batch: (seen.append(torch.get_num_threads()), act(batch))[1]
+            env = voroflock_env.parallel_env("families")
+            obs, _ = env.reset(seed=2_000_001)
+            policy.reset(env, seed=2_000_001)
+            actions = []
+            for _ in range(80):
+                a = policy.predict(obs)
+                assert torch.get_num_threads() == caller
+                actions.append(np.stack([a[k] for k in sorted(a)]))
+                obs, _, term, trunc, _ = env.step(a)
+                if any(term.values()) or any(trunc.values()):
+                    break
+            runs[caller] = np.array(actions)
+        assert set(seen) == {1}
+        assert runs[1].shape == runs[2].shape and np.array_equal(runs[1], runs[2])
+        assert PPOPolicy(SHIPPED_MODEL, torch_threads=2).torch_threads == 2
+        with pytest.raises(ConfigError, match="torch_threads: expected an integer >= 1"):
+            PPOPolicy(SHIPPED_MODEL, torch_threads=0)
+    finally:
+        torch.set_num_threads(before)

@@ -506,3 +506,32 @@ def test_background_evaluation_is_the_in_line_evaluation(tmp_path):
     assert s1["eval_worker_time_s"] > 0
     with pytest.raises(ConfigError, match="eval_in_background: expected true or false"):
         TrainConfig.from_dict({"eval_in_background": 1})
+
+
+def test_vector_workers_train_the_one_process_model(tmp_path):
+    """``vector_workers: 2``: the copies step in two worker processes; the same history and
+    model.zip weights as one process; refused where there is no vector env to split."""
+    from stable_baselines3 import PPO
+
+    base = dict(scenario="random", overrides={**SMALL, "episode": {"max_steps": 30}}, copies=3,
+                total_timesteps=1152, eval_every=576, eval_episodes=1, eval_max_steps=10, mode="residual",
+                ppo={"n_steps": 64, "batch_size": 96, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}})
+    runs = []
+    for workers in (1, 2):
+        out = train(TrainConfig(vector_workers=workers, **base), tmp_path / f"w{workers}")
+        s = json.loads((out / "train_summary.json").read_text())
+        assert s["vector_workers"] == workers and s["vector_env"] is True
+        runs.append((s["eval_history"], PPO.load(str(out / "model.zip")).policy.state_dict()))
+    (h1, w1), (h2, w2) = runs
+    assert len(h1) == 2 and h2 == h1
+    assert all(np.array_equal(w1[k].numpy(), w2[k].numpy()) for k in w1)
+
+    for bad, match in (({"vector_workers": 0}, "vector_workers: expected an integer >= 1"),
+                       ({"vector_workers": 4, "copies": 3}, "vector_workers: expected at most copies = 3"),
+                       ({"vector_workers": 2, "copies": 2, "vector_env": False}, "vector_workers: expected 1 unless"),
+                       ({"vector_workers": 2, "copies": 2, "vector_env": None, "subprocess": True},
+                        "vector_workers: expected 1 unless")):
+        with pytest.raises(ConfigError, match=match):
+            TrainConfig.from_dict(bad)
+    with pytest.raises(ConfigError, match="vector_workers: 2, but 'paper-fig6' steps per copy"):
+        train(TrainConfig(scenario="paper-fig6", copies=2, vector_workers=2, total_timesteps=64), tmp_path / "car")

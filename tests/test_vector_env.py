@@ -211,6 +211,76 @@ def test_sb3_adapter_trains_like_the_per_copy_adapter(mode):
         assert torch.equal(a, b)
 
 
+@pytest.mark.parametrize("mode", ["filter", "residual"])
+def test_split_adapter_trains_like_one_vector_env(mode):
+    """The copies split over two worker processes (blocks of 2 and 1 copies): the same PPO
+    weights, the same joined per-vehicle infos, seeds and attributes as one vector env."""
+    torch = pytest.importorskip("torch")
+    from stable_baselines3 import PPO
+
+    from baselines.training.sb3_vector import SplitVectorVecEnv, make_vector_vec_env
+
+    over = {"vehicles": {"count": 4}, "max_cycles": 10}
+    runs = []
+    for make in (make_vector_vec_env, lambda *a, **kw: SplitVectorVecEnv(*a, workers=2, **kw)):
+        venv = make("random", copies=3, overrides=over, mode=mode, filter_penalty=0.5)
+        try:
+            assert venv.num_envs == 12 and venv.seed(7) == [7 + i // 4 for i in range(12)]
+            assert venv.get_attr("num_agents", indices=[0, 11]) == [4, 4]
+            torch.manual_seed(0)
+            model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
+            model.learn(total_timesteps=2 * 16 * venv.num_envs)  # 32 steps: episodes end and restart
+            runs.append(([p.detach().clone() for p in model.policy.parameters()], dict(venv.last_infos)))
+        finally:
+            venv.close()
+    (w0, i0), (w1, i1) = runs
+    for a, b in zip(w0, w1):
+        assert torch.equal(a, b)
+    assert i0.keys() == i1.keys() and ("filter_correction" in i0) == (mode == "filter")
+    for key in i0:
+        assert np.array_equal(i0[key], i1[key], equal_nan=True), key
+
+
+def test_split_adapter_refuses_bad_actions_and_keeps_its_blocks_in_step():
+    from baselines.training.sb3_vector import SplitVectorVecEnv, make_vector_vec_env
+
+    over = {"vehicles": {"count": 4}, "max_cycles": 5}
+    ref = make_vector_vec_env("random", copies=3, overrides=over)
+    venv = SplitVectorVecEnv("random", copies=3, workers=2, overrides=over)
+    try:
+        for v in (ref, venv):
+            v.seed(5)
+        assert np.array_equal(ref.reset(), venv.reset())
+        bad = np.zeros((12, 2))
+        bad[9, 1] = np.nan  # copy 2 (the second block's), vehicle 1
+        with pytest.raises(ActionError, match="copy 2, vehicle 1"):
+            venv.step(bad)
+        with pytest.raises(ActionError, match="expected 12 actions"):
+            venv.step(np.zeros((3, 2)))
+        with pytest.raises(AttributeError):  # a worker's error comes back and the worker goes on
+            venv.env_method("no_such_method", indices=[11])
+        rng = np.random.default_rng(0)
+        for _ in range(12):  # episodes of 5 steps: auto-resets in both blocks
+            a = rng.uniform(-1, 1, (12, 2))
+            want, got = ref.step(a), venv.step(a)
+            for x, y in zip(want[:3], got[:3]):
+                assert np.array_equal(x, y)
+            assert [sorted(i) for i in want[3]] == [sorted(i) for i in got[3]]
+    finally:
+        ref.close()
+        venv.close()
+
+
+def test_split_adapter_refuses_bad_workers():
+    from baselines.training.sb3_vector import SplitVectorVecEnv
+
+    for workers in (0, 4, 1.5, True, "2"):
+        with pytest.raises(ConfigError, match="workers: expected an integer from 1 to copies = 3"):
+            SplitVectorVecEnv("random", copies=3, workers=workers)
+    with pytest.raises(ConfigError, match="mode"):
+        SplitVectorVecEnv("random", copies=2, workers=2, mode="shield")
+
+
 @pytest.mark.parametrize("scenario", ["stars", "random", "paper-fig3"])
 def test_culled_range_cast_equals_testing_every_direction(scenario):
     """The range sensor tests each (origin, segment) pair only against the directions inside
@@ -236,7 +306,8 @@ def test_culled_range_cast_equals_testing_every_direction(scenario):
                  random_dirs / np.linalg.norm(random_dirs, axis=1, keepdims=True)):
         got = caster.cast(origins, dirs, 3.0)
         want = np.full((len(origins), len(dirs)), 3.0)
-        pts, idx = caster._tree.query(shapely.points(origins), predicate="dwithin", distance=3.0)
+        pts, idx = shapely.STRtree(shapely.linestrings(caster.segments)).query(
+            shapely.points(origins), predicate="dwithin", distance=3.0)
         np.minimum.at(want, pts, _entering_hits(caster.segments[idx], origins[pts], dirs[None]))
         assert np.array_equal(got, np.minimum(want, 3.0))
 
@@ -383,10 +454,9 @@ def test_grouped_contacts_equal_each_flock_alone(sizes):
 
 
 def test_segment_stack_casts_each_slot_as_its_own_caster_through_replacements():
-    """SegmentStack (one STRtree over every copy's outline, a small one for slots replaced since,
-    each slot's line geometries cached): after every replacement — a few slots (the small tree),
-    many (a rebuild), a map wider than all before (the slots move) — every origin's rays give
-    the distances its own map's SegmentRayCaster gives, bit for bit."""
+    """SegmentStack (every slot's candidate grid in one pool, read by one compiled pass): after
+    every replacement — one slot, several, all (the pool compacts), a map wider than all before
+    — every origin's rays give the distances its own map's SegmentRayCaster gives, bit for bit."""
     from shapely.geometry import box
 
     from voroflock_env.geometry import SegmentRayCaster, SegmentStack
@@ -417,7 +487,9 @@ def test_segment_stack_casts_each_slot_as_its_own_caster_through_replacements():
             assert np.array_equal(each[rows], casters[k].cast_each(pts[rows], one[rows], lengths[rows])), k
 
     check()
-    for slots, width in (([3], 8.0), ([5, 7], 8.0), ([0, 1, 2, 4], 8.0), ([6], 11.0), ([9, 10], 8.0)):
+    every = list(range(e))  # the pool of segments fills up and is compacted
+    for slots, width in (([3], 8.0), ([5, 7], 8.0), ([0, 1, 2, 4], 8.0), ([6], 11.0), ([9, 10], 8.0),
+                         (every, 8.0), (every, 9.0), ([11], 5.0)):
         new = [outline(width) for _ in slots]
         for k, c in zip(slots, new):
             casters[k] = c

@@ -1,6 +1,7 @@
 """Compiled inner loops of the controller (numba): f on the grid, the grid ray walk, the
 half-plane extents, the polar cells' crossings and merge, the fan centroid's nodes, density and
-sums, the collinear-vertex drop, and problem (3)'s ray samples and bisection.
+sums, the collinear-vertex drop, problem (3)'s ray samples and bisection, and the segment
+candidates of the range rays and the contact check (a grid of cells per map).
 
 Why compiled (profiled first, cProfile of the vector env's batched Voronoi step, 64 copies of
 ``random``, 10 vehicles): the time was spread over chains of 10–30 numpy passes over arrays of
@@ -29,9 +30,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["collinear_compact", "fan_exponent", "fan_nodes", "fan_sub_exponent", "fan_sub_nodes",
+__all__ = ["bucket_segments", "collinear_compact", "fan_exponent", "fan_nodes", "fan_sub_exponent", "fan_sub_nodes",
            "fan_sub_sums", "fan_sums", "fan_total", "grid_eval4", "grid_walk", "halfplane_bound",
-           "line_crossings", "merge_vertex_rays", "ray_bisect", "ray_samples"]
+           "line_crossings", "merge_vertex_rays", "ray_bisect", "ray_samples", "segment_candidates"]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -858,3 +859,104 @@ def bfs4_levels(open_, start, stride):  # pragma: no cover - compiled
                 queue[tail] = nb
                 tail += 1
     return level
+
+
+# --------------------------------------------------------------------------- segment buckets
+# The range sensor and the contact check ask, for each origin, the segments of its map within a
+# distance; any superset of those gives the same distances bit for bit (every hit is a min
+# over candidates, and a segment farther than the range cannot lower it), so the candidates
+# come from a uniform grid of cells instead of an STRtree (whose queries cost 7 % of the vector
+# env's residual rollout in cProfile, and its rebuilds part of every auto-reset map).
+
+
+@njit(cache=True, nogil=True)
+def bucket_segments(segments, x0, y0, cell, nx, ny):  # pragma: no cover - compiled
+    """Cell lists of segments (S, 2, 2) on the grid of ``nx`` × ``ny`` cells of side ``cell``
+    from (x0, y0): CSR ``(start (nx·ny + 1,), items)``, cell ``i·ny + j`` holding every segment
+    whose bounding box meets it (clamped to the grid)."""
+    count = np.zeros(nx * ny + 1, dtype=np.intp)
+    inv = 1.0 / cell
+    ranges = np.empty((len(segments), 4), dtype=np.intp)
+    for s in range(len(segments)):
+        ax, ay, bx, by = segments[s, 0, 0], segments[s, 0, 1], segments[s, 1, 0], segments[s, 1, 1]
+        i0 = min(max(int(np.floor((min(ax, bx) - x0) * inv)), 0), nx - 1)
+        i1 = min(max(int(np.floor((max(ax, bx) - x0) * inv)), 0), nx - 1)
+        j0 = min(max(int(np.floor((min(ay, by) - y0) * inv)), 0), ny - 1)
+        j1 = min(max(int(np.floor((max(ay, by) - y0) * inv)), 0), ny - 1)
+        ranges[s, 0], ranges[s, 1], ranges[s, 2], ranges[s, 3] = i0, i1, j0, j1
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                count[i * ny + j + 1] += 1
+    start = np.cumsum(count)
+    items = np.empty(start[-1], dtype=np.intp)
+    fill = start[:-1].copy()
+    for s in range(len(segments)):
+        for i in range(ranges[s, 0], ranges[s, 1] + 1):
+            for j in range(ranges[s, 2], ranges[s, 3] + 1):
+                c = i * ny + j
+                items[fill[c]] = s
+                fill[c] += 1
+    return start, items
+
+
+@njit(cache=True, nogil=True)
+def segment_candidates(origins, slots, distance, segments, grid, dims, cell0, starts, items):  # pragma: no cover
+    """(origin, segment) pairs with the segment within ``distance`` (+ a slack far above
+    rounding) of the origin, among the origin's slot's segments: ``(pts (P,), segs (P,))``,
+    segment indices into ``segments`` (S, 2, 2) (a pool holding every slot's).
+
+    Per slot ``m``: ``grid[m] = (x0, y0, cell)``, ``dims[m] = (nx, ny)`` (nx = 0: no segments),
+    its cell lists (:func:`bucket_segments`) at
+    ``starts[cell0[m] : cell0[m] + nx·ny + 1]`` as offsets into ``items``, whose entries are
+    pool indices.  Each pair once per origin: a segment is taken in the first cell of the query
+    square that holds it (its bounding box's first cell, clamped as :func:`bucket_segments`
+    clamps it, or the square's)."""
+    cap = max(16, 8 * len(origins))
+    pts = np.empty(cap, dtype=np.intp)
+    segs = np.empty(cap, dtype=np.intp)
+    n = 0
+    for o in range(len(origins)):
+        m = slots[o]
+        nx, ny = dims[m, 0], dims[m, 1]
+        if nx == 0:
+            continue
+        px, py = origins[o, 0], origins[o, 1]
+        reach = distance + 1e-9 * (1.0 + abs(px) + abs(py) + distance)
+        x0, y0, cell = grid[m, 0], grid[m, 1], grid[m, 2]
+        inv = 1.0 / cell
+        fi0, fi1 = np.floor((px - reach - x0) * inv), np.floor((px + reach - x0) * inv)
+        fj0, fj1 = np.floor((py - reach - y0) * inv), np.floor((py + reach - y0) * inv)
+        if not (fi1 >= 0 and fj1 >= 0 and fi0 <= nx - 1 and fj0 <= ny - 1):
+            continue  # NaN, or the query square misses the slot's grid (its segments lie inside it)
+        i0, i1 = int(max(fi0, 0.0)), int(min(fi1, nx - 1.0))
+        j0, j1 = int(max(fj0, 0.0)), int(min(fj1, ny - 1.0))
+        r2 = reach * reach
+        base = cell0[m]
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                c = base + i * ny + j
+                for k in range(starts[c], starts[c + 1]):
+                    s = items[k]
+                    ax, ay = segments[s, 0, 0], segments[s, 0, 1]
+                    bx, by = segments[s, 1, 0], segments[s, 1, 1]
+                    si = min(max(int(np.floor((min(ax, bx) - x0) * inv)), 0), nx - 1)
+                    sj = min(max(int(np.floor((min(ay, by) - y0) * inv)), 0), ny - 1)
+                    if i != max(si, i0) or j != max(sj, j0):
+                        continue  # met (or to be met) in an earlier cell of the square
+                    ex, ey = bx - ax, by - ay
+                    wx, wy = px - ax, py - ay
+                    ee = ex * ex + ey * ey
+                    t = 0.0 if ee == 0.0 else min(max((wx * ex + wy * ey) / ee, 0.0), 1.0)
+                    dx, dy = wx - t * ex, wy - t * ey
+                    if dx * dx + dy * dy <= r2:
+                        if n == cap:
+                            cap *= 2
+                            pts2 = np.empty(cap, dtype=np.intp)
+                            segs2 = np.empty(cap, dtype=np.intp)
+                            pts2[:n] = pts[:n]
+                            segs2[:n] = segs[:n]
+                            pts, segs = pts2, segs2
+                        pts[n] = o
+                        segs[n] = s
+                        n += 1
+    return pts[:n], segs[:n]

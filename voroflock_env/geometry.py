@@ -404,14 +404,95 @@ def _fan_cast(out, origins, directions, max_range, pts, segments):
     return np.minimum(out, max_range, out=out)
 
 
+#: Side (m) of the cells of a segment set's candidate grid: a range query of 3 m reads 7 × 7
+#: cells, a move of a few centimetres 1–4.  Larger maps get larger cells (:data:`_MAX_CELLS`).
+SEGMENT_CELL = 1.0
+_MAX_CELLS = 512
+
+
+class _SegmentGrid:
+    """One segment set's cell lists for :func:`voroflock_env._kernels.segment_candidates`."""
+
+    __slots__ = ("origin", "cell", "dims", "start", "items")
+
+    def __init__(self, segments: np.ndarray, cell: float = SEGMENT_CELL) -> None:
+        if len(segments) == 0:
+            self.origin, self.cell, self.dims = (0.0, 0.0), 1.0, (0, 0)
+            self.start, self.items = np.zeros(1, dtype=np.intp), np.zeros(0, dtype=np.intp)
+            return
+        pts = segments.reshape(-1, 2)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        cell = max(float(cell), float((hi - lo).max()) / _MAX_CELLS, 1e-6)
+        nx, ny = (int(np.floor((hi[k] - lo[k]) / cell)) + 1 for k in range(2))
+        self.origin, self.cell, self.dims = (float(lo[0]), float(lo[1])), cell, (nx, ny)
+        self.start, self.items = _kernels.bucket_segments(segments, lo[0], lo[1], cell, nx, ny)
+
+
+class _SegmentPool:
+    """Every slot's segments and cell lists in growable arrays, for
+    :func:`voroflock_env._kernels.segment_candidates`: replacing a slot appends the new data
+    (its cost is the new map's, not the stack's) and the pool is compacted once dead data
+    outweighs the live."""
+
+    def __init__(self, casters) -> None:
+        self._casters = list(casters)
+        e = len(self._casters)
+        self.grid = np.zeros((e, 3))
+        self.dims = np.zeros((e, 2), dtype=np.intp)
+        self.cell0 = np.zeros(e, dtype=np.intp)
+        self._compact()
+
+    def _live(self):
+        return (sum(len(c.segments) for c in self._casters), sum(len(c._grid.start) for c in self._casters),
+                sum(len(c._grid.items) for c in self._casters))
+
+    def _compact(self) -> None:
+        ns, nc, ni = self._live()
+        self.segments = np.zeros((max(2 * ns, 16), 2, 2))
+        self.starts = np.zeros(max(2 * nc, 16), dtype=np.intp)
+        self.items = np.zeros(max(2 * ni, 16), dtype=np.intp)
+        self._fill = [0, 0, 0]
+        for slot, caster in enumerate(self._casters):
+            self._put(slot, caster)
+
+    def _put(self, slot: int, caster) -> None:
+        g = caster._grid
+        ns, nc, ni = self._fill
+        k, c, i = len(caster.segments), len(g.start), len(g.items)
+        self.segments[ns: ns + k] = caster.segments
+        self.starts[nc: nc + c] = g.start + ni
+        self.items[ni: ni + i] = g.items + ns
+        self.grid[slot] = (*g.origin, g.cell)
+        self.dims[slot] = g.dims
+        self.cell0[slot] = nc
+        self._fill = [ns + k, nc + c, ni + i]
+
+    def replace(self, slot: int, caster) -> None:
+        self._casters[slot] = caster
+        g = caster._grid
+        need = (len(caster.segments), len(g.start), len(g.items))
+        room = (len(self.segments), len(self.starts), len(self.items))
+        if any(f + n > r for f, n, r in zip(self._fill, need, room)):
+            self._compact()  # live data at most half of the new pool: appends are amortised O(new)
+        else:
+            self._put(slot, caster)
+
+    def tables(self):
+        return self.segments, self.grid, self.dims, self.cell0, self.starts, self.items
+
+
 class SegmentRayCaster:
     """Exact ray casting against a fixed set of segments, for range sensors.
 
     The segments (for the env: the boundary of the navigation function's motion obstacle) sit
-    in a shapely STRtree; one bulk query finds the segments within reach of every origin, and
-    the ray–segment intersections are then a single array computation.  This replaced a grid
-    walk for the observation rays (several passes per grid cell crossed: 2.5× slower for 16 rays
-    of 3 m at h = 0.1 in the env benchmark).
+    in a uniform grid of cells (:data:`SEGMENT_CELL`); one compiled pass finds the segments
+    within reach of every origin (:func:`voroflock_env._kernels.segment_candidates`: those its
+    distance square reads, within the reach by their exact distance plus a slack), and the
+    ray–segment intersections are then a single array computation.  Any superset of the
+    segments within reach gives the same distances, bit for bit (each distance is a minimum
+    over candidates, and a farther segment cannot lower it), so the candidate search is free to
+    be fast: it replaced a shapely STRtree (``dwithin`` queries), same-run A/B in the README.
+    The grid walk before it was 2.5× slower for 16 rays of 3 m at h = 0.1.
 
     Only *entering* crossings count: each segment is oriented with the blocked side on its left
     (shapely's counter-clockwise exteriors and clockwise holes), and a ray hits it only when it
@@ -425,10 +506,15 @@ class SegmentRayCaster:
     """
 
     def __init__(self, segments: np.ndarray) -> None:
-        import shapely
+        self.segments = np.ascontiguousarray(np.asarray(segments, dtype=float).reshape(-1, 2, 2))
+        self._grid = _SegmentGrid(self.segments)
+        self._pool = None  # made at the first query
 
-        self.segments = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
-        self._tree = shapely.STRtree(shapely.linestrings(self.segments)) if len(self.segments) else None
+    def __getstate__(self) -> dict:
+        return {"segments": self.segments}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["segments"])  # the grid is rebuilt (cheap), not pickled
 
     @classmethod
     def from_geometry(cls, geometry) -> "SegmentRayCaster":
@@ -443,6 +529,15 @@ class SegmentRayCaster:
             if len(c) >= 2:
                 segs.append(np.stack([c[:-1], c[1:]], axis=1))
         return cls(np.concatenate(segs) if segs else np.zeros((0, 2, 2)))
+
+    def candidates(self, origins: np.ndarray, distance: float):
+        """``(pts (P,), segs (P,))``: every segment within ``distance`` of each origin (and a
+        few just beyond), as indices into ``origins`` and :attr:`segments`."""
+        origins = np.ascontiguousarray(origins, dtype=float)
+        if self._pool is None:
+            self._pool = _SegmentPool([self])
+        return _kernels.segment_candidates(origins, np.zeros(len(origins), dtype=np.intp), float(distance),
+                                           *self._pool.tables())
 
     def cast(self, origins: np.ndarray, directions: np.ndarray, max_range: float) -> np.ndarray:
         """Distance to the first segment along each ray, capped at ``max_range``.
@@ -459,20 +554,14 @@ class SegmentRayCaster:
         -------
         (n, M) float array of distances (m), ``max_range`` where nothing is hit.
         """
-        import shapely
-
-        n = len(origins)
-        out = np.full((n, len(directions)), float(max_range))
-        if self._tree is None or n == 0:
+        origins = np.asarray(origins, dtype=float)
+        out = np.full((len(origins), len(directions)), float(max_range))
+        if len(self.segments) == 0 or len(origins) == 0:
             return out
-        pts, segs = self._tree.query(shapely.points(origins), predicate="dwithin", distance=max_range)
+        pts, segs = self.candidates(origins, max_range)
         if len(pts) == 0:
             return out
         return _fan_cast(out, origins, directions, max_range, pts, self.segments[segs])
-
-    def _hits(self, origins, directions, segs):
-        """Entering-crossing distances, (P, M): origins (P, 2), directions (P or 1, M, 2)."""
-        return _entering_hits(self.segments[segs], origins, directions)
 
     def cast_each(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
         """Distance to the first entering crossing along one ray per origin.
@@ -487,21 +576,23 @@ class SegmentRayCaster:
         -------
         (n,) float array: the distance, or ``inf`` if no crossing within ``lengths``.
         """
-        import shapely
+        origins = np.asarray(origins, dtype=float)
+        out = np.full(len(origins), np.inf)
+        if len(self.segments) == 0 or len(origins) == 0:
+            return out
+        pts, segs = self.candidates(origins, float(np.max(lengths, initial=0.0)))
+        return _cast_each_pairs(out, origins, directions, lengths, pts, self.segments[segs])
 
-        n = len(origins)
-        out = np.full(n, np.inf)
-        if self._tree is None or n == 0:
-            return out
-        pts, segs = self._tree.query(
-            shapely.points(origins), predicate="dwithin", distance=float(np.max(lengths, initial=0.0))
-        )
-        if len(pts) == 0:
-            return out
-        t = self._hits(origins[pts], directions[pts][:, None, :], segs)[:, 0]
-        t = np.where(t <= lengths[pts], t, np.inf)
-        np.minimum.at(out, pts, t)
+
+def _cast_each_pairs(out, origins, directions, lengths, pts, segments):
+    """``out`` (n,) lowered to each origin's first entering crossing among its candidate
+    ``segments`` (P, 2, 2) (origin ``pts``), within its ray's length."""
+    if len(pts) == 0:
         return out
+    t = _entering_hits(segments, origins[pts], directions[pts][:, None, :])[:, 0]
+    t = np.where(t <= lengths[pts], t, np.inf)
+    np.minimum.at(out, pts, t)
+    return out
 
 
 class SegmentStack:
@@ -511,109 +602,47 @@ class SegmentStack:
     distances are :class:`SegmentRayCaster`'s arithmetic on the same segments, so a ray gives
     the same distance, bit for bit, as on its own map's caster.
 
-    One STRtree holds every slot's segments, each slot moved along x clear of the others (for
-    the tree only; hits are computed from the unmoved segments).  :meth:`replace` replaces slots
-    (an auto-reset drew a new map): the new segments go into a small second tree and the old
-    ones are masked out, and the big tree is rebuilt only once a quarter of the slots changed,
-    so replacing a map costs about its own segments, not the stack's.
+    Each slot keeps its own candidate grid (the caster's) in one pool of arrays, and one compiled
+    pass over every origin reads only its own slot's cells.  :meth:`replace` (an auto-reset drew
+    a new map) appends the new slots' data to the pool; it is compacted once the dead data
+    outweighs the live, so a replacement costs about its own map, not the stack.
 
     Parameters
     ----------
     casters : sequence of SegmentRayCaster
         Slot 0 first.
     reach : float
-        The longest query distance (m) that will be asked (range or move length): slots are
-        kept that far apart.
+        The longest query distance (m) that will be asked (range or move length); kept for
+        callers, the grid needs no bound.
     """
 
     def __init__(self, casters, reach: float) -> None:
-        self._slots = [np.asarray(c.segments, dtype=float).reshape(-1, 2, 2) for c in casters]
-        self._lines = [None] * len(self._slots)   # each slot's shifted segments as shapely lines
+        self._pool = _SegmentPool(casters)
         self._reach = float(reach)
-        self._span = None
-        self._rebuild()
 
     def __len__(self) -> int:
-        return len(self._slots)
-
-    def _slot_lines(self, slot: int):
-        """The slot's segments, moved by slot × span along x, as shapely LineStrings (cached:
-        making the geometries costs more than building a tree of them, and a tree is rebuilt
-        over the same slots many times)."""
-        import shapely
-
-        if self._lines[slot] is None:
-            shifted = self._slots[slot].copy()
-            shifted[..., 0] += slot * self._span
-            self._lines[slot] = shapely.linestrings(shifted) if len(shifted) else np.empty(0, dtype=object)
-        return self._lines[slot]
-
-    def _tree(self, slots):
-        """(tree or None, segments (S, 2, 2), slot of each segment (S,)) over ``slots``."""
-        import shapely
-
-        parts = [self._slots[s] for s in slots]
-        segs = np.concatenate(parts) if parts else np.zeros((0, 2, 2))
-        owner = np.repeat(np.asarray(slots, dtype=np.intp), [len(p) for p in parts]).astype(np.intp)
-        if len(segs) == 0:
-            return None, segs, owner
-        return shapely.STRtree(np.concatenate([self._slot_lines(s) for s in slots])), segs, owner
-
-    def _rebuild(self) -> None:
-        lo = [s[..., 0].min() for s in self._slots if len(s)]
-        hi = [s[..., 0].max() for s in self._slots if len(s)]
-        self._lo, self._hi = (min(lo), max(hi)) if lo else (0.0, 0.0)
-        span = (self._hi - self._lo) + 2.0 * self._reach + 1.0
-        if span != self._span:
-            self._lines = [None] * len(self._slots)   # every slot moves
-        self._span = span
-        self._main = self._tree(range(len(self._slots)))
-        self._stale = np.zeros(len(self._slots), dtype=bool)  # slots whose main-tree segments are old
-        self._fresh = (None, np.zeros((0, 2, 2)), np.zeros(0, dtype=np.intp))
+        return len(self._pool.grid)
 
     def replace(self, items) -> None:
         """Replace slots' segments: ``items`` is a sequence of (slot, SegmentRayCaster)."""
-        fits = True
         for slot, caster in items:
-            segs = np.asarray(caster.segments, dtype=float).reshape(-1, 2, 2)
-            self._slots[slot] = segs
-            self._lines[slot] = None
-            self._stale[slot] = True
-            if len(segs):
-                fits &= bool(segs[..., 0].min() >= self._lo and segs[..., 0].max() <= self._hi)
-        if not fits or self._stale.sum() * 4 > len(self._slots):
-            self._rebuild()
-        else:
-            self._fresh = self._tree(np.flatnonzero(self._stale))
+            self._pool.replace(slot, caster)
 
     def _pairs(self, origins, maps, distance):
-        """Candidate (origin, segment end points a (P, 2), edge e (P, 2)) of each origin's own
-        map within ``distance`` (a superset: the query is widened by the shift's rounding)."""
-        import shapely
-
-        shifted = origins.copy()
-        shifted[:, 0] += maps * self._span
-        slack = 1e-9 * (1.0 + float(np.abs(shifted).max(initial=0.0)))
-        query = shapely.points(shifted)
-        pts_all, seg_all = [], []
-        for (tree, segs, owner), live in ((self._main, ~self._stale), (self._fresh, None)):
-            if tree is None:
-                continue
-            pts, idx = tree.query(query, predicate="dwithin", distance=distance + slack)
-            keep = owner[idx] == maps[pts]
-            if live is not None:
-                keep &= live[owner[idx]]
-            pts_all.append(pts[keep])
-            seg_all.append(segs[idx[keep]])
-        if not pts_all:
-            return np.zeros(0, dtype=np.intp), np.zeros((0, 2, 2))
-        return np.concatenate(pts_all), np.concatenate(seg_all)
+        """Candidate (origin index (P,), segments (P, 2, 2)) of each origin's own map within
+        ``distance`` (a superset: see :class:`SegmentRayCaster`)."""
+        tables = self._pool.tables()
+        pts, idx = _kernels.segment_candidates(np.ascontiguousarray(origins, dtype=float),
+                                               np.ascontiguousarray(maps, dtype=np.intp), float(distance), *tables)
+        return pts, tables[0][idx]
 
     def cast(self, origins, directions, max_range: float, maps) -> np.ndarray:
         """(n, M) distances along M shared directions; see :meth:`SegmentRayCaster.cast`."""
         origins = np.asarray(origins, dtype=float)
         maps = np.asarray(maps, dtype=np.intp)
         out = np.full((len(origins), len(directions)), float(max_range))
+        if len(origins) == 0:
+            return out
         pts, segs = self._pairs(origins, maps, float(max_range))
         if len(pts) == 0:
             return out
@@ -627,12 +656,7 @@ class SegmentStack:
         if len(origins) == 0:
             return out
         pts, segs = self._pairs(origins, maps, float(np.max(lengths, initial=0.0)))
-        if len(pts) == 0:
-            return out
-        t = _entering_hits(segs, origins[pts], directions[pts][:, None, :])[:, 0]
-        t = np.where(t <= lengths[pts], t, np.inf)
-        np.minimum.at(out, pts, t)
-        return out
+        return _cast_each_pairs(out, origins, directions, lengths, pts, segs)
 
 
 #: Flocks of at most this many vehicles get their pairs from a dense distance table instead of

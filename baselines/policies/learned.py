@@ -33,6 +33,7 @@ from .base import Policy
 from .scripted import residual_base_policy
 
 __all__ = ["LearnedPolicy", "PPOPolicy", "RLlibPolicy", "make_ppo_policy", "make_ppo_car_policy", "make_rllib_policy",
+           "torch_threads",
            "SHIPPED_MODEL", "SHIPPED_CAR_MODEL",
            "SHIPPED_RLLIB", "RLLIB_MODULE_ID", "module_checkpoint_path", "resolve_model_path", "saved_config"]
 
@@ -76,20 +77,45 @@ def saved_config(model_path, folders=None) -> dict:
     return {}
 
 
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """torch's intra-op thread count set to ``n`` inside the block, restored after.  A network's
+    outputs depend on it (the matrix kernels split their sums by thread), so a policy that acts
+    with a fixed count acts the same on every machine with the same instruction set, whatever its
+    core count or the caller's setting.  ~0.15 µs per switch."""
+    import torch
+
+    before = torch.get_num_threads()
+    if before != n:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
+
+
 class LearnedPolicy(Policy):
     """A network shared by all vehicles as a policy: one batched call acts for the whole flock.
 
     Subclasses set ``self.obs_shape`` (what the network takes) and implement ``_act(batch)``
     ((n, obs) float32 -> (n, 2) actions).  ``residual`` adds the Voronoi action (norm clipped to
     1; ``residual_base="voronoi-car"``: the car-aware step's action); ``use_filter`` projects the
-    actions into the safe sets (:class:`voroflock_env.SafetyFilter`).
+    actions into the safe sets (:class:`voroflock_env.SafetyFilter`).  The network runs with
+    ``torch_threads`` torch threads (default: the saved config's ``torch_threads``, the count its
+    training evaluations used, else 1), set around each call and restored after.
     """
 
     name = "learned"
 
     def __init__(self, deterministic: bool = True, use_filter: bool = False, residual: bool = False,
-                 config: dict | None = None, label: str = "", residual_base: str = "voronoi") -> None:
+                 config: dict | None = None, label: str = "", residual_base: str = "voronoi",
+                 torch_threads: int | None = None) -> None:
         self.config = dict(config or {})
+        threads = self.config.get("torch_threads", 1) if torch_threads is None else torch_threads
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ConfigError(f"{label or 'learned policy'}: torch_threads: expected an integer >= 1, got {threads!r}")
+        self.torch_threads = threads
         self.residual = bool(residual)
         self.residual_base = residual_base
         self.deterministic = bool(deterministic)
@@ -102,6 +128,10 @@ class LearnedPolicy(Policy):
 
     def _act(self, batch: np.ndarray) -> np.ndarray:
         raise NotImplementedError
+
+    def _forward(self, batch: np.ndarray) -> np.ndarray:
+        with torch_threads(self.torch_threads):
+            return self._act(batch)
 
     def reset(self, env, seed: int | None = None) -> None:
         super().reset(env, seed)
@@ -128,7 +158,7 @@ class LearnedPolicy(Policy):
         if not agents:
             return {}
         batch = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])
-        act = np.clip(np.asarray(self._act(batch), dtype=np.float64).reshape(len(agents), 2), -1.0, 1.0)
+        act = np.clip(np.asarray(self._forward(batch), dtype=np.float64).reshape(len(agents), 2), -1.0, 1.0)
         if self._voronoi is not None:
             base = self._voronoi.predict(observations)
             act = clip_to_unit_disc(act + np.stack([np.asarray(base[a], dtype=np.float64) for a in agents]))
@@ -166,7 +196,7 @@ class LearnedPolicy(Policy):
         e, n = obs.shape[:2]
         act = np.zeros((e, n, 2))
         for k in range(e) if copies is None else copies:
-            act[k] = np.clip(np.asarray(self._act(obs[k]), dtype=np.float64).reshape(n, 2), -1.0, 1.0)
+            act[k] = np.clip(np.asarray(self._forward(obs[k]), dtype=np.float64).reshape(n, 2), -1.0, 1.0)
         if self.residual:
             act = clip_to_unit_disc(act + venv.voronoi_actions(copies=copies))
         return act
@@ -189,12 +219,16 @@ class PPOPolicy(LearnedPolicy):
     residual_base : {"voronoi", "voronoi-car"}, optional
         Which scripted action a residual is added to.  Default: the saved config's
         ``residual_base`` (``voronoi`` for models saved before the key existed).
+    torch_threads : int, optional
+        torch threads for the network (set around each call, restored after).  Default: the
+        saved config's ``torch_threads`` (its training evaluations'), else 1 — so a benchmark
+        row does not depend on the machine's core count.
     """
 
     name = "ppo"
 
     def __init__(self, path, deterministic: bool = True, use_filter: bool = False, residual: bool | None = None,
-                 residual_base: str | None = None) -> None:
+                 residual_base: str | None = None, torch_threads: int | None = None) -> None:
         if hasattr(path, "predict") and hasattr(path, "policy"):
             self.model = path
             self.path = None
@@ -211,7 +245,7 @@ class PPOPolicy(LearnedPolicy):
         residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
         residual_base = str(cfg.get("residual_base", "voronoi")) if residual_base is None else residual_base
         super().__init__(deterministic, use_filter, residual, cfg,
-                         "PPO model" + ("" if self.path is None else f" {self.path}"), residual_base)
+                         "PPO model" + ("" if self.path is None else f" {self.path}"), residual_base, torch_threads)
         self.obs_shape = tuple(self.model.observation_space.shape)
 
     def _act(self, batch: np.ndarray) -> np.ndarray:
@@ -228,7 +262,7 @@ class RLlibPolicy(LearnedPolicy):
         A training output folder, an algorithm checkpoint (``checkpoint/``,
         ``checkpoints/step_<t>/``), the RLModule folder inside one, or an in-memory module
         (training-time evaluation).  Loading needs ray[rllib] and torch, not a running Ray.
-    deterministic, use_filter, residual, residual_base : as for :class:`PPOPolicy` (residual and
+    deterministic, use_filter, residual, residual_base, torch_threads : as for :class:`PPOPolicy` (residual and
         residual_base default to the ``mode`` / ``residual_base`` of the ``config.yaml`` saved by
         the training run).
     """
@@ -236,7 +270,7 @@ class RLlibPolicy(LearnedPolicy):
     name = "rllib"
 
     def __init__(self, path, deterministic: bool = True, use_filter: bool = False, residual: bool | None = None,
-                 residual_base: str | None = None) -> None:
+                 residual_base: str | None = None, torch_threads: int | None = None) -> None:
         if hasattr(path, "forward_inference"):
             self.module, self.path, cfg = path, None, {}
         else:
@@ -256,7 +290,7 @@ class RLlibPolicy(LearnedPolicy):
         residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
         residual_base = str(cfg.get("residual_base", "voronoi")) if residual_base is None else residual_base
         super().__init__(deterministic, use_filter, residual, cfg,
-                         "RLlib module" + ("" if self.path is None else f" {self.path}"), residual_base)
+                         "RLlib module" + ("" if self.path is None else f" {self.path}"), residual_base, torch_threads)
         self.obs_shape = tuple(self.module.observation_space.shape)
         self._dist = self.module.get_inference_action_dist_cls()
 

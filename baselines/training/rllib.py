@@ -350,7 +350,7 @@ def train(config: RLlibTrainConfig, out_dir) -> Path:
         def run_eval() -> dict:
             e0 = time.perf_counter()
             policy = RLlibPolicy(learner_module(algo), residual=cfg.mode == "residual",
-                                 residual_base=cfg.residual_base)
+                                 residual_base=cfg.residual_base, torch_threads=cfg.torch_threads)
             m = evaluate_policy(policy, cfg, evaluation_envs)
             timing["eval_s"] += time.perf_counter() - e0
             history.append({"timesteps": steps, **m})

@@ -39,8 +39,13 @@ Env stepping: for integrator scenarios the copies are one vector env
 the per-copy adapter, bit for bit, with the Voronoi action (residual) and the filter batched
 across copies; cars keep the per-copy adapter (:mod:`baselines.training.sb3_vec_env`).
 Throughput per mode is measured by ``python benchmarks/vector_speed.py`` (section 3; table in the
-README's "Fast path" section).  Worker processes (``subprocess: true``, per-copy adapter only)
-did not pay on 2 cores: the update keeps one core busy and the pipes cost more than the overlap.
+README's "Fast path" section).  ``vector_workers: W`` splits the vector env's copies into W
+blocks stepped in W worker processes (:class:`baselines.training.sb3_vector.SplitVectorVecEnv`:
+the same transitions and model, bit for bit); it pays where cores are free during the rollout
+(this 2-core machine, the shipped recipe: +17 % without evaluation, +10 % beside a background
+evaluation, which wants the second core too).  Per-copy worker processes (``subprocess: true``,
+the per-copy adapter) did not pay on 2 cores: the update keeps one core busy and the pipes cost
+more than the overlap.
 """
 
 from __future__ import annotations
@@ -60,7 +65,7 @@ from ..policies.learned import PPOPolicy
 from .config import TRAIN_MODES, CommonTrainConfig, check_int, check_known, check_number, read_config_file
 from .run import TrainingInterrupted, eval_envs, evaluate_policy, finish_run, prepare_run
 from .sb3_vec_env import make_vec_env
-from .sb3_vector import make_vector_vec_env
+from .sb3_vector import SplitVectorVecEnv, make_vector_vec_env
 
 __all__ = ["TrainConfig", "load_config", "train", "TRAIN_MODES"]
 
@@ -99,6 +104,11 @@ class TrainConfig(CommonTrainConfig):
     """Step the copies as one vector env (:mod:`baselines.training.sb3_vector`: the same
     transitions bit for bit, the Voronoi action and the filter batched across copies); null:
     yes for integrator scenarios, no for cars (per-copy envs, which cars need)."""
+    vector_workers: int = 1
+    """Split the vector env's copies into this many contiguous blocks, each stepped in its own
+    worker process (:class:`baselines.training.sb3_vector.SplitVectorVecEnv`): the same
+    transitions, bit for bit, and so the same model; the blocks' Voronoi actions and filters run
+    on separate cores.  1: all copies in this process."""
     bc_demos: str | None = None
     """Path of a ``voroflock demos`` npz: behaviour-cloning warm start of the policy mean; null: none."""
     bc_epochs: int = 10
@@ -136,6 +146,13 @@ class TrainConfig(CommonTrainConfig):
         if self.vector_env and self.subprocess:
             raise ConfigError(f"{source}: vector_env and subprocess: expected at most one of them true "
                               "(the vector env steps every copy in one array program)")
+        check_int(source, "vector_workers", self.vector_workers, 1)
+        if self.vector_workers > 1 and (self.vector_env is False or self.subprocess):
+            raise ConfigError(f"{source}: vector_workers: expected 1 unless the copies step as a vector env "
+                              f"(vector_env: true or null, subprocess: false), got {self.vector_workers}")
+        if self.vector_workers > self.copies:
+            raise ConfigError(f"{source}: vector_workers: expected at most copies = {self.copies}, "
+                              f"got {self.vector_workers}")
         check_number(source, "bc_learning_rate", self.bc_learning_rate)
         if not isinstance(self.eval_in_background, bool):
             raise ConfigError(f"{source}: eval_in_background: expected true or false, got {self.eval_in_background!r}")
@@ -196,7 +213,7 @@ def _sb3_ppo_kwargs(cfg: TrainConfig) -> dict:
 def evaluate(model, cfg: TrainConfig, envs) -> dict:
     """Mean metrics of ``eval_episodes`` deterministic episodes per evaluation scenario."""
     return evaluate_policy(PPOPolicy(model, deterministic=True, residual=cfg.mode == "residual",
-                                     residual_base=cfg.residual_base), cfg, envs)
+                                     residual_base=cfg.residual_base, torch_threads=cfg.torch_threads), cfg, envs)
 
 
 def behaviour_clone(model, cfg: TrainConfig) -> dict:
@@ -407,7 +424,13 @@ def train(config: TrainConfig, out_dir) -> Path:
     if use_vector and car:
         raise ConfigError(f"config: vector_env: true, but {cfg.scenario!r} has car dynamics (pymunk spaces are "
                           "per env): set vector_env: false or null")
-    if use_vector:
+    if not use_vector and cfg.vector_workers > 1:
+        raise ConfigError(f"config: vector_workers: {cfg.vector_workers}, but {cfg.scenario!r} steps per copy "
+                          "(car dynamics): expected 1")
+    if use_vector and cfg.vector_workers > 1:
+        venv = SplitVectorVecEnv(cfg.scenario, copies=cfg.copies, workers=cfg.vector_workers, overrides=cfg.overrides,
+                                 mode=cfg.env_mode, filter_penalty=cfg.filter_penalty)
+    elif use_vector:
         venv = make_vector_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
                                    filter_penalty=cfg.filter_penalty)
     else:
@@ -469,6 +492,7 @@ def train(config: TrainConfig, out_dir) -> Path:
             "torch_threads": cfg.torch_threads,
             "subprocess": cfg.subprocess,
             "vector_env": bool(use_vector),
+            "vector_workers": cfg.vector_workers if use_vector else 1,
             "behaviour_cloning": bc,
             "final_eval": history[-1] if history else None,
             "best_eval": best.get("eval"),  # keep_best: the evaluation whose model is model.zip

@@ -67,6 +67,7 @@ from voroflock_env.errors import ConfigError
 from voroflock_env.environment import parallel_env
 
 from .modes import ENV_MODES, wrap_for_training
+from .workers import WorkerHandle, serve
 
 __all__ = ["VoroflockVecEnv", "make_vec_env", "VEC_MODES"]
 
@@ -182,102 +183,55 @@ class _Copy:
         self.env.close()
 
 
-def _worker(remote, parent_remote, payload) -> None:
-    parent_remote.close()
+def _build_copy(payload):
     try:
         import torch
 
         torch.set_num_threads(1)
     except ImportError:  # pragma: no cover
         pass
-    copy = None
-    try:
-        copy = _Copy(*payload)
-        remote.send(("ok", copy.spaces()))
-        while True:
-            cmd, data = remote.recv()
-            if cmd == "close":
-                break
-            try:
-                if cmd == "step":
-                    out = copy.step(data)
-                elif cmd == "reset":
-                    out = copy.reset()
-                elif cmd == "seed":
-                    out = copy.set_seed(data)
-                elif cmd == "get_attr":
-                    out = copy.get_attr(data)
-                elif cmd == "set_attr":
-                    out = copy.set_attr(*data)
-                elif cmd == "call":
-                    out = copy.call(*data)
-                elif cmd == "is_wrapped":
-                    out = copy.is_wrapped(data)
-                elif cmd == "render":
-                    out = copy.render()
-                else:
-                    raise RuntimeError(f"unknown command {cmd!r}")
-                remote.send(("ok", out))
-            except Exception as exc:  # report to the parent, keep serving
-                remote.send(("error", exc))
-    except KeyboardInterrupt:
-        pass
-    except Exception as exc:
-        try:
-            remote.send(("error", exc))
-        except Exception:
-            pass
-    finally:
-        if copy is not None:
-            copy.close()
-        remote.close()
+    copy = _Copy(*payload)
+    return copy, copy.spaces()
 
 
-class _RemoteCopy:
+def _handle_copy(copy, cmd, data):
+    if cmd == "step":
+        return copy.step(data)
+    if cmd == "reset":
+        return copy.reset()
+    if cmd == "seed":
+        return copy.set_seed(data)
+    if cmd == "get_attr":
+        return copy.get_attr(data)
+    if cmd == "set_attr":
+        return copy.set_attr(*data)
+    if cmd == "call":
+        return copy.call(*data)
+    if cmd == "is_wrapped":
+        return copy.is_wrapped(data)
+    if cmd == "render":
+        return copy.render()
+    raise RuntimeError(f"unknown command {cmd!r}")
+
+
+def _worker(remote, parent_remote, payload) -> None:
+    serve(remote, parent_remote, lambda: _build_copy(payload), _handle_copy)
+
+
+class _RemoteCopy(WorkerHandle):
     """A :class:`_Copy` in a worker process, behind a pipe."""
 
     def __init__(self, ctx, payload) -> None:
-        self.remote, work_remote = ctx.Pipe()
-        self.process = ctx.Process(target=_worker, args=(work_remote, self.remote, payload), daemon=True)
-        self.process.start()
-        work_remote.close()
-        self._spaces = self._recv()
-        self.waiting = False
-
-    def _recv(self):
-        try:
-            status, out = self.remote.recv()
-        except EOFError:
-            raise RuntimeError("VoroflockVecEnv: a worker process died (see its error output above)") from None
-        if status == "error":
-            raise out
-        return out
-
-    def request(self, cmd, data=None):
-        self.remote.send((cmd, data))
-        return self._recv()
+        super().__init__(ctx, _worker, (payload,), "VoroflockVecEnv")
 
     def spaces(self):
-        return self._spaces
+        return self.hello
 
     def send_step(self, actions):
-        self.remote.send(("step", actions))
-        self.waiting = True
+        self.send("step", actions)
 
     def recv_step(self):
-        self.waiting = False
-        return self._recv()
-
-    def close(self):
-        try:
-            if self.waiting:
-                self.remote.recv()
-            self.remote.send(("close", None))
-        except (BrokenPipeError, EOFError, OSError):
-            pass
-        self.process.join(timeout=5)
-        if self.process.is_alive():
-            self.process.terminate()
+        return self.recv()
 
 
 class VoroflockVecEnv(VecEnv):

@@ -10,7 +10,9 @@
 # Measured on the 2-core development machine (the shipped run, a car training and benchmarks on the
 # other core): 44.6 min, 464 agent-transitions/s with evaluation (584 without); last evaluation
 # (the best) success 1.00, return 32.8.  Rerun alone with the compiled controller (issue 14):
-# 4.7 min, 4,392/s with evaluation (5,395 without), the same model bit for bit.
+# 4.7 min, 4,392/s with evaluation (5,395 without), the same model bit for bit.  On the slower
+# machine of 2026-12-22 (same-run A/B, back to back): one process 3,604/s, `vector_workers: 2`
+# 3,969/s, and with the segment candidate grid 4,408/s: the same history and model.zip bit for bit.
 # Benchmarks: README, "Learned policies".
 scenario: families
 overrides: {}
@@ -35,6 +37,7 @@ eval_every: 122880             # 10 % of the run
 eval_episodes: 6               # env seeds 2 000 000 .. 2 000 005 (one map per family on average)
 eval_max_steps: 600
 checkpoint_every: 245760
+vector_workers: 2              # two worker processes of 16 copies each (the same transitions)
 eval_in_background: true       # evaluations in a worker process on a policy snapshot, beside the
                                # learner (the same results as in line; off the training clock)
 keep_best: true                # model.zip: the best evaluation's model (success, then return); the
