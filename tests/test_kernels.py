@@ -3,6 +3,8 @@ bit for bit, on random and adversarial inputs (ties, rays along the grid lines, 
 boundaries, padding, NaN, inf), and the per-row half-plane cut gives the cells of the full set.
 The oracle is tests/numpy_reference.py (the pre-kernel code)."""
 
+import dataclasses
+
 import numpy as np
 import shapely
 import pytest
@@ -277,6 +279,44 @@ def test_compiled_solver_equals_numpy(seed, n, spread, descent):
         want = ctl.nearest_safe_points(safe, proposals, nav, params, descent=descent)
     for a, b in zip(got, want):
         _same(a, b)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(2, 20), spread=st.floats(0.3, 3.0))
+def test_compiled_pattern_search_equals_numpy(navs, seed, n, spread):
+    """The solver's feasible pattern search, compiled (``_kernels.pattern_search``), gives the
+    numpy iterations' points bit for bit: two flocks on two maps of a NavigationStack (the
+    vector env's case), with the pruned half-plane columns, rows in contact, rows without
+    obstacle walks, and start points on the vehicle (a zero-length trial), on the target (a
+    zero move towards it), far outside W_i and NaN."""
+    rng = np.random.default_rng(seed)
+    params = ControllerParams(d=1.0, R=3.0, radius=0.1)
+    maps = [navs[seed % 3], _nav("stars", seed % 40)]
+    flocks = [_flock(nav, rng, n, spread, params.radius) for nav in maps]
+    stack = NavigationStack(maps)
+    p = np.concatenate(flocks)
+    slots = np.repeat([0, 1], [len(f) for f in flocks])
+    groups = slots.copy()
+    safe = compute_safe_sets(p, stack, params, maps=slots, groups=groups)
+    m = len(p)
+    vehicles = rng.permutation(m)[: max(1, m - 1)]
+    start = p[vehicles] + rng.uniform(-1, 1, (len(vehicles), 2)) * params.u_max * rng.choice([0.3, 1.0, 4.0])
+    target = p[vehicles] + rng.uniform(-1, 1, (len(vehicles), 2)) * params.u_max * 2.0
+    start[::5] = p[vehicles[::5]]          # on the vehicle
+    target[1::5] = start[1::5]             # on the target
+    if len(vehicles) > 3:
+        start[3] = np.nan
+    d2 = np.sum((start - target) ** 2, axis=1)
+    d2[::7] = np.inf
+    f_limit = ctl.Terrain(stack, slots).value(p[vehicles], vehicles) - rng.choice([params.epsilon, 0.05])
+    offsets = safe.offsets.copy()
+    offsets[vehicles[:1]] = np.minimum(offsets[vehicles[:1]], -1e-3)  # in contact
+    cases = [safe, dataclasses.replace(safe, offsets=offsets, columns=None)]
+    for case in cases:
+        want = ctl._pattern_search(vehicles, start, d2, target, f_limit, case, ctl.Terrain(stack, slots), params)
+        got = ctl._pattern_search_compiled(vehicles, start, d2, target, f_limit, case, ctl.Terrain(stack, slots),
+                                           params)
+        _same(got, want)
 
 
 @pytest.mark.parametrize("k", [1.0, 3.3])

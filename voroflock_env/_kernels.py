@@ -1,6 +1,6 @@
 """Compiled inner loops of the controller (numba): f on the grid, the grid ray walk, the
 half-plane extents, the polar cells' crossings and merge, the fan centroid's nodes, density and
-sums, the collinear-vertex drop, problem (3)'s ray samples and bisection, and the segment
+sums, the collinear-vertex drop, problem (3)'s ray samples, bisection and pattern search, and the segment
 candidates of the range rays and the contact check (a grid of cells per map).
 
 Why compiled (profiled first, cProfile of the vector env's batched Voronoi step, 64 copies of
@@ -32,7 +32,7 @@ from numba import njit
 
 __all__ = ["bucket_segments", "collinear_compact", "fan_exponent", "fan_nodes", "fan_sub_exponent", "fan_sub_nodes",
            "fan_sub_sums", "fan_sums", "fan_total", "grid_eval4", "grid_walk", "halfplane_bound",
-           "line_crossings", "merge_vertex_rays", "ray_bisect", "ray_samples", "segment_candidates"]
+           "line_crossings", "merge_vertex_rays", "pattern_search", "ray_bisect", "ray_samples", "segment_candidates"]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -177,6 +177,49 @@ def ray_bisect(p, dirs, lo, hi, lim, slots, iterations,
     return out
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _walk(ox, oy, dx, dy, tm, table, base_m, origin_x, origin_y, nx, ny, h):  # pragma: no cover - compiled
+    """One ray of :func:`grid_walk` on the grid whose padded table starts at ``table[base_m]``."""
+    width = ny + 2
+    gx = (ox - origin_x) / h
+    gy = (oy - origin_y) / h
+    # The start cell is the one the ray enters first: nudging along the ray decides ties on
+    # cell boundaries in the ray's favour only when the cell it moves into is free.
+    ci = int(np.floor(gx + 1e-9 * dx))
+    cj = int(np.floor(gy + 1e-9 * dy))
+    inv_dx = 1.0 / abs(dx) if dx != 0 else np.inf
+    inv_dy = 1.0 / abs(dy) if dy != 0 else np.inf
+    next_x = ((ci + 1 - gx) if dx > 0 else (gx - ci)) * h * inv_dx
+    next_y = ((cj + 1 - gy) if dy > 0 else (gy - cj)) * h * inv_dy
+    if next_x != next_x:
+        next_x = np.inf
+    if next_y != next_y:
+        next_y = np.inf
+    delta_x = h * inv_dx
+    delta_y = h * inv_dy
+    if not (ci >= 0 and ci < nx and cj >= 0 and cj < ny):
+        return 0.0
+    cell = base_m + (ci + 1) * width + cj + 1
+    if not table[cell]:
+        return 0.0
+    # the border of the table is blocked: a ray stops on it at the latest, no bounds checks
+    step_x = width if dx > 0 else -width
+    step_y = 1 if dy > 0 else -1
+    while True:
+        if next_x <= next_y:
+            t_cross = next_x
+            cell += step_x
+            next_x = next_x + delta_x
+        else:
+            t_cross = next_y
+            cell += step_y
+            next_y = next_y + delta_y
+        if not t_cross < tm:
+            return np.inf
+        if not table[cell]:
+            return t_cross
+
+
 @njit(cache=True, nogil=True)
 def grid_walk(origins, directions, t_max, table, base, origin, shape, slots, per, h):  # pragma: no cover - compiled
     """Distance along rays to the first blocked cell (the walk of ``geometry.grid_ray_cast``).
@@ -189,54 +232,8 @@ def grid_walk(origins, directions, t_max, table, base, origin, shape, slots, per
     hit = np.empty(n)
     for t in range(n):
         m = slots[t // per]
-        nx = shape[m, 0]
-        ny = shape[m, 1]
-        width = ny + 2
-        dx = directions[t, 0]
-        dy = directions[t, 1]
-        gx = (origins[t, 0] - origin[m, 0]) / h
-        gy = (origins[t, 1] - origin[m, 1]) / h
-        # The start cell is the one the ray enters first: nudging along the ray decides ties on
-        # cell boundaries in the ray's favour only when the cell it moves into is free.
-        ci = int(np.floor(gx + 1e-9 * dx))
-        cj = int(np.floor(gy + 1e-9 * dy))
-        inv_dx = 1.0 / abs(dx) if dx != 0 else np.inf
-        inv_dy = 1.0 / abs(dy) if dy != 0 else np.inf
-        next_x = ((ci + 1 - gx) if dx > 0 else (gx - ci)) * h * inv_dx
-        next_y = ((cj + 1 - gy) if dy > 0 else (gy - cj)) * h * inv_dy
-        if next_x != next_x:
-            next_x = np.inf
-        if next_y != next_y:
-            next_y = np.inf
-        delta_x = h * inv_dx
-        delta_y = h * inv_dy
-        if not (ci >= 0 and ci < nx and cj >= 0 and cj < ny):
-            hit[t] = 0.0
-            continue
-        cell = base[m] + (ci + 1) * width + cj + 1
-        if not table[cell]:
-            hit[t] = 0.0
-            continue
-        # the border of the table is blocked: a ray stops on it at the latest, no bounds checks
-        step_x = width if dx > 0 else -width
-        step_y = 1 if dy > 0 else -1
-        tm = t_max[t]
-        out = np.inf
-        while True:
-            if next_x <= next_y:
-                t_cross = next_x
-                cell += step_x
-                next_x = next_x + delta_x
-            else:
-                t_cross = next_y
-                cell += step_y
-                next_y = next_y + delta_y
-            if not t_cross < tm:
-                break
-            if not table[cell]:
-                out = t_cross
-                break
-        hit[t] = out
+        hit[t] = _walk(origins[t, 0], origins[t, 1], directions[t, 0], directions[t, 1], t_max[t], table,
+                       base[m], origin[m, 0], origin[m, 1], shape[m, 0], shape[m, 1], h)
     return hit
 
 
@@ -299,6 +296,157 @@ def halfplane_bound(directions, normals, offsets, want_index, columns):  # pragm
                 if want_index:
                     which[r, q] = -1
     return ext, which
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _np_minimum(a, b):  # pragma: no cover - compiled
+    """np.minimum of two floats: NaN propagates (the first NaN)."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a <= b else b
+
+
+@njit(cache=True, nogil=True)
+def pattern_search(q, d2, p, c, lim, step0, iterations, pattern, normals, offsets, columns,
+                   disc, margin, u_max, visible, contact, table, wbase, worigin, wshape, wslots, slots,
+                   corners, base, goal, goal_index, shape, h):  # pragma: no cover - compiled
+    """Problem (3)'s feasible pattern search (``controller._solve_slow``), every iteration of
+    every row in one pass: from ``q`` (s, 2) at squared distance ``d2`` (s,) of the target ``c``,
+    try the 8 ``pattern`` moves of length ``step`` and one towards ``c``, take the trial nearest
+    ``c`` among those inside W_i (its exact extent along the trial's direction from ``p``: the
+    half-planes' (``halfplane_bound``'s reduction), the disc, the visibility walk where
+    ``visible``, 0 in ``contact``; usable by the margin, at most ``u_max``) with f < ``lim``,
+    if it is nearer than the current point, else halve the step.  Row s reads the half-planes
+    ``normals[s, :columns[s]]`` (all when ``columns`` is empty), walks grid ``wslots[s]`` and
+    evaluates f on map ``slots[s]``.  Returns the final points (s, 2) (``q`` is not changed)."""
+    n = q.shape[0]
+    nm = normals.shape[1]
+    npat = pattern.shape[0]
+    nt = npat + 1
+    inv_h = 1.0 / h
+    two_h = 2.0 * h
+    out = q.copy()
+    s0 = np.empty(nm)
+    s1 = np.empty(nm)
+    tx = np.empty(nt)
+    ty = np.empty(nt)
+    dx = np.empty(nt)
+    dy = np.empty(nt)
+    dist = np.empty(nt)
+    best = np.empty(nt)
+    for r in range(n):
+        ncol = columns[r] if len(columns) else nm
+        clean_planes = True
+        for m in range(ncol):
+            b = offsets[r, m]
+            inverse = 1.0 / b if b > 0.0 else 1e300
+            s0[m] = normals[r, m, 0] * inverse
+            s1[m] = normals[r, m, 1] * inverse
+            clean_planes = clean_planes and s0[m] == s0[m] and s1[m] == s1[m]
+        px = p[r, 0]
+        py = p[r, 1]
+        cx = c[r, 0]
+        cy = c[r, 1]
+        qx = out[r, 0]
+        qy = out[r, 1]
+        dq = d2[r]
+        step = step0
+        m_walk = wslots[r]
+        m_f = slots[r]
+        for _ in range(iterations):
+            to_x = cx - qx
+            to_y = cy - qy
+            nc = np.sqrt(to_x * to_x + to_y * to_y)
+            if nc > 0:
+                ux = to_x / nc
+                uy = to_y / nc
+            else:
+                ux = 0.0
+                uy = 0.0
+            reach = _np_minimum(step, nc)
+            clean = clean_planes
+            for k in range(nt):
+                if k < npat:
+                    mx = pattern[k, 0] * step
+                    my = pattern[k, 1] * step
+                else:
+                    mx = ux * reach
+                    my = uy * reach
+                tx[k] = qx + mx
+                ty[k] = qy + my
+                rx = tx[k] - px
+                ry = ty[k] - py
+                dk = np.sqrt(rx * rx + ry * ry)
+                dist[k] = dk
+                if dk > 0:
+                    dx[k] = rx / dk
+                    dy[k] = ry / dk
+                else:
+                    dx[k] = 1.0
+                    dy[k] = 0.0
+                clean = clean and dx[k] == dx[k] and dy[k] == dy[k]
+            # halfplane_bound's reduction over this row's trial directions
+            if nm == 0:
+                for k in range(nt):
+                    best[k] = 0.0  # no half-plane: the extent is inf
+            else:
+                for k in range(nt):
+                    best[k] = dx[k] * s0[0] + dy[k] * s1[0]
+                if clean:
+                    for m in range(1, ncol):
+                        a0 = s0[m]
+                        a1 = s1[m]
+                        for k in range(nt):
+                            ratio = dx[k] * a0 + dy[k] * a1
+                            if ratio > best[k]:
+                                best[k] = ratio
+                else:
+                    for k in range(nt):
+                        for m in range(1, ncol):
+                            if best[k] != best[k]:
+                                break
+                            ratio = dx[k] * s0[m] + dy[k] * s1[m]
+                            if ratio != ratio or ratio > best[k]:
+                                best[k] = ratio
+            pick = -1
+            pick_d2 = np.inf
+            for k in range(nt):
+                ext = 1.0 / best[k] if (nm > 0 and best[k] > 1e-12) else np.inf
+                ext = _np_minimum(ext, disc)
+                if visible[r]:
+                    vis = _walk(px, py, dx[k], dy[k], disc, table, wbase[m_walk], worigin[m_walk, 0],
+                                worigin[m_walk, 1], wshape[m_walk, 0], wshape[m_walk, 1], h)
+                    ext = _np_minimum(ext, vis)
+                if contact[r]:
+                    ext = 0.0
+                ext = ext if (ext != ext or ext >= 0.0) else 0.0  # np.maximum(ext, 0)
+                usable = _np_minimum(ext * (1.0 - 1e-9) - margin, u_max)
+                good = dist[k] > 0 and dist[k] <= usable
+                if good:
+                    val, _k = _f4(tx[k], ty[k], m_f, corners, base, goal, goal_index, shape, h, inv_h, two_h)
+                    good = val < lim[r]
+                if good:
+                    ex = tx[k] - cx
+                    ey = ty[k] - cy
+                    dk2 = ex * ex + ey * ey
+                else:
+                    dk2 = np.inf
+                # argmin: the first minimum, or the first NaN
+                if pick < 0:
+                    pick, pick_d2 = k, dk2
+                elif pick_d2 == pick_d2 and (dk2 != dk2 or dk2 < pick_d2):
+                    pick, pick_d2 = k, dk2
+            if pick_d2 < dq:
+                qx = tx[pick]
+                qy = ty[pick]
+                dq = pick_d2
+            else:
+                step = step * 0.5
+        out[r, 0] = qx
+        out[r, 1] = qy
+    return out
 
 
 # ------------------------------------------------------------------------------------------

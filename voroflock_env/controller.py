@@ -461,6 +461,18 @@ class Terrain:
     def resolution(self) -> float:
         return self.nav.resolution
 
+    def walk_tables(self, rows):
+        """What the compiled visibility walk needs for the vehicles ``rows``: (table, base (M,),
+        origin (M, 2), shape (M, 2) cells, slots (n,)), the arguments of :meth:`ray_cast`'s walk."""
+        nav = self.nav
+        if self.maps is None:
+            nx, ny = nav.valid_cells.shape
+            return (nav._valid_padded.reshape(-1), np.zeros(1, dtype=np.intp),
+                    np.asarray(nav.origin, dtype=float).reshape(1, 2), np.array([[nx, ny]], dtype=np.intp),
+                    np.zeros(len(rows), dtype=np.intp))
+        return (nav._padded.reshape(-1), nav._pad_base, np.asarray(nav.origin, dtype=float), nav.shape - 1,
+                self.maps[rows])
+
     def grid_tables(self, rows):
         """What the compiled kernels need to evaluate f for the vehicles ``rows``: (slots (n,),
         corners, base, goal, goal_index, shape, h), or None for 8-connectivity (numpy only)."""
@@ -942,6 +954,9 @@ def _usable(extent, params):
 _UNIFORM = np.arange(1, 17) / 16.0
 _LONG_LADDER = np.concatenate([_UNIFORM, 2.0 ** -np.arange(5, 41)])  # down to ~1e-12 of the length
 _BISECTIONS = 24
+_PATTERN_ITERATIONS = 14
+_PATTERN = np.stack([np.cos(np.arange(8) * (_TWO_PI / 8)), np.sin(np.arange(8) * (_TWO_PI / 8))], axis=1)
+_NO_COLUMNS = np.zeros(0, dtype=np.intp)  # pattern_search: every row reads every half-plane
 
 
 def _solve_slow(rows, safe, centroid, f_limit, nav, params):
@@ -1036,37 +1051,62 @@ def _solve_slow(rows, safe, centroid, f_limit, nav, params):
     # Feasible pattern search: accept only exactly checked improvements, halve on failure.
     if feasible.any():
         sub = np.flatnonzero(feasible)
-        q_s, d2_s = q[sub], best_d2[sub]
-        p_s, c_s, lim_s = p[sub], c_abs[sub], f_limit[sub]
-        step = np.full(len(sub), params.u_max / 8.0)
-        ang = np.arange(8) * (_TWO_PI / 8)
-        pattern = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        for _ in range(14):
-            to_c = c_s - q_s
-            nc = np.linalg.norm(to_c, axis=1, keepdims=True)
-            toward = np.where(nc > 0, to_c / np.where(nc > 0, nc, 1.0), 0.0)
-            moves = np.concatenate(
-                [pattern[None] * step[:, None, None], (toward * np.minimum(step[:, None], nc))[:, None]],
-                axis=1,
-            )
-            trial = q_s[:, None, :] + moves  # (s, 9, 2)
-            rel = trial - p_s[:, None, :]
-            dist = np.linalg.norm(rel, axis=2)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                tdir = np.where(dist[..., None] > 0, rel / dist[..., None], [1.0, 0.0])
-            t_ext = ray_extent(safe, rows[sub], tdir, nav, params)
-            inside = (dist > 0) & (dist <= _usable(t_ext, params))
-            fv_t = nav.value(trial, rows[sub])
-            good = inside & (fv_t < lim_s[:, None])
-            d2_t = np.where(good, np.sum((trial - c_s[:, None, :]) ** 2, axis=2), np.inf)
-            j = np.argmin(d2_t, axis=1)
-            cand = d2_t[np.arange(len(sub)), j]
-            better = cand < d2_s
-            q_s = np.where(better[:, None], trial[np.arange(len(sub)), j], q_s)
-            d2_s = np.where(better, cand, d2_s)
-            step = np.where(better, step, step * 0.5)
-        q[sub] = q_s
+        search = _pattern_search if tables is None else _pattern_search_compiled
+        q[sub] = search(rows[sub], q[sub], best_d2[sub], c_abs[sub], f_limit[sub], safe, nav, params)
     return q, feasible
+
+
+def _pattern_search(vehicles, q, d2, target, f_limit, safe, nav, params):
+    """The feasible pattern search of :func:`_solve_slow` for the vehicles ``vehicles`` (s,):
+    from points ``q`` (s, 2) at squared distance ``d2`` (s,) of ``target`` (s, 2), try the 8
+    pattern moves of the current step and one towards the target; take the trial nearest the
+    target among those in W_i (exact extent, usable by the margin) with f < ``f_limit`` when
+    it is nearer than the current point, else halve the step.  Returns the points (s, 2).
+    numpy; :func:`_pattern_search_compiled` is the same arithmetic in one compiled pass (the
+    4-connectivity grids'), and tests check that they agree bit for bit."""
+    p = safe.positions[vehicles]
+    step = np.full(len(vehicles), params.u_max / 8.0)
+    every = np.arange(len(vehicles))
+    for _ in range(_PATTERN_ITERATIONS):
+        to_c = target - q
+        nc = np.linalg.norm(to_c, axis=1, keepdims=True)
+        toward = np.where(nc > 0, to_c / np.where(nc > 0, nc, 1.0), 0.0)
+        moves = np.concatenate(
+            [_PATTERN[None] * step[:, None, None], (toward * np.minimum(step[:, None], nc))[:, None]],
+            axis=1,
+        )
+        trial = q[:, None, :] + moves  # (s, 9, 2)
+        rel = trial - p[:, None, :]
+        dist = np.linalg.norm(rel, axis=2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            tdir = np.where(dist[..., None] > 0, rel / dist[..., None], [1.0, 0.0])
+        t_ext = ray_extent(safe, vehicles, tdir, nav, params)
+        inside = (dist > 0) & (dist <= _usable(t_ext, params))
+        fv_t = nav.value(trial, vehicles)
+        good = inside & (fv_t < f_limit[:, None])
+        d2_t = np.where(good, np.sum((trial - target[:, None, :]) ** 2, axis=2), np.inf)
+        j = np.argmin(d2_t, axis=1)
+        cand = d2_t[every, j]
+        better = cand < d2
+        q = np.where(better[:, None], trial[every, j], q)
+        d2 = np.where(better, cand, d2)
+        step = np.where(better, step, step * 0.5)
+    return q
+
+
+def _pattern_search_compiled(vehicles, q, d2, target, f_limit, safe, nav, params):
+    """:func:`_pattern_search` by :func:`voroflock_env._kernels.pattern_search` (4-connectivity)."""
+    nav = Terrain(nav, safe.maps)
+    columns = _NO_COLUMNS if safe.columns is None else np.ascontiguousarray(safe.columns[vehicles], dtype=np.intp)
+    slots, *tables = nav.grid_tables(vehicles)
+    return _kernels.pattern_search(
+        np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(d2, dtype=float),
+        np.ascontiguousarray(safe.positions[vehicles]), np.ascontiguousarray(target, dtype=float),
+        np.ascontiguousarray(f_limit, dtype=float), params.u_max / 8.0, _PATTERN_ITERATIONS, _PATTERN,
+        np.ascontiguousarray(safe.normals[vehicles], dtype=float), np.ascontiguousarray(safe.offsets[vehicles], dtype=float),
+        columns, float(params.disc_radius), float(params.safety_margin), float(params.u_max),
+        np.ascontiguousarray(safe.visible_limited[vehicles]), _in_contact(safe.offsets[vehicles]),
+        *nav.walk_tables(vehicles), slots, *tables)
 
 
 def _accept_or_solve(safe, accepted, points, targets, f_limit, nav, params):

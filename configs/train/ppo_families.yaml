@@ -13,6 +13,8 @@
 # 4.7 min, 4,392/s with evaluation (5,395 without), the same model bit for bit.  On the slower
 # machine of 2026-12-22 (same-run A/B, back to back): one process 3,604/s, `vector_workers: 2`
 # 3,969/s, and with the segment candidate grid 4,408/s: the same history and model.zip bit for bit.
+# Later that day (the same kind of machine, faster): the previous main 5,602-5,827/s, the compiled
+# pattern search 5,805/s (same model.zip).
 # Benchmarks: README, "Learned policies".
 scenario: families
 overrides: {}
