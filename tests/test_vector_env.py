@@ -137,6 +137,82 @@ def test_vector_env_is_deterministic():
     assert np.array_equal(a.positions, b.positions)
 
 
+def _rollout(venv, steps, seed, between=None):
+    """Observations, rewards, dones, final observations and positions of ``steps`` steps of
+    random actions (their own generator); ``between(k)`` runs before step k."""
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps, venv.num_envs, venv.num_agents, 2))
+    out = []
+    for k in range(steps):
+        if between is not None:
+            between(k)
+        obs, rew, term, trunc, infos = venv.step(actions[k])
+        out.append((obs, rew, term, trunc, infos["final_obs"], venv.positions))
+    return out
+
+
+def test_maps_drawn_ahead_change_nothing():
+    """prepare_next_map draws a copy's next map before its reset: every map, start and step
+    stays the one drawn at the reset, through auto-resets, a reset without a seed (the
+    generators continue: the drawn maps are used) and one with a seed (they are dropped)."""
+    over = {"vehicles": {"count": 4}, "max_cycles": 5}
+    plain, ahead = vector_env("random", E, **over), vector_env("random", E, **over)
+    assert not ahead.prepare_next_map()  # before the first reset: nothing to draw from
+    picks = np.random.default_rng(1)
+
+    def draw_some(_k):
+        for _ in range(picks.integers(0, E + 2)):
+            ahead.prepare_next_map()
+
+    for seed in (3, None, 11):
+        a0, _ = plain.reset(seed=seed)
+        if seed == 11:
+            draw_some(0)
+        b0, _ = ahead.reset(seed=seed)
+        assert np.array_equal(a0, b0), seed
+        want, got = _rollout(plain, 14, 0), _rollout(ahead, 14, 0, draw_some)
+        for k, (x, y) in enumerate(zip(want, got)):
+            for a, b in zip(x, y):
+                assert np.array_equal(a, b), (seed, k)
+        assert [s.map for s in plain.scenarios] == [s.map for s in ahead.scenarios]
+        draw_some(0)  # the reset without a seed, next, uses what is drawn here
+    while ahead.prepare_next_map():
+        pass
+    assert len(ahead._prepared) == E and not ahead.prepare_next_map()  # one map ahead per copy at most
+    fixed = vector_env("paper-fig3", 2)
+    fixed.reset(seed=0)
+    assert not fixed.prepare_next_map()
+
+
+def test_split_adapter_draws_maps_between_rollouts_with_the_same_transitions():
+    """SplitVectorVecEnv.prepare_maps (what ``voroflock train`` calls at each rollout's end):
+    the blocks draw their next maps in the background; the transitions stay one vector env's."""
+    import time
+
+    from baselines.training.sb3_vector import SplitVectorVecEnv, make_vector_vec_env
+
+    over = {"vehicles": {"count": 4}, "max_cycles": 4}
+    one = make_vector_vec_env("random", copies=3, overrides=over, mode="residual")
+    split = SplitVectorVecEnv("random", copies=3, workers=2, overrides=over, mode="residual")
+    try:
+        one.seed(5), split.seed(5)
+        assert np.array_equal(one.reset(), split.reset())
+        actions = np.random.default_rng(2).uniform(-1, 1, (18, one.num_envs, 2))
+        for k in range(18):
+            if k % 3 == 0:
+                split.prepare_maps()
+                time.sleep(0.05)  # the workers draw while the parent is away
+            a, b = one.step(actions[k]), split.step(actions[k])
+            for x, y in zip(a[:3], b[:3]):
+                assert np.array_equal(x, y), k
+        split.prepare_maps()
+        time.sleep(0.3)
+        drawn = split.blocks[0].request("get_attr", "_prepared")
+        assert sorted(drawn) == [0, 1], "the worker's two copies should have their next maps by now"
+    finally:
+        one.close()
+        split.close()
+
+
 def test_bad_input_is_refused():
     with pytest.raises(ConfigError, match="num_envs"):
         vector_env("paper-fig3", 0)

@@ -46,7 +46,8 @@ returns, for it:
   ``infos["episode_length"][e]`` (steps), valid where ``_final_obs`` is True.
 
 This is Gymnasium's and Stable-Baselines3's same-step convention; the next ``step`` acts in the
-new episode.
+new episode.  A procedural copy's next map can be drawn ahead, when the caller has idle time
+(:meth:`VectorEnv.prepare_next_map`): the reset then uses it, and nothing else changes.
 
 Cars
 ----
@@ -187,6 +188,7 @@ class VectorEnv(_Spaces):
         ang = np.arange(self.layout.rays) * (2 * np.pi / max(self.layout.rays, 1))
         self._ray_dirs = np.stack([np.cos(ang), np.sin(ang)], 1)
         self._rngs = None
+        self._prepared: dict[int, _World] = {}  # copy -> its next map, drawn ahead (prepare_next_map)
         self._nav = self._caster = None
         self._closed = False
         self._positions = None
@@ -211,7 +213,9 @@ class VectorEnv(_Spaces):
         The first call (every copy) builds the stacks."""
         casters, walls = [], []
         for k in copies:
-            world = _World(self._template.realize(self._rngs[k]))
+            world = self._prepared.pop(k, None)
+            if world is None:
+                world = _World(self._template.realize(self._rngs[k]))
             if world.params != self.params:
                 raise ConfigError(f"VectorEnv: a realised map changed the controller parameters "
                                   f"({world.params} != {self.params})")
@@ -237,6 +241,29 @@ class VectorEnv(_Spaces):
         else:
             self._caster.replace(list(zip(copies, casters)))
             self._walls.caster.replace(list(zip(copies, walls)))
+
+    def prepare_next_map(self) -> bool:
+        """Draw one copy's next map now, from its own generator, for its next reset to use
+        (a procedural scenario; the copy with the lowest index that has none drawn yet).
+
+        A copy's generator draws nothing between its reset's start positions and its next reset,
+        whose first draw is the map, so drawing the map earlier leaves every map, start, step and
+        generator state the same, bit for bit (tested); the cost moves to where the caller has
+        idle time (:class:`baselines.training.sb3_vector.SplitVectorVecEnv`'s workers during
+        PPO's update).  ``reset(seed=...)`` drops the drawn maps (new generators); ``reset()``
+        without a seed uses them (the generators continue).  Holds up to one extra map per copy
+        (its navigation grids and outlines, ~2–3 MB for a 24 m map at h = 0.1).
+
+        Returns False, drawing nothing, when every copy has its next map, for a fixed-map
+        scenario, and before the first ``reset``.
+        """
+        if self._fixed or self._rngs is None or self._closed:
+            return False
+        for k in range(self.num_envs):
+            if k not in self._prepared:
+                self._prepared[k] = _World(self._template.realize(self._rngs[k]))
+                return True
+        return False
 
     # ---------------------------------------------------------------- accessors
     def _require_reset(self):
@@ -298,6 +325,7 @@ class VectorEnv(_Spaces):
         e, n = self.num_envs, self.num_agents
         if seed is not None:
             self._rngs = [np.random.default_rng(int(seed) + k) for k in range(e)]
+            self._prepared.clear()  # drawn from the old generators
         elif self._rngs is None:
             self._rngs = [np.random.default_rng() for _ in range(e)]
         self._positions = np.zeros((e * n, 2))
@@ -470,6 +498,7 @@ class VectorEnv(_Spaces):
     def close(self) -> None:
         self._closed = True
         self._nav = self._caster = self._walls = None
+        self._prepared.clear()
 
 
 class LoopVectorEnv(_Spaces):

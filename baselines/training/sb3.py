@@ -43,7 +43,9 @@ README's "Fast path" section).  ``vector_workers: W`` splits the vector env's co
 blocks stepped in W worker processes (:class:`baselines.training.sb3_vector.SplitVectorVecEnv`:
 the same transitions and model, bit for bit); it pays where cores are free during the rollout
 (this 2-core machine, the shipped recipe: +17 % without evaluation, +10 % beside a background
-evaluation, which wants the second core too).  Per-copy worker processes (``subprocess: true``,
+evaluation, which wants the second core too); at each rollout's end the blocks are told to draw
+their copies' next maps while PPO updates (``SplitVectorVecEnv.prepare_maps``: the same maps and
+transitions, drawn where a core is free instead of at the auto-resets).  Per-copy worker processes (``subprocess: true``,
 the per-copy adapter) did not pay on 2 cores: the update keeps one core busy and the pipes cost
 more than the overlap.
 """
@@ -108,7 +110,8 @@ class TrainConfig(CommonTrainConfig):
     """Split the vector env's copies into this many contiguous blocks, each stepped in its own
     worker process (:class:`baselines.training.sb3_vector.SplitVectorVecEnv`): the same
     transitions, bit for bit, and so the same model; the blocks' Voronoi actions and filters run
-    on separate cores.  1: all copies in this process."""
+    on separate cores, and the blocks draw their next maps during PPO's update.  1: all copies in
+    this process."""
     bc_demos: str | None = None
     """Path of a ``voroflock demos`` npz: behaviour-cloning warm start of the policy mean; null: none."""
     bc_epochs: int = 10
@@ -397,6 +400,10 @@ def _make_callback(cfg: TrainConfig, out_dir: Path, evaluations: _Evaluations):
 
         def _on_rollout_end(self) -> None:
             evaluations.collect(self.logger, self.bar, wait=False)
+            # the update leaves a core free: the worker blocks draw their next maps there
+            prepare = getattr(self.training_env, "prepare_maps", None)
+            if prepare is not None:
+                prepare()
 
         def _on_training_end(self) -> None:
             self.bar.close()

@@ -31,7 +31,7 @@ from voroflock_env.errors import ConfigError, EnvStateError
 from voroflock_env.vector import VectorEnv, vector_env
 
 from .modes import ENV_MODES
-from .workers import WorkerHandle, serve
+from .workers import Background, WorkerHandle, serve
 
 __all__ = ["SplitVectorVecEnv", "VectorVecEnv", "make_vector_vec_env"]
 
@@ -175,6 +175,8 @@ def _handle_block(venv, cmd, data):
     if cmd == "call":
         name, args, kwargs = data
         return getattr(venv.venv, name)(*args, **kwargs)
+    if cmd == "prepare":
+        return Background(None, venv.venv.prepare_next_map)
     raise RuntimeError(f"unknown command {cmd!r}")
 
 
@@ -312,6 +314,18 @@ class SplitVectorVecEnv(VecEnv):
             infos += o[3]
         return (np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]),
                 np.concatenate([o[2] for o in out]), infos)
+
+    def prepare_maps(self) -> None:
+        """Let every block draw its copies' next maps until the next command
+        (:meth:`voroflock_env.vector.VectorEnv.prepare_next_map`: the same maps, starts and
+        transitions, bit for bit); returns at once.  ``voroflock train`` calls it at the end of
+        each rollout, so the maps are drawn on the core PPO's update leaves free instead of at
+        the auto-resets, where the other blocks wait."""
+        if self._needs_reset:
+            return
+        for b in self.blocks:
+            b.send("prepare")
+        self._gather()
 
     def close(self) -> None:
         for b in getattr(self, "blocks", []):

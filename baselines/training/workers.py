@@ -4,12 +4,25 @@ adapter's worker processes (:mod:`baselines.training.sb3_vec_env`) and the vecto
 
 The parent sends ``(command, data)``; the worker answers ``("ok", result)`` or ``("error",
 exception)`` and keeps serving after an error; ``"close"`` ends it.  The first answer is the
-``hello`` of the object's construction (or the error that prevented it).
+``hello`` of the object's construction (or the error that prevented it).  A handler may answer
+with :class:`Background`: the answer goes back at once and the worker works on its own until
+the next command (the vector env's blocks draw their copies' next maps while PPO updates).
 """
 
 from __future__ import annotations
 
 from typing import Any, Callable
+
+
+class Background:
+    """A handler's answer that also asks for work while the parent is away: :func:`serve`
+    answers ``value`` at once, then calls ``work()`` (one short unit; True while there is more)
+    until the next command arrives, which then waits for one unit at most."""
+
+    __slots__ = ("value", "work")
+
+    def __init__(self, value: Any, work: Callable[[], bool]) -> None:
+        self.value, self.work = value, work
 
 
 def serve(remote, parent_remote, build: Callable[[], tuple[Any, Any]],
@@ -26,9 +39,22 @@ def serve(remote, parent_remote, build: Callable[[], tuple[Any, Any]],
             if cmd == "close":
                 break
             try:
-                remote.send(("ok", handle(obj, cmd, data)))
+                answer = handle(obj, cmd, data)
             except Exception as exc:  # report to the parent, keep serving
                 remote.send(("error", exc))
+                continue
+            if not isinstance(answer, Background):
+                remote.send(("ok", answer))
+                continue
+            remote.send(("ok", answer.value))
+            try:
+                while not remote.poll() and answer.work():
+                    pass
+            except Exception as exc:  # nobody asked: the error answers the next command instead
+                cmd, data = remote.recv()
+                remote.send(("error", exc))
+                if cmd == "close":
+                    break
     except KeyboardInterrupt:
         pass
     except Exception as exc:
