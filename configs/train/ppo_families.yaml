@@ -14,7 +14,8 @@
 # machine of 2026-12-22 (same-run A/B, back to back): one process 3,604/s, `vector_workers: 2`
 # 3,969/s, and with the segment candidate grid 4,408/s: the same history and model.zip bit for bit.
 # Later that day (the same kind of machine, faster): the previous main 5,602-5,827/s, the compiled
-# pattern search 5,805/s (same model.zip).
+# pattern search 5,805/s, then 6,520/s between two runs with the next maps drawn during PPO's
+# update (the blocks' prepare_maps): 7,261/s and 6,765/s.  The same model.zip in every run.
 # Benchmarks: README, "Learned policies".
 scenario: families
 overrides: {}
