@@ -45,9 +45,9 @@ the same transitions and model, bit for bit); it pays where cores are free durin
 (this 2-core machine, the shipped recipe: +17 % without evaluation, +10 % beside a background
 evaluation, which wants the second core too); at each rollout's end the blocks are told to draw
 their copies' next maps while PPO updates (``SplitVectorVecEnv.prepare_maps``: the same maps and
-transitions, drawn where a core is free instead of at the auto-resets).  Per-copy worker processes (``subprocess: true``,
-the per-copy adapter) did not pay on 2 cores: the update keeps one core busy and the pipes cost
-more than the overlap.
+transitions, drawn where a core is free instead of at the auto-resets).  Per-copy worker
+processes (``subprocess: true``, the per-copy adapter) did not pay on 2 cores: the update keeps
+one core busy and the pipes cost more than the overlap.
 """
 
 from __future__ import annotations

@@ -17,7 +17,8 @@ from typing import Any, Callable
 class Background:
     """A handler's answer that also asks for work while the parent is away: :func:`serve`
     answers ``value`` at once, then calls ``work()`` (one short unit; True while there is more)
-    until the next command arrives, which then waits for one unit at most."""
+    until the next command arrives, which then waits for one unit at most.  If a unit raises,
+    the next command is not run: its answer is that error (as if the command had raised)."""
 
     __slots__ = ("value", "work")
 
