@@ -37,6 +37,16 @@ def _handle(obj, cmd, data):
 
 
 
+def _serve_in_thread(obj):
+    """The parent's end of a pipe served by ``serve`` in a thread, its hello read."""
+    parent, child = mp.Pipe()
+    spare, _ = mp.Pipe()  # serve closes the parent end it is given: hand it a spare one
+    worker = threading.Thread(target=serve, args=(child, spare, lambda: (obj, "hello"), _handle), daemon=True)
+    worker.start()
+    assert parent.recv() == ("ok", "hello")
+    return parent, worker
+
+
 def _wait_for(obj, done):
     for _ in range(200):
         if obj.done >= done:
@@ -46,12 +56,7 @@ def _wait_for(obj, done):
 
 def test_background_work_runs_until_there_is_no_more_and_commands_stay_in_order():
     obj = _Counter()
-    # serve closes the parent end it is given: hand it a spare pipe end
-    parent, child = mp.Pipe()
-    spare, _ = mp.Pipe()
-    worker = threading.Thread(target=serve, args=(child, spare, lambda: (obj, "hello"), _handle), daemon=True)
-    worker.start()
-    assert parent.recv() == ("ok", "hello")
+    parent, worker = _serve_in_thread(obj)
     parent.send(("work", None))
     assert parent.recv() == ("ok", "started")  # answered before the work
     _wait_for(obj, 5)
@@ -69,11 +74,7 @@ def test_background_work_runs_until_there_is_no_more_and_commands_stay_in_order(
 
 def test_a_failed_background_unit_answers_the_next_command():
     obj = _Counter(fail_at=2)
-    parent, child = mp.Pipe()
-    spare, _ = mp.Pipe()
-    worker = threading.Thread(target=serve, args=(child, spare, lambda: (obj, "hello"), _handle), daemon=True)
-    worker.start()
-    assert parent.recv() == ("ok", "hello")
+    parent, worker = _serve_in_thread(obj)
     parent.send(("work", None))
     assert parent.recv() == ("ok", "started")
     _wait_for(obj, 2)

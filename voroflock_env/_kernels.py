@@ -237,6 +237,48 @@ def grid_walk(origins, directions, t_max, table, base, origin, shape, slots, per
     return hit
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _plane_scales(normals, offsets, r, c, s0, s1):  # pragma: no cover - compiled
+    """Row r's first ``c`` half-planes as ``n / b`` into s0, s1 (``b <= 0``: an inverse so large
+    that any ray with n·u > 0 stops at once); whether none of them is NaN."""
+    clean = True
+    for m in range(c):
+        b = offsets[r, m]
+        inverse = 1.0 / b if b > 0.0 else 1e300
+        s0[m] = normals[r, m, 0] * inverse
+        s1[m] = normals[r, m, 1] * inverse
+        clean = clean and s0[m] == s0[m] and s1[m] == s1[m]
+    return clean
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _plane_sweep(d0, d1, k, s0, s1, c, clean, best, arg):  # pragma: no cover - compiled
+    """Per ray q < k the largest ``d·s_m`` over the ``c`` half-planes into best[q] and its column
+    into arg[q] (numpy's argmax: the first maximum; with a NaN among the numbers, the first NaN)."""
+    for q in range(k):
+        best[q] = d0[q] * s0[0] + d1[q] * s1[0]
+        arg[q] = 0
+    if clean:
+        # column-major sweep: the loop over the rays vectorises
+        for m in range(1, c):
+            a0 = s0[m]
+            a1 = s1[m]
+            for q in range(k):
+                ratio = d0[q] * a0 + d1[q] * a1
+                if ratio > best[q]:
+                    best[q] = ratio
+                    arg[q] = m
+    else:
+        for q in range(k):
+            for m in range(1, c):
+                if best[q] != best[q]:
+                    break
+                ratio = d0[q] * s0[m] + d1[q] * s1[m]
+                if ratio != ratio or ratio > best[q]:
+                    best[q] = ratio
+                    arg[q] = m
+
+
 @njit(cache=True, nogil=True)
 def halfplane_bound(directions, normals, offsets, want_index, columns):  # pragma: no cover - compiled
     """Per ray the largest ``n_m·u / b_m`` over the half-planes and its column (the reduction
@@ -253,39 +295,13 @@ def halfplane_bound(directions, normals, offsets, want_index, columns):  # pragm
     which = np.empty((n if want_index else 0, k), dtype=np.intp)
     for r in range(n):
         c = columns[r] if len(columns) else normals.shape[1]
-        clean = True  # no NaN among the row's numbers: argmax is the first strict maximum
-        for m in range(c):
-            b = offsets[r, m]
-            inverse = 1.0 / b if b > 0.0 else 1e300
-            s0[m] = normals[r, m, 0] * inverse
-            s1[m] = normals[r, m, 1] * inverse
-            clean = clean and s0[m] == s0[m] and s1[m] == s1[m]
+        # no NaN among the row's numbers: argmax is the first strict maximum
+        clean = _plane_scales(normals, offsets, r, c, s0, s1)
         for q in range(k):
             d0[q] = directions[r, q, 0]
             d1[q] = directions[r, q, 1]
             clean = clean and d0[q] == d0[q] and d1[q] == d1[q]
-            best[q] = d0[q] * s0[0] + d1[q] * s1[0]
-            arg[q] = 0
-        if clean:
-            # column-major sweep: the loop over the rays vectorises
-            for m in range(1, c):
-                a0 = s0[m]
-                a1 = s1[m]
-                for q in range(k):
-                    ratio = d0[q] * a0 + d1[q] * a1
-                    if ratio > best[q]:
-                        best[q] = ratio
-                        arg[q] = m
-        else:
-            # numpy's rule with NaN: the first NaN wins
-            for q in range(k):
-                for m in range(1, c):
-                    if best[q] != best[q]:
-                        break
-                    ratio = d0[q] * s0[m] + d1[q] * s1[m]
-                    if ratio != ratio or ratio > best[q]:
-                        best[q] = ratio
-                        arg[q] = m
+        _plane_sweep(d0, d1, k, s0, s1, c, clean, best, arg)
         for q in range(k):
             if best[q] > 1e-12:
                 ext[r, q] = 1.0 / best[q]
@@ -336,15 +352,10 @@ def pattern_search(q, d2, p, c, lim, step0, iterations, pattern, normals, offset
     dy = np.empty(nt)
     dist = np.empty(nt)
     best = np.empty(nt)
+    arg = np.empty(nt, dtype=np.intp)
     for r in range(n):
         ncol = columns[r] if len(columns) else nm
-        clean_planes = True
-        for m in range(ncol):
-            b = offsets[r, m]
-            inverse = 1.0 / b if b > 0.0 else 1e300
-            s0[m] = normals[r, m, 0] * inverse
-            s1[m] = normals[r, m, 1] * inverse
-            clean_planes = clean_planes and s0[m] == s0[m] and s1[m] == s1[m]
+        clean_planes = _plane_scales(normals, offsets, r, ncol, s0, s1)
         px = p[r, 0]
         py = p[r, 1]
         cx = c[r, 0]
@@ -388,28 +399,8 @@ def pattern_search(q, d2, p, c, lim, step0, iterations, pattern, normals, offset
                     dy[k] = 0.0
                 clean = clean and dx[k] == dx[k] and dy[k] == dy[k]
             # halfplane_bound's reduction over this row's trial directions
-            if nm == 0:
-                for k in range(nt):
-                    best[k] = 0.0  # no half-plane: the extent is inf
-            else:
-                for k in range(nt):
-                    best[k] = dx[k] * s0[0] + dy[k] * s1[0]
-                if clean:
-                    for m in range(1, ncol):
-                        a0 = s0[m]
-                        a1 = s1[m]
-                        for k in range(nt):
-                            ratio = dx[k] * a0 + dy[k] * a1
-                            if ratio > best[k]:
-                                best[k] = ratio
-                else:
-                    for k in range(nt):
-                        for m in range(1, ncol):
-                            if best[k] != best[k]:
-                                break
-                            ratio = dx[k] * s0[m] + dy[k] * s1[m]
-                            if ratio != ratio or ratio > best[k]:
-                                best[k] = ratio
+            if nm > 0:
+                _plane_sweep(dx, dy, nt, s0, s1, ncol, clean, best, arg)
             pick = -1
             pick_d2 = np.inf
             for k in range(nt):
