@@ -61,7 +61,11 @@ Performance: per substep, one compiled pass over the cars for steps 1–4
 (:mod:`~voroflock_env.dynamics._car_kernels`, bit for bit the numpy formulation's arithmetic; the
 trigonometry stays numpy's, five calls), one batched get (skipped when the tracker's read of
 the same state is still current) and one batched set; no per-body Python callbacks (collision
-callbacks run only at begin events).
+callbacks run only at begin events).  Waypoint mode drives a control period through
+:meth:`CarWorld.drive`: per physics step one compiled pass for the tracker and the commands,
+per substep one for the force law, and pymunk's batch get, set and ``cpSpaceStep`` called
+straight through its cffi library (:class:`_DirectBatch`): a 20-car control period's physics
+takes 4.8 ms instead of 16.1 through :meth:`CarWorld.step` (medians, same run), the same motion.
 
 Pickling
 --------
@@ -141,7 +145,7 @@ _SET_FIELDS = _F.FORCE | _F.TORQUE
 
 #: Attributes derived from the space by :meth:`CarWorld._setup_batch` (cffi batch buffers and
 #: the record map): not pickled, rebuilt on first use after unpickling.
-_DERIVED = ("_get_buf", "_set_buf", "_set_arr", "_n_records", "_rec", "_rec_is_prefix")
+_DERIVED = ("_get_buf", "_set_buf", "_set_arr", "_n_records", "_rec", "_rec_is_prefix", "_direct")
 
 
 def _clip(x, lo, hi):
@@ -167,6 +171,73 @@ def _rings(geom):
             yield from _rings(g)
     else:
         raise ConfigError(f"obstacles: expected polygons, got {geom.geom_type}")
+
+
+class _DirectBatch:
+    """pymunk's batch read and write of the car records and its space step, called straight
+    through its cffi library: the same C calls as ``pymunk.batch.get_space_bodies`` /
+    ``set_space_bodies`` and ``Space.step``, without their per-call Python (a new cffi struct per
+    call, the locking and the add/remove queues of a step, which this world never uses) — 12 of
+    the ~23 µs of a substep at 20 cars.
+
+    ``records`` is an (n_records, stride) view of the read buffer's memory: the buffer grows on
+    its first fill only (the same bodies are read in the same order every time), so after
+    :meth:`make` has filled it twice and seen the same memory, every :meth:`get` rewrites the view
+    in place.  :meth:`make` returns None where pymunk's internals are not as expected (another
+    pymunk version): then :meth:`CarWorld.drive` takes the public API.
+    """
+
+    __slots__ = ("records", "get", "set", "step")
+
+    @classmethod
+    def make(cls, space, get_buf, set_buf, n_records: int, stride: int):
+        try:
+            from pymunk._chipmunk import ffi, lib
+
+            raw = space._space
+            get_arr, set_arr = get_buf._float_arr, set_buf._float_arr
+            get_data = ffi.new("pmBatchedData *")
+            get_data.fields = _GET_FIELDS.value
+            get_data.floatArray = get_arr
+            get_data.intArray = get_buf._int_arr
+            set_data = ffi.new("pmBatchedData *")
+            set_data.fields = _SET_FIELDS.value
+            set_data.floatArray = set_arr
+            set_data.intArray = set_buf._int_arr
+            get_fn = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+            set_fn = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
+            each, step_fn = lib.cpSpaceEachBody, lib.cpSpaceStep
+        except (ImportError, AttributeError, TypeError):  # pragma: no cover - another pymunk
+            return None
+        size = n_records * stride
+        pointers = []
+        for _ in range(2):
+            get_arr.num = 0
+            each(raw, get_fn, get_data)
+            if get_arr.num != size:  # pragma: no cover - another pymunk
+                return None
+            pointers.append(int(ffi.cast("uintptr_t", get_arr.arr)))
+        if pointers[0] != pointers[1]:  # pragma: no cover - the buffer still moves
+            return None
+        self = cls()
+        # keeps the buffer's memory alive through the Buffer the world holds
+        self.records = np.frombuffer(ffi.buffer(get_arr.arr, 8 * size), dtype=np.float64).reshape(n_records, stride)
+        set_num = set_arr.num
+
+        def get():
+            get_arr.num = 0
+            each(raw, get_fn, get_data)
+
+        def put():
+            set_arr.num = 0  # the setter reads the records from the start
+            each(raw, set_fn, set_data)
+            set_arr.num = set_num
+
+        def step(dt):
+            step_fn(raw, dt)
+
+        self.get, self.set, self.step = get, put, step
+        return self
 
 
 class CarWorld:
@@ -287,6 +358,7 @@ class CarWorld:
         self._set_arr = np.zeros((self._n_records, 3))  # fx, fy, torque per record
         self._set_buf = pb.Buffer()
         self._set_buf.set_float_buf(self._set_arr)
+        self._direct = _DirectBatch.make(self.space, self._get_buf, self._set_buf, self._n_records, self._stride)
 
     # ------------------------------------------------------------------ pickling
     # See "Pickling" in the module docstring.
@@ -493,6 +565,72 @@ class CarWorld:
             for _ in range(self.params.substeps):
                 self._substep(thr, st)
             self.physics_steps += 1
+
+    def drive(self, tracker, n_physics_steps: int) -> np.ndarray:
+        """Advance ``n_physics_steps`` physics steps commanded by ``tracker`` (a
+        :class:`~voroflock_env.dynamics.car_tracker.WaypointTracker` of these cars): the same
+        motion as ``step(controller=tracker)``, bit for bit where numpy's trigonometry is the C
+        library's (tests/test_car_kernels.py), at a fraction of the cost — per physics step one
+        compiled pass for the tracker and the commands, per substep one for the force law, and
+        pymunk's batch read and write and step called straight through its cffi library.
+
+        Returns the (n_physics_steps + 1, N, 2) centres before every physics step and at the end.
+        Falls back to :meth:`step` where pymunk's internals are not the expected ones.
+        """
+        steps = int(n_physics_steps)
+        if self._get_buf is None:  # first use after unpickling
+            self._setup_batch()
+        direct = self._direct
+        if direct is None:
+            traj = []
+
+            def ctrl(w):
+                traj.append(w.positions)
+                return tracker(w)
+
+            self.step(None, None, n_physics_steps=steps, controller=ctrl)
+            traj.append(self.positions)
+            return np.asarray(traj)
+        self._fresh = False
+        self._crashed_step[:] = False
+        self._contacts_car_step[:] = 0
+        self.contacts_step = 0
+        prm, t = self.params, tracker
+        rows, col = self._rec, self._col
+        ca, cp, cv, cw = col[_F.ANGLE], col[_F.POSITION], col[_F.VELOCITY], col[_F.ANGULAR_VELOCITY]
+        rec = direct.records
+        direct.get()
+        traj = np.empty((steps + 1, self.n, 2))
+        thr, st = np.empty(self.n), np.empty(self.n)
+        dt, rate, set_arr = self.dt, STEER_RATE * self.dt, self._set_arr
+        lo, hi = t.lookahead
+        track, forces = _car_kernels.track_command, _car_kernels.substep_forces
+        for k in range(steps):
+            if not track(rec, rows, ca, cp, cv, t._paths, t._arcs, t._tangents, t.sdir, t.seg_end_of, t.last,
+                         t.plans.kappa, t.idx, t.start, t.end, t.launched, t.done, t.flowing, t.end_speed, t.cruise,
+                         t.deadline, t.elapsed, t._any_flow, t.b, prm.wheelbase, prm.physics_dt, t.a_brake,
+                         prm.max_speed, t.gain, prm.mass, prm.engine_force, t.lateral_accel, lo, hi, t.window,
+                         t.la_window, t.cusp_tol, t.end_tol, t.stop_speed, t.steer_tol, prm.max_steer, self._steer,
+                         self._crashed, thr, st, traj, k):
+                self._cache = None
+                raise ValueError("throttle/steer: expected finite commands")
+            t.elapsed += prm.physics_dt
+            for j in range(prm.substeps):
+                if j:
+                    direct.get()
+                forces(rec, rows, ca, cv, cw, self._steer, st, rate, thr, set_arr, prm.engine_force, self._f_roll,
+                       1.0 / ROLLING_V_EPS, self._dv_step, prm.max_speed, self._f_long_max, self._a,
+                       -prm.cornering_stiffness, self._f_axle)
+                direct.set()
+                direct.step(dt)
+                self.time += dt
+                if self._pending:
+                    self._freeze_pending()
+            direct.get()
+            self.physics_steps += 1
+        self._cache = None
+        traj[steps] = rec[rows, cp: cp + 2]
+        return traj
 
     def _commands(self, throttle, steer):
         n = self.n

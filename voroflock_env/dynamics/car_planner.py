@@ -81,6 +81,7 @@ from typing import Callable
 
 import numpy as np
 
+from .._lazy import car_kernels as _car_kernels
 from .car import STEER_RATE
 from .car_params import CarParams
 
@@ -103,6 +104,8 @@ NONE, STAY, ARC, TURN_STRAIGHT, STRAIGHT_TURN, REVERSE = range(6)
 REVERSE_LENGTHS = (0.04, 0.08, 0.12, 0.16, 0.2, 0.25, 0.3, 0.4)
 #: Fractions of the admissible curvature used by turn-straight / straight-turn / reverse arcs.
 CURVATURE_FRACTIONS = (1.0, 0.5)
+_FRACTIONS = np.array(CURVATURE_FRACTIONS)  # as the compiled candidate generator takes them
+_REVERSE = np.array(REVERSE_LENGTHS)
 #: Target this close to the car (m) gives the trivial plan (stay).
 STAY_RADIUS = 0.01
 #: Fraction of engine_force / mass the plans use for acceleration and braking.
@@ -115,7 +118,6 @@ MIN_END_SPEED = 0.01
 #: Forward speed (m/s) above which a car is planned as moving (a launch, or braking first).
 MOVING_SPEED = 1e-3
 
-_TWO_PI = 2.0 * math.pi
 _EPS_S = 1e-9
 
 
@@ -144,64 +146,6 @@ def _advance(x, y, th, k, s):
     return x + chord * np.cos(th + half), y + chord * np.sin(th + half), th + dth
 
 
-def _signed_turn(delta, k, direction):
-    """Rotation (rad) that moves a rigid car by the angle ``delta`` (any branch) on a circle of
-    curvature ``k`` in ``direction`` (+1 forward, −1 reverse): its sign is ``direction·sign(k)``."""
-    sig = direction * np.sign(k)
-    return sig * np.mod(sig * delta, _TWO_PI)
-
-
-# --------------------------------------------------------------------------- closed forms
-# All in the local frame of the rear axle (origin, heading +x); the centre starts at (b, 0);
-# (X, Y) is the target of the centre.  Each returns (k, s) arrays of its primitives and a
-# validity mask (curvature limits are checked later).
-
-
-def _arc(X, Y, b, direction):
-    """Single arc (rear curvature k, rear length s) moving the centre from (b, 0) to (X, Y)."""
-    den = X * X + Y * Y - b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        k = np.where(den != 0.0, 2.0 * Y / den, np.inf)
-        straight = np.abs(k) < 1e-9
-        R = np.where(straight | ~np.isfinite(k), 1.0, 1.0 / k)
-        # start and end vectors from the circle's middle (0, R)
-        ax, ay = b, -R
-        bx, by = X, Y - R
-        delta = np.arctan2(ax * by - ay * bx, ax * bx + ay * by)
-        s_arc = _signed_turn(delta, k, direction) / np.where(straight, 1.0, k)
-    s = np.where(straight, X - b, s_arc)
-    k = np.where(straight, 0.0, k)
-    ok = np.isfinite(k) & (s * direction >= 0.0) & np.isfinite(s)
-    return k, s, ok
-
-
-def _cs(X, Y, b, k, direction):
-    """Arc of curvature k, then straight (same direction): the rear axle leaves its circle on the
-    tangent that passes through the target, which the centre then reaches driving straight."""
-    R = 1.0 / k
-    t2 = X * X + (Y - R) ** 2 - R * R
-    ok = t2 >= 0.0
-    d = direction * np.sqrt(np.maximum(t2, 0.0))
-    th1 = np.arctan2(Y - R, X) - np.arctan2(-R, d)
-    s1 = _signed_turn(th1, k, direction) / k
-    s2 = d - b
-    ok &= s2 * direction >= 0.0
-    return s1, s2, ok
-
-
-def _sc(X, Y, b, k, root, direction=1.0):
-    """Straight, then an arc of curvature k, both in ``direction`` (``root`` ±1 picks the solution)."""
-    R = 1.0 / k
-    q = 2.0 * Y * R - Y * Y + b * b
-    ok = q >= 0.0
-    xr = root * np.sqrt(np.maximum(q, 0.0))
-    s1 = X - xr
-    ok &= s1 * direction >= 0.0
-    delta = np.arctan2(b * (Y - R) + R * xr, b * xr - R * (Y - R))
-    s2 = _signed_turn(delta, k, direction) / k
-    return s1, s2, ok
-
-
 @dataclass
 class _Candidates:
     car: np.ndarray  # (M,) int
@@ -213,97 +157,24 @@ class _Candidates:
 
 def _generate(start, target_c, b, klim, forward_only: bool = False):
     """All candidates of all cars.  ``start`` (N, 3) rear pose after braking; ``target_c`` (N, 2).
-    ``forward_only``: the forward kinds alone (a moving car's launch candidates)."""
+    ``forward_only``: the forward kinds alone (a moving car's launch candidates).
+
+    Blocks of N rows (row ``block·N + car``), in this order: from the start pose the forward set
+    (``arc``; per curvature fraction and side ``turn-straight`` then ``straight-turn`` for both
+    roots), then (unless ``forward_only``) the reverse-only kinds (one reverse arc; per fraction
+    and side reverse CS, then SC for both roots), then for each reverse curvature (κ_max, 0,
+    −κ_max) and length in :data:`REVERSE_LENGTHS` the forward set from the reached pose.  Slot 0 of
+    K and S (the braking prefix) is left zero; the forward sets carry their prefix in slot 1.
+
+    One compiled pass (:func:`~voroflock_env.dynamics._car_kernels.generate_candidates`, 36×
+    the numpy formulation's speed at 20 cars: 338 blocks of closed forms on (N,) arrays were ~60 %
+    of planning); the numpy formulation is the oracle in ``tests/numpy_reference.py``.
+    """
+    start = np.ascontiguousarray(start, dtype=float)
     n = len(start)
-    cars = np.arange(n)
-    blocks = []  # (car, kind, [(k, s) x3], ok)
-
-    def local(pose, tgt):
-        dx, dy = tgt[:, 0] - pose[:, 0], tgt[:, 1] - pose[:, 1]
-        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-        return c * dx + s * dy, -s * dx + c * dy
-
-    def forward_set(pose, tgt, car_idx, prefix, kind_override=None):
-        X, Y = local(pose, tgt)
-        out = []
-        k, s, ok = _arc(X, Y, b, 1.0)
-        out.append((ARC, [prefix[0], (k, s)], ok))
-        for frac in CURVATURE_FRACTIONS:
-            for sign in (1.0, -1.0):
-                kk = np.full(len(X), sign * frac * klim)
-                s1, s2, ok = _cs(X, Y, b, kk, 1.0)
-                out.append((TURN_STRAIGHT, [prefix[0], (kk, s1), (0.0 * kk, s2)], ok))
-                for root in (1.0, -1.0):
-                    s1, s2, ok = _sc(X, Y, b, kk, root)
-                    out.append((STRAIGHT_TURN, [prefix[0], (0.0 * kk, s1), (kk, s2)], ok))
-        for kind, prims, ok in out:
-            blocks.append((car_idx, kind if kind_override is None else kind_override, prims, ok))
-
-    zero = np.zeros(n)
-    forward_set(start, target_c, cars, [(zero, zero)])
-    if forward_only:
-        return _pack(blocks, n)
-    # reverse-only: single reverse arc and reverse CS
-    X, Y = local(start, target_c)
-    k, s, ok = _arc(X, Y, b, -1.0)
-    blocks.append((cars, REVERSE, [(k, s)], ok))
-    for frac in CURVATURE_FRACTIONS:
-        for sign in (1.0, -1.0):
-            kk = np.full(n, sign * frac * klim)
-            s1, s2, ok = _cs(X, Y, b, kk, -1.0)
-            blocks.append((cars, REVERSE, [(kk, s1), (0.0 * kk, s2)], ok))
-            for root in (1.0, -1.0):
-                s1, s2, ok = _sc(X, Y, b, kk, root, -1.0)
-                blocks.append((cars, REVERSE, [(0.0 * kk, s1), (kk, s2)], ok))
-    # reverse first, then forward
-    for kr in (klim, 0.0, -klim):
-        for length in REVERSE_LENGTHS:
-            kk = np.full(n, kr)
-            ss = np.full(n, -length)
-            x2, y2, th2 = _advance(start[:, 0], start[:, 1], start[:, 2], kk, ss)
-            pose2 = np.stack([x2, y2, th2], axis=1)
-            forward_set(pose2, target_c, cars, [(kk, ss)], kind_override=REVERSE)
-    return _pack(blocks, n)
-
-
-def _pack(blocks, n):
-    """Candidate blocks of n cars each as one :class:`_Candidates`."""
-    # slot 0 is the braking prefix (filled by the caller), slots 1..3 the manoeuvre
-    M = len(blocks) * n
-    car = np.empty(M, dtype=np.intp)
-    kind = np.empty(M, dtype=np.intp)
-    K = np.zeros((M, 4))
-    S = np.zeros((M, 4))
-    okall = np.empty(M, dtype=bool)
-    for bi, (cidx, kd, prims, ok) in enumerate(blocks):
-        sl = slice(bi * n, (bi + 1) * n)
-        car[sl] = cidx
-        kind[sl] = kd
-        okall[sl] = ok
-        for j, (k, s) in enumerate(prims):
-            K[sl, 1 + j] = k
-            S[sl, 1 + j] = s
-    # forward-only blocks carry a zero-length slot 1 (their "prefix"): harmless, it has no samples
-    return _Candidates(car, kind, K, S, okall)
-
-
-def _segments(S, brake):
-    """Direction-segment index of every primitive slot (M, 4): a new segment starts at a moving
-    slot whose direction differs from the previous moving slot's, or right after the brake slot."""
-    M = len(S)
-    seg = np.zeros((M, 4), dtype=np.intp)
-    cur = np.full(M, -1, dtype=np.intp)
-    last_dir = np.zeros(M)
-    after_brake = np.zeros(M, dtype=bool)
-    for j in range(4):
-        moving = np.abs(S[:, j]) > _EPS_S
-        d = np.sign(S[:, j])
-        new = moving & ((d != last_dir) | after_brake)
-        cur = cur + new
-        seg[:, j] = np.maximum(cur, 0)
-        last_dir = np.where(moving, d, last_dir)
-        after_brake = np.where(moving, (j == 0) & brake, after_brake)
-    return seg
+    K, S, ok, kind = _car_kernels.generate_candidates(start, np.ascontiguousarray(target_c, dtype=float), float(b),
+                                                      float(klim), _FRACTIONS, _REVERSE, bool(forward_only))
+    return _Candidates(np.tile(np.arange(n), len(kind) // max(n, 1)), kind, K, S, ok)
 
 
 def _launch_stop_time(length, v0, a, vmax):
@@ -387,88 +258,50 @@ def _sample(start0, K, S, b, spacing, brake):
 
     ``start0`` (nc, 3) rear pose at slot 0; K, S (nc, 4).  Returns a dict of padded arrays:
     ``centre (nc, P, 2)``, ``heading``, ``kappa``, ``dir``, ``seg`` (nc, P), ``n`` (nc,).
-    Padding repeats the last sample.
+    Padding repeats the last sample.  Each primitive slot holds ``ceil(length / spacing)``
+    samples (centre path length; at least one when it moves); a sample's direction segment
+    starts anew at a moving slot whose direction differs from the previous moving one's, or right
+    after the braking slot.  One compiled pass
+    (:func:`~voroflock_env.dynamics._car_kernels.sample_candidates`; the numpy formulation is the
+    oracle in ``tests/numpy_reference.py``).
     """
-    nc = len(K)
-    stretch = np.sqrt(1.0 + (b * K) ** 2)
-    cnt = np.where(np.abs(S) > _EPS_S, np.maximum(np.ceil(np.abs(S) * stretch / spacing), 1), 0).astype(np.intp)
-    n = 1 + cnt.sum(axis=1)
-    P = int(n.max()) if nc else 1
-    # start pose of every slot
-    poses = np.empty((nc, 4, 3))
-    x, y, th = start0[:, 0], start0[:, 1], start0[:, 2]
-    for j in range(4):
-        poses[:, j] = np.stack([x, y, th], axis=1)
-        x, y, th = _advance(x, y, th, K[:, j], S[:, j])
-    seg = _segments(S, brake)
-    offs = 1 + np.concatenate([np.zeros((nc, 1), np.intp), np.cumsum(cnt, axis=1)[:, :-1]], axis=1)
-    flat_cnt = cnt.ravel()
-    pair = np.repeat(np.arange(nc * 4), flat_cnt)
-    first = np.repeat(np.cumsum(flat_cnt) - flat_cnt, flat_cnt)
-    i_local = np.arange(len(pair)) - first + 1  # 1..cnt
-    row, slot = pair // 4, pair % 4
-    u = S[row, slot] * i_local / cnt[row, slot]
-    ps = poses[row, slot]
-    sx, sy, sth = _advance(ps[:, 0], ps[:, 1], ps[:, 2], K[row, slot], u)
-    col = offs[row, slot] + i_local - 1
-
-    rear = np.empty((nc, P, 3))
-    kappa = np.empty((nc, P))
-    dirs = np.empty((nc, P), dtype=np.int8)
-    segs = np.empty((nc, P), dtype=np.intp)
-    rear[:, 0] = start0
-    # first moving slot gives the attributes of sample 0
-    moving = np.abs(S) > _EPS_S
-    j0 = np.where(moving.any(axis=1), np.argmax(moving, axis=1), 0)
-    r = np.arange(nc)
-    kappa[:, 0] = K[r, j0]
-    dirs[:, 0] = np.where(moving.any(axis=1), np.sign(S[r, j0]), 1).astype(np.int8)
-    segs[:, 0] = seg[r, j0]
-    rear[row, col] = np.stack([sx, sy, sth], axis=1)
-    kappa[row, col] = K[row, slot]
-    dirs[row, col] = np.sign(S[row, slot]).astype(np.int8)
-    segs[row, col] = seg[row, slot]
-    # pad with the last sample
-    idx = np.minimum(np.arange(P)[None, :], (n - 1)[:, None])
-    rear = np.take_along_axis(rear, idx[..., None], axis=1)
-    kappa = np.take_along_axis(kappa, idx, axis=1)
-    dirs = np.take_along_axis(dirs, idx, axis=1)
-    segs = np.take_along_axis(segs, idx, axis=1)
-    th = rear[..., 2]
-    centre = rear[..., :2] + b * np.stack([np.cos(th), np.sin(th)], axis=-1)
-    return dict(centre=centre, heading=th, kappa=kappa, dir=dirs, seg=segs, n=n)
+    centre, heading, kappa, dirs, segs, n = _car_kernels.sample_candidates(
+        np.ascontiguousarray(start0, dtype=float), np.ascontiguousarray(K, dtype=float),
+        np.ascontiguousarray(S, dtype=float), float(b), float(spacing), np.ascontiguousarray(brake, dtype=bool),
+        _EPS_S)
+    return dict(centre=centre, heading=heading, kappa=kappa, dir=dirs, seg=segs, n=n)
 
 
 def _check_points(smp, b, margin, margin_ramp):
-    """Points to test for each sampled candidate (nc, Q, 2) and the mask of those that count."""
-    centre, th, kappa, n = smp["centre"], smp["heading"], smp["kappa"], smp["n"]
-    nc, P = th.shape
-    valid = np.arange(P)[None, :] < n[:, None]
-    valid[:, 0] = False  # the car is where it is
+    """Points to test for each sampled candidate (nc, Q, 2) and the mask of those that count:
+    every sample after the first, the points ``±m`` across the path (m the margin, ramped up from
+    0 over the first ``margin_ramp`` m of path), and ``±m`` along it at the first four segment
+    ends.  Compiled (:func:`~voroflock_env.dynamics._car_kernels.check_points`)."""
+    centre, n = smp["centre"], smp["n"]
     if margin <= 0:
+        valid = np.arange(centre.shape[1])[None, :] < n[:, None]
+        valid[:, 0] = False  # the car is where it is
         return centre, valid
-    step = np.linalg.norm(np.diff(centre, axis=1), axis=2)
-    s = np.concatenate([np.zeros((nc, 1)), np.cumsum(step, axis=1)], axis=1)
-    m = margin * np.clip(s / margin_ramp, 0.0, 1.0) if margin_ramp > 0 else np.full_like(s, margin)
-    phi = th + np.arctan(b * kappa)  # direction of the centre's velocity (up to sign)
-    tang = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-    nrm = np.stack([-tang[..., 1], tang[..., 0]], axis=-1)
-    left = centre + m[..., None] * nrm
-    right = centre - m[..., None] * nrm
-    # segment ends: last sample of each segment (≤ 4 per candidate)
-    seg = smp["seg"]
-    is_end = np.zeros((nc, P), dtype=bool)
-    is_end[:, :-1] = seg[:, 1:] != seg[:, :-1]
-    is_end[np.arange(nc), n - 1] = True
-    is_end &= valid
-    order = np.argsort(~is_end, axis=1, kind="stable")[:, :4]
-    end_ok = np.take_along_axis(is_end, order, axis=1)
-    ec = np.take_along_axis(centre, order[..., None], axis=1)
-    et = np.take_along_axis(tang, order[..., None], axis=1)
-    em = np.take_along_axis(m, order, axis=1)[..., None]
-    pts = np.concatenate([centre, left, right, ec + em * et, ec - em * et], axis=1)
-    mask = np.concatenate([valid, valid, valid, end_ok, end_ok], axis=1)
-    return pts, mask
+    return _car_kernels.check_points(centre, smp["heading"], smp["kappa"], smp["seg"], n, float(b), float(margin),
+                                     float(margin_ramp))
+
+
+def _all_inside(inside, rows, pts, mask, probe_stride: int = 8):
+    """Rows whose counted points (``mask``) are all inside W (the ``inside`` oracle).
+
+    With ``probe_stride`` > 1 every probe_stride-th point is tested first and only the rows that
+    pass are tested in full: the same answer (a point's membership does not depend on the other
+    points of the call), with the oracle's work cut where most rows fail.
+    """
+    if probe_stride > 1 and pts.shape[1] > probe_stride:
+        probe = slice(0, None, probe_stride)
+        good = np.all(np.asarray(inside(rows, pts[:, probe]), dtype=bool) | ~mask[:, probe], axis=1)
+        sub = np.flatnonzero(good)
+        if sub.size:
+            ins = np.asarray(inside(rows[sub], pts[sub]), dtype=bool)
+            good[sub] = np.all(ins | ~mask[sub], axis=1)
+        return good
+    return np.all(np.asarray(inside(rows, pts), dtype=bool) | ~mask, axis=1)
 
 
 @dataclass
@@ -672,8 +505,9 @@ def plan_manoeuvres(
         cidx = idx[first[rows_car] + pos[rows_car] + rank]
         smp = _sample(start0[rows_car], cand.K[cidx], cand.S[cidx], b, spacing, brake_c[cidx])
         pts, mask = _check_points(smp, b, margin, margin_ramp)
-        ins = np.asarray(inside(rows_car, pts), dtype=bool)
-        good = np.all(ins | ~mask, axis=1)
+        # the first round's candidates are mostly feasible; later rounds' mostly not, and a
+        # sparse probe of their points rejects most of those at a fraction of the oracle's cost
+        good = _all_inside(inside, rows_car, pts, mask, probe_stride=1 if round_size == batch else 8)
         checked[todo] += take
         # first good candidate of each car in this round (rows are in rank order per car)
         for r in np.flatnonzero(good)[::-1]:

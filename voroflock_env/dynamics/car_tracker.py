@@ -21,6 +21,9 @@ stops to set its steering.
 The tracker runs every physics step (200 times a control period), so it is two compiled passes
 over the cars (:mod:`~voroflock_env.dynamics._car_kernels`) around numpy's ``arctan`` of the
 steering angle: the numpy formulation's arithmetic, bit for bit (``tests/test_car_kernels.py``).
+:func:`drive_to_targets` runs it fused with the physics (:meth:`CarWorld.drive
+<voroflock_env.dynamics.car.CarWorld.drive>`: the same passes read straight from pymunk's
+records, the same motion).
 
 :func:`drive_to_targets` is the env's waypoint step: plan, track for one control period, and
 report the outcome (see there for what ``excursion`` measures); it drives a
@@ -197,15 +200,18 @@ def drive_to_targets(world, targets, inside, params: CarParams, *, margin: float
                             steering=world.steering, **plan_kwargs)
     plan_time = time.perf_counter() - t0
     tracker = WaypointTracker(plans, params, **(tracker_kwargs or {}))
-    traj = []
+    if hasattr(world, "drive"):  # CarWorld: the fused physics loop, the same motion
+        traj = world.drive(tracker, params.physics_steps_per_control)
+    else:
+        traj = []
 
-    def ctrl(w):
-        traj.append(np.asarray(w.positions, float))
-        return tracker(w)
+        def ctrl(w):
+            traj.append(np.asarray(w.positions, float))
+            return tracker(w)
 
-    world.step(None, None, n_physics_steps=params.physics_steps_per_control, controller=ctrl)
-    traj.append(np.asarray(world.positions, float))
-    traj = np.asarray(traj)  # (T+1, N, 2)
+        world.step(None, None, n_physics_steps=params.physics_steps_per_control, controller=ctrl)
+        traj.append(np.asarray(world.positions, float))
+        traj = np.asarray(traj)  # (T+1, N, 2)
     pts = np.ascontiguousarray(traj.transpose(1, 0, 2))  # (N, T+1, 2)
     ins = np.asarray(inside(np.arange(N), pts), dtype=bool)
     steps_outside = (~ins).sum(axis=1)
