@@ -374,7 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one episode and write its outputs")
     r.add_argument("scenario", nargs="?", default="paper-fig3", help="built-in name or YAML path (default paper-fig3)")
     r.add_argument("--policy", default="voronoi",
-                   help="NAME[:ARG][+filter]: voronoi, olfati-saber, greedy, random, ppo, ppo:PATH (default voronoi)")
+                   help="NAME[:ARG][+filter|+reach]: voronoi, olfati-saber, greedy, random, ppo, ppo:PATH (default voronoi)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--steps", type=int, default=None, help="step limit (default: the scenario's max_steps)")
     r.add_argument("--out", default=None, help="output folder (default runs/SCENARIO-POLICY-seedS)")
@@ -385,7 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="seeded episodes per scenario, aggregate metrics")
     e.add_argument("scenarios", nargs="+", help="built-in names or YAML paths")
-    e.add_argument("--policy", default="voronoi", help="NAME[:ARG][+filter], as for run")
+    e.add_argument("--policy", default="voronoi", help="NAME[:ARG][+filter|+reach], as for run")
     e.add_argument("--episodes", type=int, default=5)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--out", default=None, help="folder for metrics.json")
@@ -406,7 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("benchmark", help="seed-matched benchmark of several policies on several scenarios")
     b.add_argument("--scenarios", nargs="+", required=True, metavar="SCENARIO", help="built-in names or YAML paths")
     b.add_argument("--policies", required=True,
-                   help="comma-separated NAME[:ARG][+filter], e.g. voronoi,greedy,random+filter")
+                   help="comma-separated NAME[:ARG][+filter|+reach], e.g. voronoi,greedy,random+filter")
     b.add_argument("--episodes", type=int, default=5, help="episodes per policy and scenario (default 5)")
     b.add_argument("--seed", type=int, default=0, help="episode e uses env seed 1000000 + SEED + e")
     b.add_argument("--out", default="runs/benchmark", help="output folder (default runs/benchmark)")

@@ -155,3 +155,62 @@ def test_filter_with_cars():
 def test_bad_mode_is_rejected():
     with pytest.raises(ConfigError, match="mode"):
         SafetyFilter(voroflock_env.parallel_env("paper-fig3"), mode="yolo")
+
+
+@pytest.mark.parametrize("scenario, motion, policy", [
+    ("car-u-trap", "stop", "greedy"),   # heading-blind waypoints: the plain filter brakes most cars
+    ("car-random", "flow", "random"),   # random waypoints on a random map, moving cars
+])
+def test_reachable_filter_cars_always_drive(scenario, motion, policy):
+    """``safe+reachable`` on cars: a car is given the proposal when the planner reaches it and
+    otherwise a reachable point of W_i (or its own position), so no car-step brakes, none leaves
+    its W_i, crashes or touches another; the plain filter on the same runs does brake, and every
+    proposal the filter keeps is passed on as the same object."""
+    from baselines.policies.registry import make_policy
+
+    braked = {}
+    for mode in ("safe", "safe+reachable"):
+        env = SafetyFilter(voroflock_env.parallel_env(scenario, dynamics={"motion": motion}), mode=mode)
+        obs, _ = env.reset(seed=4)
+        pol = make_policy(policy, seed=4)
+        pol.reset(env, seed=4)
+        braked[mode] = 0
+        for _ in range(5):
+            acts = pol.predict(obs)
+            filtered, changed, _ = env.filter_actions(acts)
+            assert all(filtered[a] is acts[a] for a in acts if not changed[env.unwrapped._index[a]])
+            obs, _, _, _, infos = env.step(acts)
+            braked[mode] += sum(bool(i["braked"]) for i in infos.values())
+            assert not any(i["left_safe_set"] for i in infos.values())
+            sim = env.unwrapped._cars.sim
+            assert not sim.crashed.any() and sim.contacts_total == 0
+    assert braked["safe+reachable"] == 0 and braked["safe"] > 0
+
+
+def test_reachable_filter_is_the_safe_filter_on_integrators():
+    """Every point of W_i is reachable for an integrator: ``safe+reachable`` filters exactly as ``safe``."""
+    outs = []
+    for mode in ("safe", "safe+reachable"):
+        env = SafetyFilter(voroflock_env.parallel_env("corridor"), mode=mode)
+        obs, _ = env.reset(seed=2)
+        pol = RandomPolicy(seed=2)
+        pol.reset(env, seed=2)
+        trace = []
+        for _ in range(6):
+            filtered, changed, correction = env.filter_actions(pol.predict(obs))
+            obs, *_ = env.step(filtered)
+            trace.append(np.concatenate([env.unwrapped.positions.ravel(), correction]))
+        outs.append(np.array(trace))
+    assert np.array_equal(outs[0], outs[1])
+
+
+def test_reach_suffix_selects_the_reachable_filter():
+    from baselines.policies.registry import parse_policy
+
+    spec = parse_policy("greedy+reach")
+    assert spec.filtered and spec.filter_mode == "safe+reachable" and spec.name == "greedy"
+    assert parse_policy("greedy+filter").filter_mode == "safe" and parse_policy("greedy").filter_mode is None
+    env = spec.wrap_env(voroflock_env.parallel_env("car-paper-fig3"))
+    assert isinstance(env, SafetyFilter) and env.mode == "safe+reachable"
+    with pytest.raises(ConfigError, match="reach"):
+        parse_policy("nobody+reach")

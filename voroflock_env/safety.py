@@ -12,6 +12,15 @@ pass unchanged, bit for bit.
 f(q) < f(p_i) − ε, taking the feasible point nearest the proposal, or standing still when none
 exists (the paper's Remark 3.3).
 
+``mode="safe+reachable"`` (cars in waypoint mode) also asks that the car can *drive* to the point
+this period: a point of W_i the low-level planner has no manoeuvre for (beside or behind the
+car, or too far around a turn) makes the car brake and stand.  The filtered point is then the
+proposal if the env's own planner reaches it (same oracle, margin, period and moving state), else
+the nearest reachable point of a polar grid of W_i ∩ B_{u_max}(p_i), else p_i
+(:func:`voroflock_env.dynamics.car_step.reachable_points`).  Since the env plans the same point
+with the same planner, a car the filter found a point for never brakes.  On integrators every
+point of W_i is reachable: the mode is ``safe``.
+
 Guarantee (integrator dynamics): the W_i are pairwise at least 2r apart, free of obstacles and
 star-shaped about p_i, so every filtered move — a segment inside its own W_i — is collision
 free at every instant: zero collisions whatever the policy does (Prop. 4.1 for any policy).
@@ -36,7 +45,7 @@ from .errors import ConfigError
 
 __all__ = ["SafetyFilter", "FILTER_MODES"]
 
-FILTER_MODES = ("safe", "safe+progress")
+FILTER_MODES = ("safe", "safe+progress", "safe+reachable")
 
 
 class SafetyFilter(BaseParallelWrapper):
@@ -80,6 +89,10 @@ class SafetyFilter(BaseParallelWrapper):
         q, changed, _ = nearest_safe_points(
             safe, proposals, base.navigation_function, params, descent=self.mode == "safe+progress"
         )
+        dyn = base.scenario.dynamics
+        if self.mode == "safe+reachable" and dyn.model == "car":
+            q = self._reachable(base, safe, q, proposals)
+            changed = np.any(q != proposals, axis=1)
         changed &= given
         correction = np.where(changed, np.linalg.norm(q - proposals, axis=1), 0.0)
         out = {}
@@ -88,6 +101,33 @@ class SafetyFilter(BaseParallelWrapper):
             # unchanged actions pass through untouched (same object, same dtype)
             out[agent] = (q[i] - p[i]) / params.u_max if changed[i] else act
         return out, changed, correction
+
+    @staticmethod
+    def _reachable(base, safe, points, proposals):
+        """The reachable point nearest each of ``points`` (in W_i; ``proposals`` the unfiltered
+        targets): see ``safe+reachable``."""
+        from .dynamics.car_planner import plan_manoeuvres
+        from .dynamics.car_step import reachable_points
+        from .dynamics.fleet import braking_room_oracle, safe_set_oracle
+
+        nav, params = base.navigation_function, base.controller_params
+        dyn = base.scenario.dynamics
+        p = base.positions
+        poses = np.concatenate([p, base.headings[:, None]], axis=1)
+        room = braking_room_oracle(safe, params) if dyn.motion == "flow" else None
+        inside = safe_set_oracle(safe, nav, params)
+        q, got = reachable_points(safe, points, poses, base.speeds, base.steering, inside, nav, params, dyn.car,
+                                  braking_room=room)
+        # The env plans p + u_max·a for the action this filter sends, a = (q − p)/u_max where q
+        # moved: the same point up to rounding.  Plan exactly that point once more, so that a
+        # car given a reachable point never brakes; the rare one the rounding tips over stands.
+        kept = np.all(q == proposals, axis=1)
+        sent = np.where(kept[:, None], proposals,
+                        p + params.u_max * clip_to_unit_disc((q - p) / params.u_max))
+        plans = plan_manoeuvres(poses, base.speeds, sent, inside, dyn.car, steering=base.steering, braking_room=room)
+        tipped = got & ~plans.feasible
+        q[tipped] = p[tipped]
+        return q
 
     def reset(self, seed=None, options=None):
         obs, infos = self.env.reset(seed=seed, options=options)

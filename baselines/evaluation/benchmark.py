@@ -63,6 +63,7 @@ def _record(pol, label, source, sc, seed, requested, metrics, starts, sample, in
         "base_policy": pol.name,
         "policy_arg": pol.arg,
         "filter": pol.filtered,
+        "filter_mode": pol.filter_mode,
         "scenario": label,
         "source": source,
         "dynamics": sc.dynamics.model,

@@ -3,9 +3,11 @@
 ``make_policy("voronoi")``; ``register_policy(name, factory)`` adds one.  A factory takes
 ``seed`` (and ``arg`` if it accepts ``NAME:ARG``) and returns a :class:`baselines.policies.Policy`.
 
-A policy spec is ``NAME[:ARG][+filter]`` (:func:`parse_policy`): ``NAME`` is looked up here,
-``:ARG`` is handed to the factory (e.g. a model path, ``ppo:runs/ppo/model.zip``), and
+A policy spec is ``NAME[:ARG][+filter|+reach]`` (:func:`parse_policy`): ``NAME`` is looked up
+here, ``:ARG`` is handed to the factory (e.g. a model path, ``ppo:runs/ppo/model.zip``),
 ``+filter`` asks for the env to be wrapped in ``voroflock_env.SafetyFilter(env, mode="safe")``
+and ``+reach`` in ``SafetyFilter(env, mode="safe+reachable")`` (cars: the nearest point of W_i
+the car can drive to this period; on integrators the same as ``+filter``)
 (:meth:`PolicySpec.wrap_env`).
 """
 
@@ -20,10 +22,13 @@ from .learned import make_ppo_car_policy, make_ppo_policy, make_rllib_policy
 from .olfati_saber import OlfatiSaberPolicy
 from .scripted import PROGRESS_STEP_GAIN, GreedyPolicy, RandomPolicy, VoronoiCarPolicy, VoronoiPolicy
 
-__all__ = ["register_policy", "make_policy", "policy_names", "takes_argument", "FILTER_SUFFIX", "PolicySpec",
+__all__ = ["register_policy", "make_policy", "policy_names", "takes_argument", "FILTER_SUFFIX", "FILTER_SUFFIXES",
+           "PolicySpec",
            "parse_policy", "FilterUnavailableError", "safety_filter"]
 
 FILTER_SUFFIX = "+filter"
+#: Policy suffixes and the SafetyFilter mode each asks for.
+FILTER_SUFFIXES = {FILTER_SUFFIX: "safe", "+reach": "safe+reachable"}
 
 _FACTORIES: dict = {}
 
@@ -77,20 +82,25 @@ def safety_filter():
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """A parsed ``NAME[:ARG][+filter]``."""
+    """A parsed ``NAME[:ARG][+filter|+reach]``; ``filter_mode`` the SafetyFilter mode (None: none)."""
 
     label: str
     name: str
     arg: str | None = None
     filtered: bool = False
+    filter_mode: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.filtered and self.filter_mode is None:
+            object.__setattr__(self, "filter_mode", "safe")
 
     def make(self, seed: int | None = None):
         """A fresh policy from the registry."""
         return make_policy(self.name, seed=seed, arg=self.arg)
 
     def wrap_env(self, env):
-        """``env`` in the safety filter (``mode="safe"``) for a ``+filter`` spec, else ``env``."""
-        return safety_filter()(env, mode="safe") if self.filtered else env
+        """``env`` in the safety filter (``filter_mode``) for a filtered spec, else ``env``."""
+        return safety_filter()(env, mode=self.filter_mode) if self.filtered else env
 
 
 def parse_policy(spec: str) -> PolicySpec:
@@ -100,22 +110,24 @@ def parse_policy(spec: str) -> PolicySpec:
     """
     label = str(spec).strip()
     body = label
-    filtered = body.endswith(FILTER_SUFFIX)
-    if filtered:
-        body = body[: -len(FILTER_SUFFIX)]
+    mode = None
+    for suffix, filter_mode in FILTER_SUFFIXES.items():
+        if body.endswith(suffix):
+            body, mode = body[: -len(suffix)], filter_mode
+            break
     name, sep, arg = body.partition(":")
     name = name.strip()
     if not name:
-        raise ConfigError(f"policy {label!r}: empty name; expected NAME[:ARG][+filter]")
+        raise ConfigError(f"policy {label!r}: empty name; expected NAME[:ARG][+filter|+reach]")
     if name not in _FACTORIES:
         raise ConfigError(f"policy: expected one of {', '.join(policy_names())} "
-                          f"(optionally NAME{FILTER_SUFFIX}), got {label!r}")
+                          f"(optionally NAME{FILTER_SUFFIX} or NAME+reach), got {label!r}")
     if sep:
         if not arg:
             raise ConfigError(f"policy {label!r}: empty argument after ':'")
         if not takes_argument(name):
             raise ConfigError(f"policy {label!r}: {name!r} takes no argument (NAME:ARG)")
-    return PolicySpec(label=label, name=name, arg=arg if sep else None, filtered=filtered)
+    return PolicySpec(label=label, name=name, arg=arg if sep else None, filtered=mode is not None, filter_mode=mode)
 
 
 register_policy("voronoi", lambda seed=None: VoronoiPolicy())

@@ -37,7 +37,7 @@ from ..controller import ControllerParams, Terrain, _usable, ray_extent
 from .car_params import CarParams
 from .car_planner import STAY_RADIUS, plan_manoeuvres
 
-__all__ = ["CarTargets", "car_aware_targets", "TRACKING_TOLERANCE"]
+__all__ = ["CarTargets", "car_aware_targets", "first_reachable", "reachable_points", "TRACKING_TOLERANCE"]
 
 #: δ (m): the tracker stops within this distance of its target
 #: (:class:`~voroflock_env.dynamics.car_tracker.WaypointTracker`'s ``tolerance``).
@@ -144,13 +144,33 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
     """
     poses = np.asarray(poses, dtype=float).reshape(-1, 3)
     n = len(poses)
+    cand, key, strict = _candidates(step, nav, params, int(directions), radii)
+    chosen, planned = first_reachable(cand, key, poses, speeds, steering, inside, car, batch=batch, margin=margin,
+                                      braking_room=braking_room)
+    targets = step.safe_sets.positions.copy()
+    got = chosen >= 0
+    targets[got] = cand[np.flatnonzero(got), chosen[got]]
+    return CarTargets(targets=targets, reachable=got, paper_reachable=got & (chosen == 0),
+                      strict=got & strict[np.arange(n), np.maximum(chosen, 0)], candidates_planned=planned)
+
+
+def first_reachable(cand, key, poses, speeds, steering, inside, car: CarParams, *, batch: int = 4,
+                    margin: float = 0.03, braking_room=None):
+    """Per car, the best-ranked candidate point the env's planner can reach this period.
+
+    ``cand`` (N, J, 2) points and their (N, J) ranks ``key`` (smaller first; inf: not a
+    candidate); the other arguments as :func:`car_aware_targets`'s.  Candidates are planned in
+    rank order, ``batch`` per car per round, batched over cars, with the env's planner and W_i
+    oracle, so the manoeuvre the env drives to the chosen point is the one found feasible here.
+    Returns ``chosen`` (N,) column of the first feasible candidate (−1: none) and ``planned``
+    (N,) candidates given to the planner.
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+    n = len(poses)
     speeds = np.broadcast_to(np.asarray(speeds, dtype=float), (n,))
     steering = np.broadcast_to(np.asarray(steering, dtype=float), (n,))
-    cand, key, strict = _candidates(step, nav, params, int(directions), radii)
     order = np.argsort(key, axis=1, kind="stable")
     count = np.isfinite(key).sum(axis=1)
-    p = step.safe_sets.positions
-    targets = p.copy()
     chosen = np.full(n, -1, dtype=np.intp)
     planned = np.zeros(n, dtype=np.intp)
     pos = np.zeros(n, dtype=np.intp)
@@ -171,7 +191,41 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
         pos[todo] += take
         for k in np.flatnonzero(plans.feasible)[::-1]:  # the best-ranked feasible of each car wins
             chosen[rows[k]] = col[k]
+    return chosen, planned
+
+
+def reachable_points(safe, proposals, poses, speeds, steering, inside, nav, params: ControllerParams,
+                     car: CarParams, *, directions: int = 16, radii=(1.0, 2.0 / 3.0, 1.0 / 3.0), batch: int = 4,
+                     margin: float = 0.03, braking_room=None):
+    """The point nearest each proposal that the car can reach inside W_i this period (the
+    ``safe+reachable`` safety filter's projection).
+
+    Candidates: the proposal itself first (normally already in W_i ∩ B_{u_max}(p_i):
+    :func:`~voroflock_env.controller.nearest_safe_points`), then the polar grid of
+    ``W_i ∩ B_{u_max}(p_i)`` of :func:`car_aware_targets` (``directions`` angles from the
+    proposal's direction, ``radii`` fractions of the usable extent along each), nearest the
+    proposal first; the first one the env's planner reaches (:func:`first_reachable`) is the
+    car's point, and p_i (the car brakes inside W_i) where none is.  No descent condition: any
+    reachable point of W_i is safe.
+
+    Returns ``points`` (N, 2) and ``reachable`` (N,) bool.
+    """
+    p = safe.positions
+    n = len(p)
+    q = np.asarray(proposals, dtype=float).reshape(n, 2)
+    rel = q - p
+    theta = np.arctan2(rel[:, 1], rel[:, 0])
+    ang = theta[:, None] + np.arange(int(directions))[None, :] * (2.0 * np.pi / int(directions))
+    dirs = np.stack([np.cos(ang), np.sin(ang)], axis=2)  # (N, D, 2)
+    reach = np.maximum(_usable(ray_extent(safe, np.arange(n), dirs, nav, params), params), 0.0)
+    fr = np.asarray(radii, dtype=float)
+    grid = p[:, None, None, :] + (reach[:, :, None] * fr[None, None, :])[..., None] * dirs[:, :, None, :]
+    cand = np.concatenate([q[:, None, :], grid.reshape(n, -1, 2)], axis=1)  # (N, J, 2)
+    key = np.sum((cand - q[:, None, :]) ** 2, axis=2)
+    key[:, 0] = -1.0
+    chosen, _ = first_reachable(cand, key, poses, speeds, steering, inside, car, batch=batch, margin=margin,
+                                braking_room=braking_room)
     got = chosen >= 0
-    targets[got] = cand[np.flatnonzero(got), chosen[got]]
-    return CarTargets(targets=targets, reachable=got, paper_reachable=got & (chosen == 0),
-                      strict=got & strict[np.arange(n), np.maximum(chosen, 0)], candidates_planned=planned)
+    points = p.copy()
+    points[got] = cand[np.flatnonzero(got), chosen[got]]
+    return points, got
