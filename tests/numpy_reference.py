@@ -8,8 +8,9 @@ and ``_bfs4`` (main at a134896; ``self`` renamed ``nav``), ``WaypointTracker.__c
 force part of ``CarWorld._substep`` (main at a134896), and the STRtree candidate query of
 ``SegmentRayCaster.cast`` / ``cast_each`` (main at 906415f, as :func:`tree_cast` /
 :func:`tree_cast_each`), and the planner's candidate generation ``car_planner._generate`` with its closed
-forms, ``_sample`` with ``_segments`` and ``_check_points`` (main at 6170d52, as
-:func:`generate_candidates`, :func:`sample_candidates`, :func:`check_points`), unchanged but for their docstrings.  Not used by the package.
+forms, ``_sample`` with ``_segments``, ``_check_points`` and ``_durations`` (main at 6170d52, as
+:func:`generate_candidates`, :func:`sample_candidates`, :func:`check_points`, :func:`candidate_durations`),
+unchanged but for their docstrings.  Not used by the package.
 """
 
 import numpy as np
@@ -18,7 +19,7 @@ from pymunk.batch import BodyFields as _F
 
 from voroflock_env.dynamics.car import ROLLING_V_EPS, STEER_RATE
 from voroflock_env.dynamics.car_planner import (ARC, CURVATURE_FRACTIONS, REVERSE, REVERSE_LENGTHS, STRAIGHT_TURN,
-                                                TURN_STRAIGHT, _EPS_S, _advance)
+                                                TURN_STRAIGHT, _EPS_S, _advance, _trap_time)
 
 from voroflock_env.geometry import _STEEP, _refined_rule, sequential_sum, TRIANGLE_RULES
 from voroflock_env.navigation import _grid_local
@@ -747,3 +748,36 @@ def check_points(smp, b, margin, margin_ramp):
     pts = np.concatenate([centre, left, right, ec + em * et, ec - em * et], axis=1)
     mask = np.concatenate([valid, valid, valid, end_ok, end_ok], axis=1)
     return pts, mask
+
+
+def candidate_durations(c, v0, steer0, params, a):
+    """Planned travel time (s), its motion part (without the servo time) and the centre path
+    length (m) of every candidate."""
+    b = 0.5 * params.wheelbase
+    vmax = params.max_speed
+    wb = params.wheelbase
+    M = len(c.car)
+    v = v0[c.car]
+    t = np.abs(v) / a  # braking prefix
+    t_servo = np.zeros(M)
+    brake = np.abs(c.S[:, 0]) > _EPS_S
+    prev_delta = np.where(brake, 0.0, steer0[c.car])
+    seg_len = np.zeros(M)
+    last_dir = np.zeros(M)
+    total = np.abs(c.S[:, 0])
+    for j in range(1, 4):
+        sj = c.S[:, j]
+        moving = np.abs(sj) > _EPS_S
+        d = np.sign(sj)
+        new = moving & (d != last_dir)  # the first moving slot always starts a segment
+        t = t + np.where(new & (seg_len > 0), _trap_time(seg_len, a, vmax), 0.0)
+        seg_len = np.where(new, 0.0, seg_len)
+        delta = np.arctan(wb * c.K[:, j])
+        t_servo = t_servo + np.where(new, np.abs(delta - prev_delta) / STEER_RATE, 0.0)
+        prev_delta = np.where(moving, delta, prev_delta)
+        last_dir = np.where(moving, d, last_dir)
+        lj = np.abs(sj) * np.sqrt(1.0 + (b * c.K[:, j]) ** 2)
+        seg_len = seg_len + np.where(moving, lj, 0.0)
+        total = total + np.where(moving, lj, 0.0)
+    t = t + np.where(seg_len > 0, _trap_time(seg_len, a, vmax), 0.0)
+    return t + t_servo, t, total

@@ -276,3 +276,31 @@ def test_probed_membership_equals_full_check():
     probed = cp._all_inside(inside, c.car[rows], pts, mask, probe_stride=8)
     assert 0 < full.sum() < full.size
     np.testing.assert_array_equal(probed, full)
+
+
+def test_candidate_durations_equal_numpy():
+    """car_planner._durations (compiled) equals the numpy formulation on every candidate of
+    random cars, moving (a braking prefix) or not, with random steering: times and lengths."""
+    from voroflock_env.dynamics import car_planner as cp
+
+    params = CarParams()
+    b = 0.5 * params.wheelbase
+    klim = 0.9 * cp._rear_curvature_limit(params)
+    a = cp.plan_acceleration(params)
+    exact = _numpy_trig_is_libm()
+    rng = np.random.default_rng(7)
+    for n in (1, 5, 17):
+        start = np.c_[rng.uniform(-5, 5, (n, 2)), rng.uniform(-4, 4, n)]
+        c = cp._generate(start, start[:, :2] + rng.normal(0, 0.5, (n, 2)), b, klim)
+        bad = ~(c.ok & np.isfinite(c.K).all(axis=1) & np.isfinite(c.S).all(axis=1))
+        c.K[bad], c.S[bad] = 0.0, 0.0
+        v0 = np.where(rng.random(n) < 0.5, rng.uniform(-1.5, 1.5, n), 0.0)
+        c.S[:, 0] = (v0 * np.abs(v0) / (2 * a))[c.car]
+        steer0 = rng.uniform(-params.max_steer, params.max_steer, n)
+        got = cp._durations(c, v0, steer0, params, a)
+        want = ref.candidate_durations(c, v0, steer0, params, a)
+        for g, w in zip(got, want):
+            if exact:
+                assert g.tobytes() == w.tobytes()
+            else:
+                np.testing.assert_allclose(g, w, rtol=1e-12)

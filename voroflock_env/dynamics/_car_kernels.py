@@ -31,7 +31,8 @@ import numpy as np
 from numba import njit
 
 __all__ = ["servo_angles", "tyre_forces", "track_before_steer", "track_after_steer", "commands", "track_command",
-           "substep_forces", "generate_candidates", "sample_candidates", "check_points"]
+           "substep_forces", "generate_candidates", "sample_candidates", "check_points",
+           "candidate_durations"]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -680,3 +681,51 @@ def check_points(centre, heading, kappa, segs, n, b, margin, margin_ramp):  # pr
                 mask[r, 3 * P + e] = mask[r, 3 * P + E + e] = end
                 e += 1
     return pts, mask
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _trap_time_k(length, a, vmax):  # pragma: no cover - compiled
+    """car_planner._trap_time on a float."""
+    if length >= vmax * vmax / a:
+        return length / vmax + vmax / a
+    return 2.0 * math.sqrt(_mx(length, 0.0) / a)
+
+
+@njit(cache=True, nogil=True)
+def candidate_durations(car, K, S, v0, steer0, a, vmax, wheelbase, steer_rate, eps_s):  # pragma: no cover - compiled
+    """car_planner._durations: per candidate row (car index ``car``, primitives K, S (M, 4)) the
+    planned time with the servo time, the motion time and the centre path length."""
+    M = K.shape[0]
+    b = 0.5 * wheelbase
+    t_all = np.empty(M)
+    t_motion = np.empty(M)
+    total = np.empty(M)
+    for r in range(M):
+        t = abs(v0[car[r]]) / a
+        t_servo = 0.0
+        prev_delta = 0.0 if abs(S[r, 0]) > eps_s else steer0[car[r]]
+        seg_len = 0.0
+        last_dir = 0.0
+        tot = abs(S[r, 0])
+        for j in range(1, 4):
+            sj = S[r, j]
+            moving = abs(sj) > eps_s
+            d = _np_sign(sj)
+            new = moving and (d != last_dir)
+            t = t + (_trap_time_k(seg_len, a, vmax) if (new and seg_len > 0) else 0.0)
+            if new:
+                seg_len = 0.0
+            delta = math.atan(wheelbase * K[r, j])
+            t_servo = t_servo + (abs(delta - prev_delta) / steer_rate if new else 0.0)
+            if moving:
+                prev_delta = delta
+                last_dir = d
+            bk = b * K[r, j]
+            lj = abs(sj) * math.sqrt(1.0 + bk * bk)
+            seg_len = seg_len + (lj if moving else 0.0)
+            tot = tot + (lj if moving else 0.0)
+        t = t + (_trap_time_k(seg_len, a, vmax) if seg_len > 0 else 0.0)
+        t_all[r] = t + t_servo
+        t_motion[r] = t
+        total[r] = tot
+    return t_all, t_motion, total

@@ -177,8 +177,8 @@ class _DirectBatch:
     """pymunk's batch read and write of the car records and its space step, called straight
     through its cffi library: the same C calls as ``pymunk.batch.get_space_bodies`` /
     ``set_space_bodies`` and ``Space.step``, without their per-call Python (a new cffi struct per
-    call, the locking and the add/remove queues of a step, which this world never uses) — 12 of
-    the ~23 µs of a substep at 20 cars.
+    call, the locking and the add/remove queues of a step, which this world never uses): at 20
+    cars the read takes 0.75 µs instead of 4.3 (with the record view), the step 3.2 instead of 5.6.
 
     ``records`` is an (n_records, stride) view of the read buffer's memory: the buffer grows on
     its first fill only (the same bodies are read in the same order every time), so after

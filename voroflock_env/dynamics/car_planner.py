@@ -222,35 +222,19 @@ def _flow_profile(length, v0, T, a, vmax, end_cap):
 
 def _durations(c: _Candidates, v0, steer0, params, a):
     """Planned travel time (s), its motion part (without the servo time) and the centre path
-    length (m) of every candidate."""
-    b = 0.5 * params.wheelbase
-    vmax = params.max_speed
-    wb = params.wheelbase
-    M = len(c.car)
-    v = v0[c.car]
-    t = np.abs(v) / a  # braking prefix
-    t_servo = np.zeros(M)
-    brake = np.abs(c.S[:, 0]) > _EPS_S
-    prev_delta = np.where(brake, 0.0, steer0[c.car])
-    seg_len = np.zeros(M)
-    last_dir = np.zeros(M)
-    total = np.abs(c.S[:, 0])
-    for j in range(1, 4):
-        sj = c.S[:, j]
-        moving = np.abs(sj) > _EPS_S
-        d = np.sign(sj)
-        new = moving & (d != last_dir)  # the first moving slot always starts a segment
-        t = t + np.where(new & (seg_len > 0), _trap_time(seg_len, a, vmax), 0.0)
-        seg_len = np.where(new, 0.0, seg_len)
-        delta = np.arctan(wb * c.K[:, j])
-        t_servo = t_servo + np.where(new, np.abs(delta - prev_delta) / STEER_RATE, 0.0)
-        prev_delta = np.where(moving, delta, prev_delta)
-        last_dir = np.where(moving, d, last_dir)
-        lj = np.abs(sj) * np.sqrt(1.0 + (b * c.K[:, j]) ** 2)
-        seg_len = seg_len + np.where(moving, lj, 0.0)
-        total = total + np.where(moving, lj, 0.0)
-    t = t + np.where(seg_len > 0, _trap_time(seg_len, a, vmax), 0.0)
-    return t + t_servo, t, total
+    length (m) of every candidate.
+
+    Per direction segment a stop-to-stop trapezoid (:func:`_trap_time`), after the braking
+    prefix (|v0| / a), plus the servo time to set each segment's first curvature at standstill
+    (|Δδ| / STEER_RATE).  One compiled pass
+    (:func:`~voroflock_env.dynamics._car_kernels.candidate_durations`; the numpy formulation is
+    the oracle in ``tests/numpy_reference.py``).
+    """
+    return _car_kernels.candidate_durations(np.ascontiguousarray(c.car, dtype=np.intp), np.ascontiguousarray(c.K),
+                                            np.ascontiguousarray(c.S), np.ascontiguousarray(v0, dtype=float),
+                                            np.ascontiguousarray(steer0, dtype=float), float(a),
+                                            float(params.max_speed), float(params.wheelbase), float(STEER_RATE),
+                                            _EPS_S)
 
 
 def _sample(start0, K, S, b, spacing, brake):
