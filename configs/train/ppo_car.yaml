@@ -12,8 +12,9 @@
 # learnt from scratch through the filter would still be near random at that budget, while the
 # residual starts as voronoi-car (its mean is ~0 at initialisation).  Measured: 58 min on the
 # 2-core machine while the integrator policy trained and benchmarks ran beside it (23
-# agent-transitions/s; alone, in a smoke run beside one other job: 46/s, i.e. ~28 min for this
-# budget); README, "A learned car policy".
+# agent-transitions/s); since issue 15's compiled planner and fused physics loop 3 min 23 s
+# alone (400-416/s), deterministic, but not the shipped model.zip (trained on an earlier main);
+# README, "A learned car policy".
 scenario: car-families
 overrides: {}
 copies: 2
