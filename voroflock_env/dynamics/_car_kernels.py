@@ -62,12 +62,15 @@ def _clip(x, lo, hi):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _sign(x):  # pragma: no cover - compiled
+def _np_sign(x):  # pragma: no cover - compiled
+    """np.sign of a float: ±1, +0.0 for either zero, NaN for NaN."""
     if x > 0.0:
         return 1.0
     if x < 0.0:
         return -1.0
-    return x  # 0.0, -0.0 or NaN, as np.sign
+    if x == 0.0:
+        return 0.0
+    return x
 
 
 @njit(cache=True, nogil=True)
@@ -231,12 +234,12 @@ def track_before_steer(pos, ec, es, v, paths, arcs, tangents, sdir, seg_end_of, 
             kw = _mx(kw, kv) if a > 0 else kv
         kc = kw / np.sqrt(1.0 + (b * kw) * (b * kw))
         v_mag = _mn(v_mag, np.sqrt(lateral_accel / _mx(kc, 1e-9)))
-        direction = 1.0 if (any_flow and flow_end) else _sign(rem_ahead)
+        direction = 1.0 if (any_flow and flow_end) else _np_sign(rem_ahead)
         v_ref = d_seg * direction * v_mag
         braking = (v_stop <= v_mag) and (v_stop < max_speed) and (v[i] * v_ref > 0) and (abs(v[i]) > stop_speed)
         if any_flow:
             braking = braking and ((not flow_end) or (v_stop < v_sched))
-        ff = -_sign(v_ref) * a_brake * mass / engine_force if braking else 0.0
+        ff = -_np_sign(v_ref) * a_brake * mass / engine_force if braking else 0.0
         thr_out[i] = _clip(gain * (v_ref - v[i]) + ff, -1.0, 1.0)
         stopped_out[i] = stopped
 
@@ -378,18 +381,6 @@ _SINC_EPS = float(np.finfo(np.float64).eps)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _np_sign(x):  # pragma: no cover - compiled
-    """np.sign of a float: ±1, +0.0 for either zero, NaN for NaN."""
-    if x > 0.0:
-        return 1.0
-    if x < 0.0:
-        return -1.0
-    if x == 0.0:
-        return 0.0
-    return x
-
-
-@njit(cache=True, nogil=True, inline="always")
 def _np_mod(a, b):  # pragma: no cover - compiled
     """np.mod of two floats (numpy's divmod rule: the result takes the divisor's sign)."""
     mod = np.fmod(a, b)
@@ -416,7 +407,9 @@ def _np_isfinite(x):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True, inline="always")
 def _arc_k(X, Y, b, direction):  # pragma: no cover - compiled
-    """car_planner._arc on floats: (k, s, ok)."""
+    """Single arc (rear curvature k, signed rear length s) moving the centre from (b, 0) to the
+    target (X, Y), in the rear axle's frame (heading +x): (k, s, ok).  Oracle:
+    ``tests/numpy_reference._arc``."""
     den = X * X + Y * Y - b * b
     if den != 0.0:
         k = 2.0 * Y / den
@@ -437,7 +430,9 @@ def _arc_k(X, Y, b, direction):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True, inline="always")
 def _cs_k(X, Y, b, k, direction):  # pragma: no cover - compiled
-    """car_planner._cs on floats: (s1, s2, ok)."""
+    """Arc of curvature k, then straight (both in ``direction``): the rear axle leaves its circle
+    on the tangent through the target, which the centre then reaches driving straight: the two
+    signed lengths and ok.  Oracle: ``tests/numpy_reference._cs``."""
     R = 1.0 / k
     ym = Y - R
     t2 = X * X + ym * ym - R * R
@@ -452,7 +447,8 @@ def _cs_k(X, Y, b, k, direction):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True, inline="always")
 def _sc_k(X, Y, b, k, root, direction):  # pragma: no cover - compiled
-    """car_planner._sc on floats: (s1, s2, ok)."""
+    """Straight, then an arc of curvature k (both in ``direction``; ``root`` ±1 picks the
+    solution): the two signed lengths and ok.  Oracle: ``tests/numpy_reference._sc``."""
     R = 1.0 / k
     q = 2.0 * Y * R - Y * Y + b * b
     ok = q >= 0.0
@@ -580,7 +576,8 @@ def sample_candidates(start0, K, S, b, spacing, brake, eps_s):  # pragma: no cov
     segs = np.empty((nc, P), dtype=np.intp)
     seg = np.empty(4, dtype=np.intp)
     for r in range(nc):
-        # direction segment of every slot (car_planner._segments)
+        # direction segment of every slot (tests/numpy_reference._segments): a new one at a moving
+        # slot whose direction differs from the previous moving slot's, or right after the brake
         cur = -1
         last_dir = 0.0
         after_brake = False

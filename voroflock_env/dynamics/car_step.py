@@ -69,6 +69,21 @@ class CarTargets:
     candidates_planned: np.ndarray
 
 
+def _polar_grid(safe, rel, nav, params: ControllerParams, directions: int, radii):
+    """(N, D·R, 2) points of ``W_i ∩ B_{u_max}(p_i)``: ``directions`` rays over the full circle
+    from the direction of ``rel`` (N, 2), ``radii`` fractions of the usable extent along each
+    (exact along the ray: :func:`~voroflock_env.controller.ray_extent`)."""
+    p = safe.positions
+    n = len(p)
+    theta = np.arctan2(rel[:, 1], rel[:, 0])
+    ang = theta[:, None] + np.arange(directions)[None, :] * (2.0 * np.pi / directions)
+    dirs = np.stack([np.cos(ang), np.sin(ang)], axis=2)  # (N, D, 2)
+    reach = np.maximum(_usable(ray_extent(safe, np.arange(n), dirs, nav, params), params), 0.0)  # (N, D)
+    fr = np.asarray(radii, dtype=float)
+    grid = p[:, None, None, :] + (reach[:, :, None] * fr[None, None, :])[..., None] * dirs[:, :, None, :]
+    return grid.reshape(n, -1, 2)
+
+
 def _candidates(step, nav, params: ControllerParams, directions: int, radii):
     """(N, J, 2) candidate points, their (N, J) sort keys (inf: not a candidate) and whether
     each is in the first tier."""
@@ -77,14 +92,8 @@ def _candidates(step, nav, params: ControllerParams, directions: int, radii):
     n = len(p)
     terrain = Terrain(nav, safe.maps)
     target = p + params.step_gain * (step.centroid - p)
-    rel = target - p
-    theta = np.arctan2(rel[:, 1], rel[:, 0])
-    ang = theta[:, None] + np.arange(directions)[None, :] * (2.0 * np.pi / directions)
-    dirs = np.stack([np.cos(ang), np.sin(ang)], axis=2)  # (N, D, 2)
-    reach = np.maximum(_usable(ray_extent(safe, np.arange(n), dirs, nav, params), params), 0.0)  # (N, D)
-    fr = np.asarray(radii, dtype=float)
-    grid = p[:, None, None, :] + (reach[:, :, None] * fr[None, None, :])[..., None] * dirs[:, :, None, :]
-    cand = np.concatenate([step.next_positions[:, None, :], grid.reshape(n, -1, 2)], axis=1)  # (N, J, 2)
+    grid = _polar_grid(safe, target - p, nav, params, directions, radii)
+    cand = np.concatenate([step.next_positions[:, None, :], grid], axis=1)  # (N, J, 2)
     j = cand.shape[1]
     flat = cand.reshape(-1, 2)
     owner = np.repeat(np.arange(n), j)
@@ -213,14 +222,8 @@ def reachable_points(safe, proposals, poses, speeds, steering, inside, nav, para
     p = safe.positions
     n = len(p)
     q = np.asarray(proposals, dtype=float).reshape(n, 2)
-    rel = q - p
-    theta = np.arctan2(rel[:, 1], rel[:, 0])
-    ang = theta[:, None] + np.arange(int(directions))[None, :] * (2.0 * np.pi / int(directions))
-    dirs = np.stack([np.cos(ang), np.sin(ang)], axis=2)  # (N, D, 2)
-    reach = np.maximum(_usable(ray_extent(safe, np.arange(n), dirs, nav, params), params), 0.0)
-    fr = np.asarray(radii, dtype=float)
-    grid = p[:, None, None, :] + (reach[:, :, None] * fr[None, None, :])[..., None] * dirs[:, :, None, :]
-    cand = np.concatenate([q[:, None, :], grid.reshape(n, -1, 2)], axis=1)  # (N, J, 2)
+    grid = _polar_grid(safe, q - p, nav, params, int(directions), radii)
+    cand = np.concatenate([q[:, None, :], grid], axis=1)  # (N, J, 2)
     key = np.sum((cand - q[:, None, :]) ** 2, axis=2)
     key[:, 0] = -1.0
     chosen, _ = first_reachable(cand, key, poses, speeds, steering, inside, car, batch=batch, margin=margin,
