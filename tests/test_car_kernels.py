@@ -117,14 +117,15 @@ def test_drive_equals_public_batch_api(monkeypatch, motion):
 
 
 def _numpy_trig_is_libm() -> bool:
-    """numpy's float64 atan2/sin/cos are the C library's (true on x86-64 without AVX-512, where
-    numpy has no SIMD versions of them): then the compiled planner kernels must equal numpy's
-    formulation bit for bit; elsewhere they differ in the last bits only."""
+    """numpy's float64 atan2/atan/sin/cos are the C library's (true on x86-64 without AVX-512,
+    where numpy has no SIMD versions of them): then the compiled kernels that call the C library
+    themselves must equal numpy's formulation bit for bit; elsewhere they differ in the last bits."""
     import math
 
     rng = np.random.default_rng(0)
     x, y = rng.uniform(-10, 10, (2, 4096))
     return (np.array_equal(np.arctan2(y, x), [math.atan2(a, b) for a, b in zip(y, x)])
+            and np.array_equal(np.arctan(x), [math.atan(a) for a in x])
             and np.array_equal(np.sin(x), [math.sin(a) for a in x])
             and np.array_equal(np.cos(x), [math.cos(a) for a in x]))
 
