@@ -401,11 +401,6 @@ def _signed_turn_k(delta, k, direction):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _np_isfinite(x):  # pragma: no cover - compiled
-    return x == x and x != np.inf and x != -np.inf
-
-
-@njit(cache=True, nogil=True, inline="always")
 def _arc_k(X, Y, b, direction):  # pragma: no cover - compiled
     """Single arc (rear curvature k, signed rear length s) moving the centre from (b, 0) to the
     target (X, Y), in the rear axle's frame (heading +x): (k, s, ok).  Oracle:
@@ -416,7 +411,7 @@ def _arc_k(X, Y, b, direction):  # pragma: no cover - compiled
     else:
         k = np.inf
     straight = abs(k) < 1e-9
-    R = 1.0 if (straight or not _np_isfinite(k)) else 1.0 / k
+    R = 1.0 if (straight or not np.isfinite(k)) else 1.0 / k
     ax, ay = b, -R
     bx, by = X, Y - R
     delta = math.atan2(ax * by - ay * bx, ax * bx + ay * by)
@@ -424,7 +419,7 @@ def _arc_k(X, Y, b, direction):  # pragma: no cover - compiled
     s = X - b if straight else s_arc
     if straight:
         k = 0.0
-    ok = _np_isfinite(k) and (s * direction >= 0.0) and _np_isfinite(s)
+    ok = np.isfinite(k) and (s * direction >= 0.0) and np.isfinite(s)
     return k, s, ok
 
 

@@ -173,6 +173,21 @@ def _rings(geom):
         raise ConfigError(f"obstacles: expected polygons, got {geom.geom_type}")
 
 
+def recorded_drive(world, controller, n_physics_steps: int) -> np.ndarray:
+    """``world.step(controller=controller)`` for ``n_physics_steps`` physics steps (a
+    :class:`CarWorld` or :class:`~voroflock_env.dynamics.car_kinematic.KinematicCars`), returning
+    the (n_physics_steps + 1, N, 2) centres before every physics step and at the end."""
+    traj = []
+
+    def ctrl(w):
+        traj.append(np.asarray(w.positions, float))
+        return controller(w)
+
+    world.step(None, None, n_physics_steps=int(n_physics_steps), controller=ctrl)
+    traj.append(np.asarray(world.positions, float))
+    return np.asarray(traj)
+
+
 class _DirectBatch:
     """pymunk's batch read and write of the car records and its space step, called straight
     through its cffi library: the same C calls as ``pymunk.batch.get_space_bodies`` /
@@ -582,15 +597,7 @@ class CarWorld:
             self._setup_batch()
         direct = self._direct
         if direct is None:
-            traj = []
-
-            def ctrl(w):
-                traj.append(w.positions)
-                return tracker(w)
-
-            self.step(None, None, n_physics_steps=steps, controller=ctrl)
-            traj.append(self.positions)
-            return np.asarray(traj)
+            return recorded_drive(self, tracker, steps)
         self._fresh = False
         self._crashed_step[:] = False
         self._contacts_car_step[:] = 0

@@ -36,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._lazy import car_kernels as _car_kernels
+from .car import recorded_drive
 from .car_params import CarParams
 from .car_planner import LATERAL_ACCEL, Plans, plan_acceleration, plan_manoeuvres
 
@@ -203,15 +204,7 @@ def drive_to_targets(world, targets, inside, params: CarParams, *, margin: float
     if hasattr(world, "drive"):  # CarWorld: the fused physics loop, the same motion
         traj = world.drive(tracker, params.physics_steps_per_control)
     else:
-        traj = []
-
-        def ctrl(w):
-            traj.append(np.asarray(w.positions, float))
-            return tracker(w)
-
-        world.step(None, None, n_physics_steps=params.physics_steps_per_control, controller=ctrl)
-        traj.append(np.asarray(world.positions, float))
-        traj = np.asarray(traj)  # (T+1, N, 2)
+        traj = recorded_drive(world, tracker, params.physics_steps_per_control)  # (T+1, N, 2)
     pts = np.ascontiguousarray(traj.transpose(1, 0, 2))  # (N, T+1, 2)
     ins = np.asarray(inside(np.arange(N), pts), dtype=bool)
     steps_outside = (~ins).sum(axis=1)
