@@ -114,3 +114,96 @@ def test_voronoi_car_on_the_physics_keeps_every_car_inside_its_W():
             assert not info[a]["left_safe_set"] and not info[a]["crashed"] and info[a]["car_contacts"] == 0
         assert np.all(f_after <= f_before + TRACKING_TOLERANCE + 1e-9)
         assert policy.last_targets.reachable.any()
+
+
+def _packed_flock(rng, nav, radius, n=14):
+    """Cars packed a centimetre or two apart (a jam), on free ground left of the goal."""
+    pts = []
+    while len(pts) < n:
+        q = rng.uniform(1.5, 4.5, 2)
+        i, j = nav.cell_index(q[None])
+        if nav.clearance_grid[i[0], j[0]] > 0.5 and all(np.linalg.norm(q - x) > 2 * radius + 0.01 for x in pts):
+            pts.append(q)
+    return np.array(pts)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_yielding_cars_make_room_for_downhill_neighbours(seed):
+    """Step 5: only cars with no reachable descent yield; a yielding car's target is reachable,
+    inside W_i and farther from every downhill neighbour closer than 2r + 2·gap; every other
+    car's target is the one without yielding."""
+    from voroflock_env.dynamics.car_planner import STAY_RADIUS
+    rng = np.random.default_rng(seed)
+    nav = NavigationFunction((0.0, 0.0, 12.0, 12.0), (11.0, 3.0),
+                             obstacles=[Polygon([(6.0, 1.0), (7.0, 1.0), (7.0, 5.0), (6.0, 5.0)])])
+    car = CarParams()
+    params = ControllerParams(radius=round(car.footprint_radius + 0.005, 3), u_max=0.3)
+    p = _packed_flock(rng, nav, params.radius)
+    n = len(p)
+    poses = np.concatenate([p, rng.uniform(-np.pi, np.pi, n)[:, None]], axis=1)
+    step = flock_step(p, nav, params, validate=False)
+    inside = safe_set_oracle(step.safe_sets, nav, params)
+    gap = 0.1
+    plain = car_aware_targets(step, poses, np.zeros(n), np.zeros(n), inside, nav, params, car)
+    out = car_aware_targets(step, poses, np.zeros(n), np.zeros(n), inside, nav, params, car, yield_gap=gap)
+    assert not plain.yielded.any()
+    assert np.array_equal(out.reachable, plain.reachable)
+    assert np.array_equal(out.targets[out.reachable], plain.targets[out.reachable])
+    y = out.yielded
+    assert not (y & out.reachable).any()
+    still = ~out.reachable & ~y
+    assert np.array_equal(out.targets[still], p[still])
+    if not y.any():
+        pytest.skip("no car of this packing is stuck behind a downhill neighbour")
+    q = out.targets[y]
+    assert inside(np.flatnonzero(y), q[:, None, :]).all()
+    plans = plan_manoeuvres(poses[y], np.zeros(y.sum()), q, lambda r, pts: inside(np.flatnonzero(y)[r], pts), car,
+                            margin=0.03)
+    assert plans.feasible.all()
+    for k, i in enumerate(np.flatnonzero(y)):
+        d_now = np.linalg.norm(p - p[i], axis=1)
+        downhill = (d_now < 2 * params.radius + 2 * gap) & (step.f_before < step.f_before[i])
+        downhill[i] = False
+        assert downhill.any()
+        assert np.all(np.linalg.norm(p[downhill] - q[k], axis=1) > d_now[downhill] + STAY_RADIUS)
+
+
+def test_yielding_is_used_somewhere_on_packed_flocks():
+    """The skip above is not the rule: over these packings some car yields."""
+    car = CarParams()
+    params = ControllerParams(radius=round(car.footprint_radius + 0.005, 3), u_max=0.3)
+    nav = NavigationFunction((0.0, 0.0, 12.0, 12.0), (11.0, 3.0),
+                             obstacles=[Polygon([(6.0, 1.0), (7.0, 1.0), (7.0, 5.0), (6.0, 5.0)])])
+    total = 0
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        p = _packed_flock(rng, nav, params.radius)
+        n = len(p)
+        poses = np.concatenate([p, rng.uniform(-np.pi, np.pi, n)[:, None]], axis=1)
+        step = flock_step(p, nav, params, validate=False)
+        out = car_aware_targets(step, poses, np.zeros(n), np.zeros(n), safe_set_oracle(step.safe_sets, nav, params),
+                                nav, params, car, yield_gap=0.1)
+        total += int(out.yielded.sum())
+    assert total > 0
+
+
+def test_voronoi_car_yield_on_the_physics_keeps_every_car_inside_its_W():
+    """voronoi-car-yield on a jam: nine cars packed 2r + 3 cm apart in front of car-corridor's
+    gap (within the yielding range).  Cars yield, and on the recorded physics none leaves the
+    W_i it was given, crashes or touches another."""
+    from voroflock_env.scenario import load_scenario
+    base = load_scenario("car-corridor")
+    pitch = 2 * base.vehicles.radius + 0.03
+    start = [[13.0 - pitch * (c + 0.5 * (r % 2)), 8.0 + pitch * 0.87 * (r - 1)] for r in range(3) for c in range(3)]
+    env = parallel_env(base.with_overrides({"vehicles.count": 9, "vehicles.start.region": None,
+                                            "vehicles.start.spacing": None, "vehicles.start.positions": start}))
+    obs, _ = env.reset(seed=0)
+    policy = make_policy("voronoi-car-yield")
+    policy.reset(env, 0)
+    yielded = 0
+    for _ in range(6):
+        obs, rew, term, trunc, info = env.step(policy.predict(obs))
+        yielded += int(policy.last_targets.yielded.sum())
+        for a in env.possible_agents:
+            assert not info[a]["left_safe_set"] and not info[a]["crashed"] and info[a]["car_contacts"] == 0
+    assert yielded > 0

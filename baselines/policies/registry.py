@@ -20,7 +20,7 @@ from voroflock_env.errors import ConfigError
 
 from .learned import make_ppo_car_policy, make_ppo_policy, make_rllib_policy
 from .olfati_saber import OlfatiSaberPolicy
-from .scripted import PROGRESS_STEP_GAIN, GreedyPolicy, RandomPolicy, VoronoiCarPolicy, VoronoiPolicy
+from .scripted import PROGRESS_STEP_GAIN, YIELD_GAP, GreedyPolicy, RandomPolicy, VoronoiCarPolicy, VoronoiPolicy
 
 __all__ = ["register_policy", "make_policy", "policy_names", "takes_argument", "FILTER_SUFFIX", "FILTER_SUFFIXES",
            "PolicySpec",
@@ -136,6 +136,8 @@ register_policy("voronoi", lambda seed=None: VoronoiPolicy())
 register_policy("voronoi-progress",
                 lambda seed=None: VoronoiPolicy(progress="descent", step_gain=PROGRESS_STEP_GAIN))
 register_policy("voronoi-car", lambda seed=None: VoronoiCarPolicy())
+# the car-aware step with yielding (car_step's step 5): stuck cars make room for downhill ones
+register_policy("voronoi-car-yield", lambda seed=None: VoronoiCarPolicy(yield_gap=YIELD_GAP))
 register_policy("greedy", lambda seed=None: GreedyPolicy())
 register_policy("random", lambda seed=None: RandomPolicy(seed))
 register_policy("olfati-saber", lambda seed=None: OlfatiSaberPolicy())

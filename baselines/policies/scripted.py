@@ -12,7 +12,7 @@ from voroflock_env.errors import ConfigError
 
 from .base import Policy
 
-__all__ = ["VoronoiPolicy", "VoronoiCarPolicy", "GreedyPolicy", "RandomPolicy", "PROGRESS_STEP_GAIN",
+__all__ = ["VoronoiPolicy", "VoronoiCarPolicy", "GreedyPolicy", "RandomPolicy", "PROGRESS_STEP_GAIN", "YIELD_GAP",
            "RESIDUAL_BASES", "residual_base_policy"]
 
 #: The ``voronoi-progress`` policy's over-relaxation (``ControllerParams.step_gain``): measured
@@ -81,13 +81,17 @@ class VoronoiCarPolicy(VoronoiPolicy):
     (:func:`voroflock_env.dynamics.car_step.car_aware_targets`); a car with no such point brakes
     inside W_i.  On integrator vehicles every point of W_i is reachable: it is the Voronoi policy.
     ``last_targets`` keeps the last :class:`~voroflock_env.dynamics.car_step.CarTargets`.
+    ``yield_gap`` > 0 (the ``voronoi-car-yield`` policy, :data:`YIELD_GAP`): a car with no such
+    point makes room for its downhill neighbours instead (step 5 of the car-aware step).
     """
 
     name = "voronoi-car"
 
-    def __init__(self, params=None, progress: str | None = None, step_gain: float | None = None) -> None:
+    def __init__(self, params=None, progress: str | None = None, step_gain: float | None = None,
+                 yield_gap: float = 0.0) -> None:
         super().__init__(params, progress, step_gain)
-        self.name = "voronoi-car"
+        self.name = "voronoi-car-yield" if yield_gap > 0 else "voronoi-car"
+        self.yield_gap = float(yield_gap)
         self.last_targets = None
 
     def predict(self, observations: dict) -> dict:
@@ -107,11 +111,16 @@ class VoronoiCarPolicy(VoronoiPolicy):
         self.last_targets = car_aware_targets(out, poses, env.speeds, env.steering,
                                               safe_set_oracle(out.safe_sets, nav, params), nav, params, car,
                                               braking_room=braking_room_oracle(out.safe_sets, params) if flowing
-                                              else None)
+                                              else None, yield_gap=self.yield_gap)
         self.compute_seconds += time.perf_counter() - t0
         self.last_step = out
         return self._per_agent((self.last_targets.targets - out.safe_sets.positions) / params.u_max, observations)
 
+
+#: Step 5's gap (m) of the ``voronoi-car-yield`` policy: a car with no reachable descent yields
+#: to downhill neighbours closer than 2r + 2·YIELD_GAP (a tenth of a metre: about the room a car
+#: needs to move at all, its 3 cm tracking margin on both sides of a few centimetres of path).
+YIELD_GAP = 0.1
 
 #: The scripted policies a learned residual can be added to (training key ``residual_base``):
 #: the paper's step, or the car-aware step (the same action on integrator vehicles).

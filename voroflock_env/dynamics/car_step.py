@@ -21,7 +21,17 @@ target it does reach is reached within the tracking error only, so f can rise by
    (:func:`~voroflock_env.dynamics.car_planner.plan_manoeuvres`, the same W_i oracle, margin and
    period as the env's waypoint step), a few per car per round, batched over cars; the first
    candidate with a feasible manoeuvre is the car's target;
-4. none: the car's own position (the env's planner stays: the car brakes inside W_i).
+4. none: the car's own position (the env's planner stays: the car brakes inside W_i);
+5. yielding (``yield_gap`` > 0, the ``voronoi-car-yield`` policy; off by default): a car left
+   with no target in 1–4 whose *downhill* neighbours (``f(p_j) < f(p_i)``) stand within
+   ``2r + 2·yield_gap`` of it makes room for them instead: its target is the reachable point
+   of the polar grid that moves it away from every such neighbour (its distance to each grows
+   by more than 1 cm), ranked by ``f(q) − f(p_i) − gain`` (little climb, much room first; gain
+   the smallest growth), planned like the others.  At a narrow mouth a jam is mutual — each
+   car's descent is blocked by the car ahead, whose own W_i is a few centimetres deep — and
+   the car ahead only gets room when the ones behind give it: yielding breaks that (measured
+   in the README).  The cost: f rises at the yielding cars, by at most u_max·√2 a period
+   (problem (3)'s descent is given up there, never W_i: a reachable point of W_i is safe).
 
 Because the env plans the same target with the same planner and inputs, the manoeuvre it drives
 is the one found feasible here.  Pure arrays: no env, no pymunk.
@@ -60,6 +70,8 @@ class CarTargets:
         The target lowers f by ε wherever within δ of it the car stops (the first tier).
     candidates_planned : (N,) int
         Candidates given to the planner.
+    yielded : (N,) bool
+        The target makes room for downhill neighbours (step 5; ``reachable`` is False there).
     """
 
     targets: np.ndarray
@@ -67,6 +79,7 @@ class CarTargets:
     paper_reachable: np.ndarray
     strict: np.ndarray
     candidates_planned: np.ndarray
+    yielded: np.ndarray
 
 
 def _polar_grid(safe, rel, nav, params: ControllerParams, directions: int, radii):
@@ -119,7 +132,7 @@ def _candidates(step, nav, params: ControllerParams, directions: int, radii):
 
 def car_aware_targets(step, poses, speeds, steering, inside, nav, params: ControllerParams, car: CarParams, *,
                       directions: int = 16, radii=(1.0, 2.0 / 3.0, 1.0 / 3.0), batch: int = 4,
-                      margin: float = 0.03, braking_room=None) -> CarTargets:
+                      margin: float = 0.03, braking_room=None, yield_gap: float = 0.0) -> CarTargets:
     """The car-aware p_i(k+1) of every car (see the module docstring).
 
     Parameters
@@ -146,6 +159,9 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
         The env's flowing-motion oracle (:func:`~voroflock_env.dynamics.fleet.braking_room_oracle`)
         when its cars flow (``dynamics.motion: flow``), so that reachability is judged by the
         planner the env runs, launches from a moving state included; None for stopping cars.
+    yield_gap : float
+        Step 5 (m): a car with no target yields to downhill neighbours closer than
+        ``2r + 2·yield_gap``; 0 (default) switches it off.
 
     Returns
     -------
@@ -159,8 +175,56 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
     targets = step.safe_sets.positions.copy()
     got = chosen >= 0
     targets[got] = cand[np.flatnonzero(got), chosen[got]]
+    yielded = np.zeros(n, dtype=bool)
+    if yield_gap > 0.0 and not got.all():
+        stuck = np.flatnonzero(~got)
+        ycand, ykey = _yield_candidates(step, stuck, nav, params, float(yield_gap), int(directions), radii)
+        speeds = np.broadcast_to(np.asarray(speeds, dtype=float), (n,))
+        steering = np.broadcast_to(np.asarray(steering, dtype=float), (n,))
+        ychosen, yplanned = first_reachable(
+            ycand, ykey, poses[stuck], speeds[stuck], steering[stuck],
+            lambda r, pts: inside(stuck[np.asarray(r, dtype=np.intp)], pts), car, batch=batch, margin=margin,
+            braking_room=None if braking_room is None else
+            (lambda r, pts: braking_room(stuck[np.asarray(r, dtype=np.intp)], pts)))
+        moves = ychosen >= 0
+        targets[stuck[moves]] = ycand[np.flatnonzero(moves), ychosen[moves]]
+        yielded[stuck[moves]] = True
+        planned = planned.copy()
+        planned[stuck] += yplanned
     return CarTargets(targets=targets, reachable=got, paper_reachable=got & (chosen == 0),
-                      strict=got & strict[np.arange(n), np.maximum(chosen, 0)], candidates_planned=planned)
+                      strict=got & strict[np.arange(n), np.maximum(chosen, 0)], candidates_planned=planned,
+                      yielded=yielded)
+
+
+def _yield_candidates(step, stuck, nav, params: ControllerParams, gap: float, directions: int, radii):
+    """Step 5's candidates for the cars ``stuck`` (S,): (S, J, 2) points of the polar grid and
+    their (S, J) ranks (inf: not a candidate).  A point qualifies when it moves the car away
+    from every downhill neighbour closer than ``2r + 2·gap`` (each distance grows by more than
+    :data:`~voroflock_env.dynamics.car_planner.STAY_RADIUS`); rank ``f(q) − f(p_i) − gain``."""
+    safe = step.safe_sets
+    p = safe.positions
+    terrain = Terrain(nav, safe.maps)
+    target = p + params.step_gain * (step.centroid - p)
+    grid = _polar_grid(safe, target - p, nav, params, directions, radii)[stuck]  # (S, J, 2)
+    s_n, j = grid.shape[:2]
+    here = p[stuck]
+    dist = np.linalg.norm(here[:, None, :] - p[None, :, :], axis=2)  # (S, N)
+    f0 = step.f_before
+    downhill = (dist < 2.0 * params.radius + 2.0 * gap) & (f0[None, :] < f0[stuck][:, None])
+    downhill[np.arange(s_n), stuck] = False
+    key = np.full((s_n, j), np.inf)
+    rows = np.flatnonzero(downhill.any(axis=1))
+    if rows.size == 0:
+        return grid, key
+    g = grid[rows]
+    fq, _ = terrain.value_and_gradient(g.reshape(-1, 2), np.repeat(stuck[rows], j))
+    fq = fq.reshape(len(rows), j)
+    grown = np.linalg.norm(g[:, :, None, :] - p[None, None, :, :], axis=3) - dist[rows][:, None, :]  # (S', J, N)
+    gain = np.where(downhill[rows][:, None, :], grown, np.inf).min(axis=2)
+    moved = np.linalg.norm(g - here[rows][:, None, :], axis=2) > STAY_RADIUS
+    ok = moved & (gain > STAY_RADIUS) & np.isfinite(fq)
+    key[rows] = np.where(ok, fq - f0[stuck][rows][:, None] - gain, np.inf)
+    return grid, key
 
 
 def first_reachable(cand, key, poses, speeds, steering, inside, car: CarParams, *, batch: int = 4,
