@@ -23,7 +23,7 @@ target it does reach is reached within the tracking error only, so f can rise by
    candidate with a feasible manoeuvre is the car's target;
 4. none: the car's own position (the env's planner stays: the car brakes inside W_i);
 5. yielding (``yield_gap`` > 0, the ``voronoi-car-yield`` policy; off by default): a car left
-   with no target in 1–4 whose *downhill* neighbours (``f(p_j) < f(p_i)``) stand within
+   with no target in 1–4 whose *downhill* neighbours (``f(p_j) < f(p_i)``) lie within
    ``2r + 2·yield_gap`` of it makes room for them instead: its target is the reachable point
    of the polar grid that moves it away from every such neighbour (its distance to each grows
    by more than 1 cm), ranked by ``f(q) − f(p_i) − gain`` (little climb, much room first; gain
