@@ -117,7 +117,7 @@ def test_voronoi_car_on_the_physics_keeps_every_car_inside_its_W():
 
 
 def _packed_flock(rng, nav, radius, n=14):
-    """Cars packed a centimetre or two apart (a jam), on free ground left of the goal."""
+    """n cars at least 2r + 1 cm apart, drawn densely into a 3 m square of free ground (a crowd)."""
     pts = []
     while len(pts) < n:
         q = rng.uniform(1.5, 4.5, 2)
