@@ -98,8 +98,8 @@ def _polar_grid(safe, rel, nav, params: ControllerParams, directions: int, radii
 
 
 def _candidates(step, nav, params: ControllerParams, directions: int, radii):
-    """(N, J, 2) candidate points, their (N, J) sort keys (inf: not a candidate) and whether
-    each is in the first tier."""
+    """(N, J, 2) candidate points (the paper's point, then the polar grid), their (N, J) sort
+    keys (inf: not a candidate), whether each is in the first tier, and (N, J) f at each."""
     safe = step.safe_sets
     p = safe.positions
     n = len(p)
@@ -127,7 +127,7 @@ def _candidates(step, nav, params: ControllerParams, directions: int, radii):
     span = float(np.max(d2, initial=0.0)) + 2.0  # every first-tier key < span - 1
     key = np.where(strict, d2, np.where(descends, span + d2, np.inf))
     key[:, 0] = np.where(strict[:, 0], -1.0, np.where(descends[:, 0], span - 1.0, np.inf))
-    return cand, key, strict
+    return cand, key, strict, fq.reshape(n, j)
 
 
 def car_aware_targets(step, poses, speeds, steering, inside, nav, params: ControllerParams, car: CarParams, *,
@@ -169,7 +169,7 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
     """
     poses = np.asarray(poses, dtype=float).reshape(-1, 3)
     n = len(poses)
-    cand, key, strict = _candidates(step, nav, params, int(directions), radii)
+    cand, key, strict, f_cand = _candidates(step, nav, params, int(directions), radii)
     chosen, planned = first_reachable(cand, key, poses, speeds, steering, inside, car, batch=batch, margin=margin,
                                       braking_room=braking_room)
     targets = step.safe_sets.positions.copy()
@@ -178,7 +178,9 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
     yielded = np.zeros(n, dtype=bool)
     if yield_gap > 0.0 and not got.all():
         stuck = np.flatnonzero(~got)
-        ycand, ykey = _yield_candidates(step, stuck, nav, params, float(yield_gap), int(directions), radii)
+        # the polar grid and its f, as _candidates computed them (column 0 is the paper's point)
+        ycand = cand[stuck, 1:]
+        ykey = _yield_keys(step, stuck, ycand, f_cand[stuck, 1:], params, float(yield_gap))
         speeds = np.broadcast_to(np.asarray(speeds, dtype=float), (n,))
         steering = np.broadcast_to(np.asarray(steering, dtype=float), (n,))
         ychosen, yplanned = first_reachable(
@@ -196,16 +198,12 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
                       yielded=yielded)
 
 
-def _yield_candidates(step, stuck, nav, params: ControllerParams, gap: float, directions: int, radii):
-    """Step 5's candidates for the cars ``stuck`` (S,): (S, J, 2) points of the polar grid and
-    their (S, J) ranks (inf: not a candidate).  A point qualifies when it moves the car away
-    from every downhill neighbour closer than ``2r + 2·gap`` (each distance grows by more than
-    :data:`~voroflock_env.dynamics.car_planner.STAY_RADIUS`); rank ``f(q) − f(p_i) − gain``."""
-    safe = step.safe_sets
-    p = safe.positions
-    terrain = Terrain(nav, safe.maps)
-    target = p + params.step_gain * (step.centroid - p)
-    grid = _polar_grid(safe, target - p, nav, params, directions, radii)[stuck]  # (S, J, 2)
+def _yield_keys(step, stuck, grid, f_grid, params: ControllerParams, gap: float):
+    """Step 5's (S, J) ranks (inf: not a candidate) of the polar-grid points ``grid`` (S, J, 2),
+    with f ``f_grid`` (S, J), of the cars ``stuck`` (S,).  A point qualifies when it moves the car
+    away from every downhill neighbour closer than ``2r + 2·gap`` (each distance grows by more
+    than :data:`~voroflock_env.dynamics.car_planner.STAY_RADIUS`); rank ``f(q) − f(p_i) − gain``."""
+    p = step.safe_sets.positions
     s_n, j = grid.shape[:2]
     here = p[stuck]
     dist = np.linalg.norm(here[:, None, :] - p[None, :, :], axis=2)  # (S, N)
@@ -215,16 +213,15 @@ def _yield_candidates(step, stuck, nav, params: ControllerParams, gap: float, di
     key = np.full((s_n, j), np.inf)
     rows = np.flatnonzero(downhill.any(axis=1))
     if rows.size == 0:
-        return grid, key
+        return key
     g = grid[rows]
-    fq, _ = terrain.value_and_gradient(g.reshape(-1, 2), np.repeat(stuck[rows], j))
-    fq = fq.reshape(len(rows), j)
+    fq = f_grid[rows]
     grown = np.linalg.norm(g[:, :, None, :] - p[None, None, :, :], axis=3) - dist[rows][:, None, :]  # (S', J, N)
     gain = np.where(downhill[rows][:, None, :], grown, np.inf).min(axis=2)
     moved = np.linalg.norm(g - here[rows][:, None, :], axis=2) > STAY_RADIUS
     ok = moved & (gain > STAY_RADIUS) & np.isfinite(fq)
     key[rows] = np.where(ok, fq - f0[stuck][rows][:, None] - gain, np.inf)
-    return grid, key
+    return key
 
 
 def first_reachable(cand, key, poses, speeds, steering, inside, car: CarParams, *, batch: int = 4,
