@@ -1,7 +1,7 @@
 """Print the README's learned-vs-analytic tables from a benchmark's ``results.json``.
 
     python docs/learned_tables.py docs/benchmark/learned/fixed/results.json ... \
-        [--learned ppo+filter] [--analytic voronoi,voronoi-progress] [--steps-ratio 0.6]
+        [--learned ppo+filter] [--analytic voronoi,voronoi-progress] [--steps-ratio 0.6] [--bounds]
 
 One row per scenario (in the order they first appear; several files are concatenated, a later
 file's record replacing an earlier one of the same policy and scenario): for each policy,
@@ -9,6 +9,12 @@ success rate / mean steps to gather [95 % interval] / collisions per episode; th
 learned policy meets issue 16's targets on that row: success at least the best analytic row's,
 zero collisions, and mean steps at most ``--steps-ratio`` times the reference analytic
 policy's (the first of ``--analytic``).
+
+``--bounds`` adds the speed limit's lower bound on the steps to gather
+(:func:`voroflock_env.metrics.steps_lower_bound` of each episode's start, the env reset with the
+record's seeds): its mean over the episodes the learned policy gathered in, and its ratio to the
+reference's steps.  Where that ratio exceeds ``--steps-ratio`` the steps target is out of reach
+for any policy, and the verdict says so.
 """
 
 from __future__ import annotations
@@ -28,17 +34,40 @@ def _cell(rec) -> str:
     return f"{rec['success_rate']:.2f} / {steps} / " + (f"{coll:,.0f}" if coll >= 100 else f"{coll:.3g}")
 
 
-def table(records, learned: str, analytic: list[str], steps_ratio: float) -> str:
+def episode_bounds(rec) -> list[int]:
+    """The speed-limit bound of each of ``rec``'s episodes (the env reset with its seeds)."""
+    from voroflock_env import parallel_env
+    from voroflock_env.metrics import steps_lower_bound
+
+    env = parallel_env(rec["source"])
+    out = []
+    for seed in rec["seeds"]:
+        env.reset(seed=int(seed))
+        base = env.unwrapped
+        out.append(steps_lower_bound(base.positions, base.goal, base.scenario.episode.goal_radius,
+                                     base.controller_params.u_max))
+    env.close()
+    return out
+
+
+def _gathered_bound(rec) -> float | None:
+    ok = [b for b, m in zip(episode_bounds(rec), rec["episode_metrics"]) if m.get("gathered")]
+    return sum(ok) / len(ok) if ok else None
+
+
+def table(records, learned: str, analytic: list[str], steps_ratio: float, bounds: bool = False) -> str:
     by = {(r["policy"], r["scenario"]): r for r in records}
     scenarios = list(dict.fromkeys(r["scenario"] for r in records))
     policies = [p for p in analytic + [learned.removesuffix("+filter"), learned]
                 if any((p, s) in by for s in scenarios)]
     policies = list(dict.fromkeys(policies))
-    head = "| scenario | " + " | ".join(f"`{p}`" for p in policies) + f" | `{learned}` meets the targets? |"
-    lines = [head, "|" + "---|" * (len(policies) + 2)]
+    head = ("| scenario | " + " | ".join(f"`{p}`" for p in policies)
+            + (" | speed-limit bound (steps, × ref) |" if bounds else " |") + f" `{learned}` meets the targets? |")
+    lines = [head, "|" + "---|" * (len(policies) + 2 + int(bounds))]
     for s in scenarios:
         cells = [_cell(by[(p, s)]) if (p, s) in by else "" for p in policies]
         verdict = ""
+        bound_cell = ""
         if (learned, s) in by:
             lr = by[(learned, s)]
             best = max((by[(p, s)]["success_rate"] for p in analytic if (p, s) in by), default=0.0)
@@ -53,9 +82,19 @@ def table(records, learned: str, analytic: list[str], steps_ratio: float) -> str
             else:
                 ratio = f"{lr_steps / ref_steps:.2f}×"
                 ok_steps = lr_steps <= steps_ratio * ref_steps
+            out_of_reach = ""
+            if bounds:
+                bound = _gathered_bound(lr)
+                if bound is not None and ref_steps is not None:
+                    bound_cell = f"{bound:.0f} ({bound / ref_steps:.2f}×)"
+                    if not ok_steps and bound > steps_ratio * ref_steps:
+                        out_of_reach = f" (out of reach: the bound is {bound / ref_steps:.2f}×)"
+                elif bound is not None:
+                    bound_cell = f"{bound:.0f}"
             verdict = ("success " + ("yes" if ok_success else f"no (best {best:.2f})") + ", collisions "
-                       + ("0" if ok_coll else "no") + f", steps {ratio} " + ("yes" if ok_steps else "no"))
-        lines.append(f"| {s} | " + " | ".join(cells) + f" | {verdict} |")
+                       + ("0" if ok_coll else "no") + f", steps {ratio} " + ("yes" if ok_steps else "no")
+                       + out_of_reach)
+        lines.append(f"| {s} | " + " | ".join(cells) + (f" | {bound_cell}" if bounds else "") + f" | {verdict} |")
     return "\n".join(lines)
 
 
@@ -68,6 +107,8 @@ def main(argv=None) -> int:
     ap.add_argument("--analytic", default="voronoi,voronoi-progress",
                     help="comma-separated; the first is the steps reference")
     ap.add_argument("--steps-ratio", type=float, default=0.6)
+    ap.add_argument("--bounds", action="store_true",
+                    help="add the speed-limit lower bound on the steps (resets the env with each record's seeds)")
     args = ap.parse_args(argv)
     records = []
     for path in args.results:
@@ -77,7 +118,8 @@ def main(argv=None) -> int:
             return 2
         records.extend(json.loads(p.read_text()))
     try:
-        print(table(records, args.learned, [a for a in args.analytic.split(",") if a], args.steps_ratio))
+        print(table(records, args.learned, [a for a in args.analytic.split(",") if a], args.steps_ratio,
+                    bounds=args.bounds))
         sys.stdout.flush()
     except BrokenPipeError:  # `| head`: the reader has gone, nothing left to say
         import os

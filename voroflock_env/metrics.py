@@ -20,6 +20,7 @@ __all__ = [
     "min_clearance",
     "connected_groups",
     "goal_fraction",
+    "steps_lower_bound",
     "spacing_error",
     "travelling_window",
     "stall_mask",
@@ -87,6 +88,32 @@ def goal_fraction(positions: np.ndarray, goal, radius: float) -> float:
     if len(p) == 0:
         return 1.0
     return float(np.mean(np.linalg.norm(p - np.asarray(goal, float), axis=1) <= radius))
+
+
+def steps_lower_bound(positions: np.ndarray, goal, radius: float, u_max: float) -> int:
+    """The fewest control steps after which every vehicle can be within ``radius`` (m) of the goal.
+
+    Each step moves a vehicle at most ``u_max`` (m), so vehicle i needs at least
+    ``ceil((|p_i - goal| - radius) / u_max)`` steps even on a straight line; obstacles only
+    lengthen its way.  No policy, learned or analytic, gathers a flock in fewer steps than the
+    maximum over its vehicles: a target of "steps ≤ x · reference" below this bound cannot be met.
+
+    Parameters
+    ----------
+    positions : (N, 2) float array
+        Start positions (m).
+    goal : (2,) float
+    radius, u_max : float
+        The goal radius and the largest step per control period (m), ``u_max > 0``.
+    """
+    if not u_max > 0:
+        raise ValueError(f"steps_lower_bound: u_max: expected > 0, got {u_max!r}")
+    p = np.asarray(positions, float).reshape(-1, 2)
+    if len(p) == 0:
+        return 0
+    gap = np.linalg.norm(p - np.asarray(goal, float), axis=1).max() - float(radius)
+    # the tolerance keeps a gap of exactly k steps (up to rounding) at k, not k + 1
+    return max(0, int(np.ceil(gap / float(u_max) - 1e-9)))
 
 
 def spacing_error(positions: np.ndarray, d: float) -> np.ndarray:

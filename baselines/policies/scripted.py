@@ -123,8 +123,10 @@ class VoronoiCarPolicy(VoronoiPolicy):
 YIELD_GAP = 0.1
 
 #: The scripted policies a learned residual can be added to (training key ``residual_base``):
-#: the paper's step, or the car-aware step (the same action on integrator vehicles).
-RESIDUAL_BASES = {"voronoi": VoronoiPolicy, "voronoi-car": VoronoiCarPolicy}
+#: the paper's step, or the car-aware step, with or without yielding (the same action on
+#: integrator vehicles).
+RESIDUAL_BASES = {"voronoi": VoronoiPolicy, "voronoi-car": VoronoiCarPolicy,
+                  "voronoi-car-yield": lambda: VoronoiCarPolicy(yield_gap=YIELD_GAP)}
 
 
 def residual_base_policy(base: str = "voronoi", label: str = "residual_base"):

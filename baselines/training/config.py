@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from voroflock_env.errors import ConfigError
+from voroflock_env.safety import FILTER_MODES
 
 from ..policies.scripted import RESIDUAL_BASES as SCRIPTED_BASES
 from ..seeds import check_below_benchmark
@@ -77,7 +78,15 @@ class CommonTrainConfig:
     """``residual`` mode: the scripted policy the action is added to, ``voronoi`` | ``voronoi-car``
     (the same on integrators; on cars in waypoint mode the car-aware step)."""
     filter_penalty: float = 1.0
-    """``filter`` mode: reward penalty per unit of filter correction / u_max (per step)."""
+    """``filter`` mode (and ``residual`` with ``residual_filtered``): reward penalty per unit of
+    filter correction / u_max (per step)."""
+    filter_mode: str = "safe"
+    """The safety filter's mode wherever this run uses it (:data:`voroflock_env.safety.FILTER_MODES`):
+    in the loop and at evaluation.  ``safe+reachable`` is for cars in waypoint mode (on
+    integrators it is ``safe``)."""
+    residual_filtered: bool = False
+    """``residual`` mode: the combined action (policy's + base's) goes through the safety filter
+    (``filter_mode``, with ``filter_penalty``) in the loop too, and evaluations run through it."""
     eval_every: int = 100_000
     """Evaluate every this many agent-transitions (and at the end); 0: only at the end."""
     eval_episodes: int = 5
@@ -87,8 +96,8 @@ class CommonTrainConfig:
     eval_max_steps: int | None = None
     """Step limit of evaluation episodes; null: the scenario's ``episode.max_steps``."""
     eval_with_filter: bool | None = None
-    """Evaluate through the safety filter (``safe``); null: as the mode says (``filter`` and
-    ``filter_eval``: yes; ``none`` and ``residual``: no).  A residual meant to run filtered
+    """Evaluate through the safety filter (``filter_mode``); null: as the mode says (``filter``,
+    ``filter_eval`` and a ``residual_filtered`` residual: yes; ``none`` and ``residual``: no).  A residual meant to run filtered
     (``ppo+filter``) is best judged through the filter."""
     torch_threads: int = 1
     """``torch.set_num_threads`` of the learner (one thread was faster than two on the 2-core machine)."""
@@ -142,6 +151,13 @@ class CommonTrainConfig:
         if self.residual_base not in RESIDUAL_BASES:
             _fail(source, "residual_base", f"one of {', '.join(RESIDUAL_BASES)}", self.residual_base)
         check_number(source, "filter_penalty", self.filter_penalty)
+        if self.filter_mode not in FILTER_MODES:
+            _fail(source, "filter_mode", f"one of {', '.join(FILTER_MODES)}", self.filter_mode)
+        if not isinstance(self.residual_filtered, bool):
+            _fail(source, "residual_filtered", "true or false", self.residual_filtered)
+        if self.residual_filtered and self.mode != "residual":
+            _fail(source, "residual_filtered", "false unless mode is residual (mode filter already "
+                  "trains through the filter)", self.residual_filtered)
         if self.eval_scenarios is not None and (
             not isinstance(self.eval_scenarios, list) or not all(isinstance(s, str) for s in self.eval_scenarios)
         ):
@@ -153,6 +169,8 @@ class CommonTrainConfig:
     @property
     def env_mode(self) -> str:
         """The training-env mode (:data:`baselines.training.modes.ENV_MODES`)."""
+        if self.residual_filtered:
+            return "residual+filter"
         return {"none": "none", "filter_eval": "none", "filter": "filter", "residual": "residual"}[self.mode]
 
     @property
@@ -160,7 +178,7 @@ class CommonTrainConfig:
         """Whether evaluation episodes run through the safety filter."""
         if self.eval_with_filter is not None:
             return self.eval_with_filter
-        return self.mode in ("filter", "filter_eval")
+        return self.mode in ("filter", "filter_eval") or self.residual_filtered
 
     def resolved(self) -> dict:
         """The config with every default filled in (what ``config.yaml`` holds)."""

@@ -14,6 +14,10 @@ see exactly the same environment for the same mode:
   action on integrators), its norm clipped to 1 (:class:`ResidualOnVoronoi`, with the env's own
   clipping, :func:`voroflock_env.actions.clip_to_unit_disc`); observations and rewards are the
   env's.
+* ``"residual+filter"``: ``"residual"`` whose combined action then goes through the filter of
+  ``"filter"`` (``filter_mode``, the same reward penalty on its correction): the policy learns
+  what the filter makes of its residual (e.g. ``safe+reachable`` on cars: only waypoints a car
+  reaches inside W_i).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from ..policies.scripted import residual_base_policy
 
 __all__ = ["ENV_MODES", "FilterPenalty", "ResidualOnVoronoi", "wrap_for_training"]
 
-ENV_MODES = ("none", "filter", "residual")
+ENV_MODES = ("none", "filter", "residual", "residual+filter")
 
 
 class FilterPenalty(BaseParallelWrapper):
@@ -86,4 +90,6 @@ def wrap_for_training(env, mode: str, filter_penalty: float = 1.0, filter_mode: 
         return FilterPenalty(SafetyFilter(env, mode=filter_mode), filter_penalty)
     if mode == "residual":
         return ResidualOnVoronoi(env, residual_base)
+    if mode == "residual+filter":
+        return ResidualOnVoronoi(FilterPenalty(SafetyFilter(env, mode=filter_mode), filter_penalty), residual_base)
     return env

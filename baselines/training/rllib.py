@@ -189,8 +189,8 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
     """A voroflock ParallelEnv, wrapped for a training mode, as an RLlib ``MultiAgentEnv``.
 
     ``config`` (RLlib's ``env_config``, an ``EnvContext`` with ``worker_index`` on env runners):
-    ``scenario`` (name or path), ``overrides``, ``mode`` (``none`` | ``filter`` | ``residual``),
-    ``filter_penalty``, ``residual_base``, ``seed`` (base env seed) and ``envs_per_env_runner``.  The first reset
+    ``scenario`` (name or path), ``overrides``, ``mode`` (:data:`baselines.training.modes.ENV_MODES`),
+    ``filter_penalty``, ``filter_mode``, ``residual_base``, ``seed`` (base env seed) and ``envs_per_env_runner``.  The first reset
     uses env seed ``seed + c`` (module docstring), later ones continue the env's generator.
     """
 
@@ -199,6 +199,7 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
         config = dict(config or {})
         env = parallel_env(config.get("scenario", "random"), **dict(config.get("overrides") or {}))
         env = wrap_for_training(env, config.get("mode", "none"), float(config.get("filter_penalty", 1.0)),
+                                filter_mode=config.get("filter_mode", "safe"),
                                 residual_base=config.get("residual_base", "voronoi"))
         super().__init__(env)
         per_runner = int(config.get("envs_per_env_runner", 1))
@@ -219,7 +220,8 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
 
 def _env_config(cfg: RLlibTrainConfig) -> dict:
     return {"scenario": cfg.scenario, "overrides": dict(cfg.overrides), "mode": cfg.env_mode,
-            "filter_penalty": cfg.filter_penalty, "residual_base": cfg.residual_base, "seed": cfg.seed,
+            "filter_penalty": cfg.filter_penalty, "filter_mode": cfg.filter_mode,
+            "residual_base": cfg.residual_base, "seed": cfg.seed,
             "envs_per_env_runner": cfg.envs_per_env_runner}
 
 

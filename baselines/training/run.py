@@ -40,7 +40,7 @@ def eval_envs(cfg: CommonTrainConfig, layout, vector: bool = False) -> list:
         overrides = cfg.overrides if spec == cfg.scenario else {}
         sc = load_scenario(spec)
         if vector and sc.dynamics.model == "integrator":
-            env = vector_env(sc, num_envs=cfg.eval_episodes, filter="safe" if cfg.eval_filter else None,
+            env = vector_env(sc, num_envs=cfg.eval_episodes, filter=cfg.filter_mode if cfg.eval_filter else None,
                              **overrides)
             name = env.template.name
         else:
@@ -50,7 +50,7 @@ def eval_envs(cfg: CommonTrainConfig, layout, vector: bool = False) -> list:
             raise ConfigError(f"eval_scenarios: {spec!r} has another observation layout than the training "
                               "scenario (neighbours, rays or dynamics differ)")
         if cfg.eval_filter and not isinstance(env, VectorEnv):
-            env = SafetyFilter(env, mode="safe")
+            env = SafetyFilter(env, mode=cfg.filter_mode)
         out.append((name, env))
     return out
 

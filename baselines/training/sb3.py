@@ -12,9 +12,11 @@ Modes (``mode`` in the config)
 * ``filter``: the filter in the loop (each copy wrapped in the filter, reward penalty
   ``filter_penalty · filter_correction / u_max``); evaluated with the filter.
 * ``residual``: the policy's action is added to the Voronoi policy's (norm clipped to 1), or
-  with ``residual_base: voronoi-car`` to the car-aware step's (cars in waypoint mode; the same
-  action on integrators); evaluated the same way (:class:`baselines.policies.learned.PPOPolicy`
-  reads the saved config).
+  with ``residual_base: voronoi-car`` (``voronoi-car-yield``) to the car-aware step's (cars in
+  waypoint mode; the same action on integrators); evaluated the same way
+  (:class:`baselines.policies.learned.PPOPolicy` reads the saved config).  With
+  ``residual_filtered: true`` the sum then goes through the safety filter (``filter_mode``) in
+  the loop, with the ``filter_penalty``, and evaluations run through it.
 
 Seeds: SB3 ``seed=`` (torch, numpy, random, the action space) and env copy ``c`` starts from env
 seed ``seed + c`` and then continues its own generator: training env seeds stay below 1 000 000
@@ -436,14 +438,14 @@ def train(config: TrainConfig, out_dir) -> Path:
                           "(car dynamics): expected 1")
     if use_vector and cfg.vector_workers > 1:
         venv = SplitVectorVecEnv(cfg.scenario, copies=cfg.copies, workers=cfg.vector_workers, overrides=cfg.overrides,
-                                 mode=cfg.env_mode, filter_penalty=cfg.filter_penalty)
+                                 mode=cfg.env_mode, filter_penalty=cfg.filter_penalty, filter_mode=cfg.filter_mode)
     elif use_vector:
         venv = make_vector_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
-                                   filter_penalty=cfg.filter_penalty)
+                                   filter_penalty=cfg.filter_penalty, filter_mode=cfg.filter_mode)
     else:
         venv = make_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
-                            filter_penalty=cfg.filter_penalty, subprocess=cfg.subprocess,
-                            residual_base=cfg.residual_base)
+                            filter_penalty=cfg.filter_penalty, filter_mode=cfg.filter_mode,
+                            subprocess=cfg.subprocess, residual_base=cfg.residual_base)
     evaluations = None
     try:
         evaluation_envs = eval_envs(cfg, layout, vector=use_vector) if cfg.eval_episodes > 0 else []

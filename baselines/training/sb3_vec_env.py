@@ -42,6 +42,7 @@ Modes (the wrappers of :mod:`baselines.training.modes`, shared with the RLlib pa
   observation is the env's.  (A policy trained this way must add the same action when it acts:
   :class:`baselines.policies.learned.PPOPolicy` does it for models whose saved config says
   ``residual``, with the saved ``residual_base``.)
+* ``"residual+filter"``: ``"residual"``, then the filter and penalty of ``"filter"`` on the sum.
 
 Processes
 ---------
@@ -242,13 +243,13 @@ class VoroflockVecEnv(VecEnv):
     envs : ParallelEnv, or a sequence of ParallelEnvs or zero-argument callables returning one
         The copies (each a fresh env: the VecEnv owns, resets and closes them).  With
         ``subprocess=True`` each is pickled to its worker (a callable is called there).
-    mode : {"none", "filter", "residual"}
+    mode : {"none", "filter", "residual", "residual+filter"}
     filter_penalty : float
-        ``"filter"`` mode: reward penalty per unit of ``filter_correction / u_max``.
-    filter_mode : {"safe", "safe+progress"}
-        The :class:`~voroflock_env.SafetyFilter` mode in ``"filter"`` mode.
-    residual_base : {"voronoi", "voronoi-car"}
-        ``"residual"`` mode: the scripted policy the action is added to.
+        ``"filter"`` / ``"residual+filter"``: reward penalty per unit of ``filter_correction / u_max``.
+    filter_mode : {"safe", "safe+progress", "safe+reachable"}
+        The :class:`~voroflock_env.SafetyFilter` mode in those modes.
+    residual_base : {"voronoi", "voronoi-car", "voronoi-car-yield"}
+        ``"residual"`` / ``"residual+filter"``: the scripted policy the action is added to.
     subprocess : bool
         Step each copy in its own worker process.
     """
@@ -406,6 +407,7 @@ def make_vec_env(
     subprocess: bool = False,
     render_mode: str | None = None,
     residual_base: str = "voronoi",
+    filter_mode: str = "safe",
 ) -> VoroflockVecEnv:
     """``copies`` fresh ``voroflock_env.parallel_env(scenario, **overrides)`` as one VecEnv."""
 
@@ -413,5 +415,5 @@ def make_vec_env(
         raise ConfigError(f"copies: expected a positive integer, got {copies!r}")
     overrides = dict(overrides or {})
     envs = [parallel_env(scenario, render_mode=render_mode, **overrides) for _ in range(int(copies))]
-    return VoroflockVecEnv(envs, mode=mode, filter_penalty=filter_penalty, subprocess=subprocess,
-                           residual_base=residual_base)
+    return VoroflockVecEnv(envs, mode=mode, filter_penalty=filter_penalty, filter_mode=filter_mode,
+                           subprocess=subprocess, residual_base=residual_base)

@@ -44,7 +44,7 @@ class VectorVecEnv(VecEnv):
     venv : VectorEnv
         Integrator scenarios (built with the filter for ``mode="filter"``, see
         :func:`make_vector_vec_env`).
-    mode : {"none", "filter", "residual"}
+    mode : {"none", "filter", "residual", "residual+filter"}
         As in :mod:`baselines.training.modes`.
     filter_penalty : float
         ``"filter"`` mode: reward penalty per unit of ``filter_correction / u_max``.
@@ -55,8 +55,8 @@ class VectorVecEnv(VecEnv):
             raise ConfigError(f"VectorVecEnv mode: expected one of {', '.join(ENV_MODES)}, got {mode!r}")
         if not isinstance(venv, VectorEnv):
             raise ConfigError("VectorVecEnv: expected an integrator VectorEnv (cars: VoroflockVecEnv)")
-        if mode == "filter" and venv.filter is None:
-            raise ConfigError("VectorVecEnv: mode 'filter' needs a vector env built with filter=")
+        if mode in ("filter", "residual+filter") and venv.filter is None:
+            raise ConfigError(f"VectorVecEnv: mode {mode!r} needs a vector env built with filter=")
         self.venv = venv
         self.mode = mode
         self.filter_penalty = float(filter_penalty)
@@ -97,11 +97,11 @@ class VectorVecEnv(VecEnv):
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
         a, self._actions = self._actions, None
-        if self.mode == "residual":
+        if self.mode in ("residual", "residual+filter"):
             a = clip_to_unit_disc(a + self.venv.voronoi_actions())
         obs, rew, term, trunc, infos = self.venv.step(a)
         self.last_infos = infos
-        if self.mode == "filter":
+        if self.mode in ("filter", "residual+filter"):
             rew = rew - self.filter_penalty * infos["filter_correction"] / self.venv.params.u_max
         rewards = rew.astype(np.float32).reshape(-1)
         self._ep_return += rew.reshape(-1)
@@ -144,7 +144,7 @@ def make_vector_vec_env(scenario="random", copies: int = 1, overrides: dict | No
     """``copies`` copies of an integrator scenario as one :class:`VectorVecEnv`."""
     if isinstance(copies, bool) or int(copies) != copies or copies < 1:
         raise ConfigError(f"copies: expected a positive integer, got {copies!r}")
-    venv = vector_env(scenario, int(copies), filter=filter_mode if mode == "filter" else None, **dict(overrides or {}))
+    venv = vector_env(scenario, int(copies), filter=filter_mode if mode in ("filter", "residual+filter") else None, **dict(overrides or {}))
     if not isinstance(venv, VectorEnv):
         venv.close()
         raise ConfigError("the vector env's SB3 adapter takes integrator scenarios; cars train through "
