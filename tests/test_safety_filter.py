@@ -214,3 +214,59 @@ def test_reach_suffix_selects_the_reachable_filter():
     assert isinstance(env, SafetyFilter) and env.mode == "safe+reachable"
     with pytest.raises(ConfigError, match="reach"):
         parse_policy("nobody+reach")
+
+
+@pytest.mark.parametrize("scenario, motion", [("car-u-trap", "stop"), ("car-random", "flow"), ("u-trap", "stop")])
+def test_descent_guard_keeps_only_descending_reachable_moves(scenario, motion):
+    """``descent_guard``: a kept action's target lies in W_i ∩ B_{u_max}, lowers f by more than ε
+    and (cars) the planner reaches it; every other row is the fallback, bit for bit; a proposal
+    already allowed passes as it is.  Driven for a few steps with random proposals and the
+    car-aware step as the fallback, no car brakes, leaves its W_i, crashes or touches."""
+    from baselines.policies import VoronoiCarPolicy
+    from voroflock_env.controller import compute_safe_sets
+    from voroflock_env.dynamics.car_planner import plan_manoeuvres
+    from voroflock_env.dynamics.fleet import safe_set_oracle
+    from voroflock_env.safety import descent_guard
+
+    over = {"dynamics": {"motion": motion}} if scenario.startswith("car-") else {}
+    env = voroflock_env.parallel_env(scenario, **over)
+    obs, _ = env.reset(seed=6)
+    base = VoronoiCarPolicy()
+    base.reset(env, seed=6)
+    rng = np.random.default_rng(6)
+    car = env.scenario.dynamics.model == "car"
+    kept_total = dropped_total = 0
+    for _ in range(4):
+        u = env.unwrapped
+        p, params, nav = u.positions, u.controller_params, u.navigation_function
+        fallback = np.stack([base.predict(obs)[a] for a in env.possible_agents]).astype(float)
+        # half the proposals near the base's (often allowed), half anywhere in the unit disc
+        prop = np.where(rng.random((len(p), 1)) < 0.5, fallback + rng.normal(0, 0.05, p.shape),
+                        rng.uniform(-1, 1, p.shape))
+        out, kept = descent_guard(env, prop, fallback)
+        assert np.array_equal(out[~kept], fallback[~kept])
+        safe = compute_safe_sets(p, nav, params)
+        target = p + params.u_max * out
+        f0, f1 = nav.value(p), nav.value(target)
+        assert np.all(f1[kept] < f0[kept] - params.epsilon)
+        assert np.all(np.linalg.norm(target - p, axis=1)[kept] <= params.u_max + 1e-9)
+        # integrators: a projection may end on W_i's boundary (the oracle's test is strict)
+        inside = safe_set_oracle(safe, nav, params, margin=0.0 if car else -1e-9)
+        rows = np.flatnonzero(kept)
+        assert np.all(inside(rows, target[rows][:, None, :]))
+        if car and rows.size:
+            plans = plan_manoeuvres(np.concatenate([p, u.headings[:, None]], axis=1)[rows], u.speeds[rows],
+                                    target[rows], lambda r, pts: inside(rows[np.asarray(r, dtype=np.intp)], pts),
+                                    u.scenario.dynamics.car, steering=u.steering[rows])
+            assert plans.feasible.all()
+        same = np.all(prop == out, axis=1)
+        assert np.all(kept[same] | np.all(prop[same] == fallback[same], axis=1))
+        kept_total += int(kept.sum())
+        dropped_total += int((~kept).sum())
+        obs, _, _, _, infos = env.step({a: out[k] for k, a in enumerate(env.possible_agents)})
+        if car:
+            assert not any(i["braked"] or i["left_safe_set"] for i in infos.values())
+            assert not u._cars.sim.crashed.any() and u._cars.sim.contacts_total == 0
+    # both branches exercised on cars (integrators reach every point: only a vehicle with no
+    # descending point of W_i falls back there)
+    assert kept_total > 0 and (dropped_total > 0 or not car)

@@ -17,6 +17,7 @@ from baselines.evaluation.episode import run_episode  # noqa: E402
 from conftest import ditch_cars  # noqa: E402
 from baselines.policies.learned import PPOPolicy, make_ppo_policy  # noqa: E402
 from baselines.policies import VoronoiPolicy  # noqa: E402
+from baselines.policies.scripted import residual_actions  # noqa: E402
 from baselines.training.sb3_vec_env import VoroflockVecEnv, make_vec_env  # noqa: E402
 from baselines.cli import main as cli  # noqa: E402
 from baselines.training.sb3 import TrainConfig, load_config, train  # noqa: E402
@@ -257,6 +258,86 @@ def test_residual_on_the_car_aware_step_with_zero_action_is_voronoi_car(scenario
     v.close()
 
 
+def test_filtered_residual_is_the_sum_through_the_reachable_filter():
+    """``residual+filter`` (``residual_filtered: true``): the executed waypoint is the filter's
+    projection of base + residual.  A zero residual on ``voronoi-car-yield`` drives the copy as
+    that policy does (its targets are reachable: the filter keeps them); a large one is
+    projected to reachable points (no car brakes), and the reward pays the penalty on the
+    correction."""
+    from baselines.policies import VoronoiCarPolicy
+    from baselines.policies.scripted import YIELD_GAP
+
+    overrides = {"procedural": {"size": 14.0, "obstacles": 2}, "vehicles": {"count": 4}, "episode": {"max_steps": 30}}
+    env = voroflock_env.parallel_env("car-random", **overrides)
+    obs, _ = env.reset(seed=4)
+    pol = VoronoiCarPolicy(yield_gap=YIELD_GAP)
+    pol.reset(env, seed=4)
+    v = make_vec_env("car-random", copies=1, overrides=overrides, mode="residual+filter",
+                     residual_base="voronoi-car-yield", filter_mode="safe+reachable", filter_penalty=0.0)
+    v.seed(4)
+    v.reset()
+    assert v.env_is_wrapped(voroflock_env.SafetyFilter) == [True] * 4
+    for _ in range(3):
+        v.step(np.zeros((4, 2), dtype=np.float32))
+        obs, *_ = env.step(pol.predict(obs))
+        assert np.array_equal(v.copy_envs[0].unwrapped.positions, env.positions)
+    v.close()
+    rewards, corrections = [], []
+    for penalty in (0.0, 3.0):
+        v = make_vec_env("car-random", copies=1, overrides=overrides, mode="residual+filter",
+                         residual_base="voronoi-car-yield", filter_mode="safe+reachable", filter_penalty=penalty)
+        v.seed(6)
+        v.reset()
+        rng = np.random.default_rng(1)
+        r_all, c_all = [], []
+        for _ in range(3):
+            _, rew, _, infos = v.step(rng.uniform(-1, 1, (4, 2)).astype(np.float32))
+            assert all("braked" in i for i in infos) and not any(i["braked"] for i in infos)
+            r_all.append(rew)
+            c_all.append([i["filter_correction"] for i in infos])
+        v.close()
+        rewards.append(np.array(r_all))
+        corrections.append(np.array(c_all))
+    assert np.array_equal(corrections[0], corrections[1]) and corrections[0].max() > 0
+    u_max = voroflock_env.parallel_env("car-random", **overrides).controller_params.u_max
+    assert np.allclose(rewards[0] - rewards[1], 3.0 * corrections[0] / u_max, atol=1e-5)
+
+
+def test_guarded_residual_with_zero_action_is_its_base_and_never_brakes():
+    """``residual_guard``: a zero residual on ``voronoi-car-yield`` drives as that policy (its
+    targets descend and are reachable, or it yields/stands: then the base is taken anyway);
+    random residuals are executed only where they descend and the car reaches them, so no car
+    brakes and f falls at every kept move."""
+    from baselines.policies import VoronoiCarPolicy
+    from baselines.policies.scripted import YIELD_GAP
+
+    overrides = {"procedural": {"size": 14.0, "obstacles": 2}, "vehicles": {"count": 4}, "episode": {"max_steps": 30}}
+    env = voroflock_env.parallel_env("car-random", **overrides)
+    obs, _ = env.reset(seed=3)
+    pol = VoronoiCarPolicy(yield_gap=YIELD_GAP)
+    pol.reset(env, seed=3)
+    v = make_vec_env("car-random", copies=1, overrides=overrides, mode="residual",
+                     residual_base="voronoi-car-yield", residual_guard=True)
+    v.seed(3)
+    v.reset()
+    for _ in range(3):
+        v.step(np.zeros((4, 2), dtype=np.float32))
+        obs, *_ = env.step(pol.predict(obs))
+        assert np.array_equal(v.copy_envs[0].unwrapped.positions, env.positions)
+    v.close()
+    v = make_vec_env("car-random", copies=1, overrides=overrides, mode="residual",
+                     residual_base="voronoi-car-yield", residual_guard=True)
+    v.seed(5)
+    v.reset()
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        _, _, _, infos = v.step(rng.uniform(-1, 1, (4, 2)).astype(np.float32))
+        assert not any(i["braked"] or i["left_safe_set"] for i in infos)
+    sim = v.copy_envs[0].unwrapped._cars.sim
+    assert not sim.crashed.any() and sim.contacts_total == 0
+    v.close()
+
+
 def test_vec_env_methods_and_render():
     v = make_vec_env("random", copies=2, overrides=SMALL, render_mode="rgb_array")
     v.seed(0)
@@ -315,6 +396,15 @@ def test_config_rejects_unknown_keys(tmp_path):
         p.write_text(f"scenario: {held_out}\n")
         with pytest.raises(ConfigError, match="scenario: .*evaluation only"):
             load_config(p)
+    p.write_text("mode: filter\nresidual_filtered: true\n")
+    with pytest.raises(ConfigError, match="residual_filtered: expected false unless mode is residual"):
+        load_config(p)
+    p.write_text("mode: residual\nfilter_mode: shield\n")
+    with pytest.raises(ConfigError, match="filter_mode: expected one of safe, safe\\+progress, safe\\+reachable"):
+        load_config(p)
+    p.write_text("mode: residual\nresidual_filtered: true\nfilter_mode: safe+reachable\n")
+    cfg = load_config(p)
+    assert cfg.env_mode == "residual+filter" and cfg.eval_filter
     p.write_text("scenario: families\n")
     assert load_config(p).scenario == "families"
     p.write_text("seed: 999999\ncopies: 2\n")
@@ -385,6 +475,22 @@ def test_residual_and_filter_modes_train_and_bc_warm_start(tmp_path):
     assert PPOPolicy(out, residual_base="voronoi").residual_base == "voronoi"
     with pytest.raises(ConfigError, match="residual_base"):
         PPOPolicy(out, residual_base="greedy")
+    # the guard too (per-copy envs only); it acts as residual_actions(guard=True) says
+    with pytest.raises(ConfigError, match="residual_guard"):
+        train(TrainConfig(mode="residual", residual_guard=True, **base), tmp_path / "guard-vector")
+    out = train(TrainConfig(mode="residual", residual_guard=True, vector_env=False, **base), tmp_path / "guard")
+    pol = PPOPolicy(out)
+    assert pol.residual_guard and not PPOPolicy(out, residual_guard=False).residual_guard
+    genv = voroflock_env.parallel_env("random", **base["overrides"])
+    gobs, _ = genv.reset(seed=1)
+    pol.reset(genv, seed=1)
+    ref = VoronoiPolicy()
+    ref.reset(genv, seed=1)
+    got = pol.predict(gobs)
+    agents = list(gobs)
+    net = np.clip(pol._forward(np.stack([gobs[a] for a in agents])), -1, 1)
+    want = residual_actions(genv, net, np.stack([ref.predict(gobs)[a] for a in agents]), agents, guard=True)
+    assert np.array_equal(np.stack([got[a] for a in agents]), want)
     # demos for behaviour cloning (the `voroflock demos` keys used): Voronoi actions, env layout
     env = voroflock_env.parallel_env("random", **base["overrides"])
     obs, _ = env.reset(seed=0)

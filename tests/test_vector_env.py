@@ -264,7 +264,7 @@ def test_integrators_get_the_array_program():
     assert isinstance(vector_env("random", 2), VectorEnv)
 
 
-@pytest.mark.parametrize("mode", ["none", "filter", "residual"])
+@pytest.mark.parametrize("mode", ["none", "filter", "residual", "residual+filter"])
 def test_sb3_adapter_trains_like_the_per_copy_adapter(mode):
     """PPO on the vector env's SB3 adapter and on the per-copy adapter, same seeds: the same
     weights after two updates (the same transitions, bit for bit), episode ends included."""

@@ -28,6 +28,12 @@ With cars the low-level controller must still track the waypoint; what that cost
 (``voroflock gap``, the benchmark), not promised.  Car actuator mode has no position target to
 filter and is rejected.
 
+:func:`descent_guard` is the stricter rule a learned residual can be held to: a vehicle keeps a
+proposal only where it descends (projected onto W_i ∩ B_{u_max}(p_i) ∩ {f < f(p_i) − ε}) and, for
+cars, the planner reaches it this period; elsewhere it takes a fallback (the analytic step's
+own target), so the policy chooses among the moves eq. (3) allows and never stands where the
+analytic step would move.
+
 ``info[agent]`` gains ``filter_changed`` (bool) and ``filter_correction`` (m, distance between
 the proposed and the filtered target), at reset (False, 0.0) and at every step.  Actions are
 checked by the env's rules (:mod:`voroflock_env.actions`) before they are filtered.  The wrapper keeps the env's spaces, so learning code
@@ -43,7 +49,7 @@ from .actions import actions_to_array, clip_to_unit_disc
 from .controller import compute_safe_sets, nearest_safe_points
 from .errors import ConfigError
 
-__all__ = ["SafetyFilter", "FILTER_MODES"]
+__all__ = ["SafetyFilter", "FILTER_MODES", "descent_guard"]
 
 FILTER_MODES = ("safe", "safe+progress", "safe+reachable")
 
@@ -146,3 +152,52 @@ class SafetyFilter(BaseParallelWrapper):
             info["filter_changed"] = bool(changed[i])
             info["filter_correction"] = float(correction[i])
         return obs, rew, term, trunc, infos
+
+
+def descent_guard(env, actions, fallback):
+    """Each action whose target descends and (cars) is reachable this period, else the fallback.
+
+    Parameters
+    ----------
+    env : a voroflock ParallelEnv (or a wrapper of one), after reset
+    actions, fallback : (N, 2) float arrays
+        Proposed actions (target p_i + u_max·a_i, norm clipped to 1 as the env does) and the
+        actions to take where a proposal fails, indexed like ``possible_agents``.
+
+    Returns
+    -------
+    out : (N, 2) float array
+        The proposal where its target q — the action's own target if it lies in
+        W_i ∩ B_{u_max}(p_i) and f(q) < f(p_i) − ε (the row passes unchanged, bit for bit), else
+        the nearest such point (:func:`~voroflock_env.controller.nearest_safe_points` with the
+        descent constraint), as ``(q − p_i) / u_max`` — exists and, for cars in waypoint mode,
+        the env's planner finds a manoeuvre to the point the env will plan for it inside W_i this
+        period; the ``fallback`` row, unchanged, elsewhere.
+    kept : (N,) bool array
+        Where the proposal (or its projection) was taken.
+    """
+    base = env.unwrapped
+    params, nav = base.controller_params, base.navigation_function
+    p = base.positions
+    a = clip_to_unit_disc(np.asarray(actions, dtype=float).reshape(p.shape))
+    fallback = np.asarray(fallback, dtype=float).reshape(p.shape)
+    safe = compute_safe_sets(p, nav, params)
+    q, changed, descends = nearest_safe_points(safe, p + params.u_max * a, nav, params, descent=True)
+    out = np.where(changed[:, None], clip_to_unit_disc((q - p) / params.u_max), a)
+    kept = descends & np.any(out != 0.0, axis=1)
+    dyn = base.scenario.dynamics
+    if dyn.model == "car" and kept.any():
+        from .dynamics.car_planner import plan_manoeuvres
+        from .dynamics.fleet import braking_room_oracle, safe_set_oracle
+
+        rows = np.flatnonzero(kept)  # only the proposals still in the running are planned
+        poses = np.concatenate([p, base.headings[:, None]], axis=1)[rows]
+        inside = safe_set_oracle(safe, nav, params)
+        room = braking_room_oracle(safe, params) if dyn.motion == "flow" else None
+        plans = plan_manoeuvres(poses, base.speeds[rows], p[rows] + params.u_max * out[rows],
+                                lambda r, pts: inside(rows[np.asarray(r, dtype=np.intp)], pts), dyn.car,
+                                steering=base.steering[rows],
+                                braking_room=None if room is None else
+                                (lambda r, pts: room(rows[np.asarray(r, dtype=np.intp)], pts)))
+        kept[rows] = plans.feasible
+    return np.where(kept[:, None], out, fallback), kept

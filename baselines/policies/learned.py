@@ -30,7 +30,7 @@ from voroflock_env.errors import ConfigError
 
 from ..distributed import RayUnavailableError
 from .base import Policy
-from .scripted import residual_base_policy
+from .scripted import residual_actions, residual_base_policy
 
 __all__ = ["LearnedPolicy", "PPOPolicy", "RLlibPolicy", "make_ppo_policy", "make_ppo_car_policy", "make_rllib_policy",
            "torch_threads",
@@ -110,7 +110,7 @@ class LearnedPolicy(Policy):
 
     def __init__(self, deterministic: bool = True, use_filter: bool = False, residual: bool = False,
                  config: dict | None = None, label: str = "", residual_base: str = "voronoi",
-                 torch_threads: int | None = None) -> None:
+                 torch_threads: int | None = None, residual_guard: bool = False) -> None:
         self.config = dict(config or {})
         threads = self.config.get("torch_threads", 1) if torch_threads is None else torch_threads
         if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
@@ -118,6 +118,7 @@ class LearnedPolicy(Policy):
         self.torch_threads = threads
         self.residual = bool(residual)
         self.residual_base = residual_base
+        self.residual_guard = bool(residual_guard) and self.residual
         self.deterministic = bool(deterministic)
         self.use_filter = bool(use_filter)
         self.label = label
@@ -161,7 +162,11 @@ class LearnedPolicy(Policy):
         act = np.clip(np.asarray(self._forward(batch), dtype=np.float64).reshape(len(agents), 2), -1.0, 1.0)
         if self._voronoi is not None:
             base = self._voronoi.predict(observations)
-            act = clip_to_unit_disc(act + np.stack([np.asarray(base[a], dtype=np.float64) for a in agents]))
+            base = np.stack([np.asarray(base[a], dtype=np.float64) for a in agents])
+            if self.residual_guard:
+                act = residual_actions(self.env, act, base, agents, guard=True)
+            else:
+                act = clip_to_unit_disc(act + base)
         actions = {a: act[k] for k, a in enumerate(agents)}
         if self._filter is not None:
             actions, changed, _ = self._filter.filter_actions(actions)
@@ -180,6 +185,9 @@ class LearnedPolicy(Policy):
         # (voronoi, voronoi-car) are the Voronoi action, venv.voronoi_actions()
         if self.use_filter:
             raise ConfigError(f"{self.label}: use_filter with a vector env: make it with filter='safe' instead")
+        if self.residual_guard:
+            raise ConfigError(f"{self.label}: residual_guard with a vector env: the guard runs per env "
+                              "(evaluate it in ParallelEnvs)")
         if seed is not None and not self.deterministic:
             import torch
 
@@ -219,6 +227,10 @@ class PPOPolicy(LearnedPolicy):
     residual_base : {"voronoi", "voronoi-car", "voronoi-car-yield"}, optional
         Which scripted action a residual is added to.  Default: the saved config's
         ``residual_base`` (``voronoi`` for models saved before the key existed).
+    residual_guard : bool, optional
+        Execute the sum only where it descends and the car reaches it, else the base's action
+        (:func:`baselines.policies.scripted.residual_actions`).  Default: the saved config's
+        ``residual_guard`` (false for models saved before the key existed).
     torch_threads : int, optional
         torch threads for the network (set around each call, restored after).  Default: the
         saved config's ``torch_threads`` (its training evaluations'), else 1 — so a benchmark
@@ -228,7 +240,8 @@ class PPOPolicy(LearnedPolicy):
     name = "ppo"
 
     def __init__(self, path, deterministic: bool = True, use_filter: bool = False, residual: bool | None = None,
-                 residual_base: str | None = None, torch_threads: int | None = None) -> None:
+                 residual_base: str | None = None, torch_threads: int | None = None,
+                 residual_guard: bool | None = None) -> None:
         if hasattr(path, "predict") and hasattr(path, "policy"):
             self.model = path
             self.path = None
@@ -244,8 +257,10 @@ class PPOPolicy(LearnedPolicy):
             cfg = saved_config(self.path)
         residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
         residual_base = str(cfg.get("residual_base", "voronoi")) if residual_base is None else residual_base
+        guard = bool(cfg.get("residual_guard", False)) if residual_guard is None else bool(residual_guard)
         super().__init__(deterministic, use_filter, residual, cfg,
-                         "PPO model" + ("" if self.path is None else f" {self.path}"), residual_base, torch_threads)
+                         "PPO model" + ("" if self.path is None else f" {self.path}"), residual_base, torch_threads,
+                         guard)
         self.obs_shape = tuple(self.model.observation_space.shape)
 
     def _act(self, batch: np.ndarray) -> np.ndarray:
@@ -262,15 +277,16 @@ class RLlibPolicy(LearnedPolicy):
         A training output folder, an algorithm checkpoint (``checkpoint/``,
         ``checkpoints/step_<t>/``), the RLModule folder inside one, or an in-memory module
         (training-time evaluation).  Loading needs ray[rllib] and torch, not a running Ray.
-    deterministic, use_filter, residual, residual_base, torch_threads : as for :class:`PPOPolicy` (residual and
-        residual_base default to the ``mode`` / ``residual_base`` of the ``config.yaml`` saved by
-        the training run).
+    deterministic, use_filter, residual, residual_base, torch_threads, residual_guard : as for
+        :class:`PPOPolicy` (residual, residual_base and residual_guard default to the ``mode`` /
+        ``residual_base`` / ``residual_guard`` of the ``config.yaml`` saved by the training run).
     """
 
     name = "rllib"
 
     def __init__(self, path, deterministic: bool = True, use_filter: bool = False, residual: bool | None = None,
-                 residual_base: str | None = None, torch_threads: int | None = None) -> None:
+                 residual_base: str | None = None, torch_threads: int | None = None,
+                 residual_guard: bool | None = None) -> None:
         if hasattr(path, "forward_inference"):
             self.module, self.path, cfg = path, None, {}
         else:
@@ -289,8 +305,10 @@ class RLlibPolicy(LearnedPolicy):
             cfg = saved_config(given, folders=(given, given.parent, given.parent.parent))
         residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
         residual_base = str(cfg.get("residual_base", "voronoi")) if residual_base is None else residual_base
+        guard = bool(cfg.get("residual_guard", False)) if residual_guard is None else bool(residual_guard)
         super().__init__(deterministic, use_filter, residual, cfg,
-                         "RLlib module" + ("" if self.path is None else f" {self.path}"), residual_base, torch_threads)
+                         "RLlib module" + ("" if self.path is None else f" {self.path}"), residual_base, torch_threads,
+                         guard)
         self.obs_shape = tuple(self.module.observation_space.shape)
         self._dist = self.module.get_inference_action_dist_cls()
 

@@ -7,13 +7,14 @@ import time
 
 import numpy as np
 
+from voroflock_env.actions import clip_to_unit_disc
 from voroflock_env.controller import ControllerParams, flock_step
 from voroflock_env.errors import ConfigError
 
 from .base import Policy
 
 __all__ = ["VoronoiPolicy", "VoronoiCarPolicy", "GreedyPolicy", "RandomPolicy", "PROGRESS_STEP_GAIN", "YIELD_GAP",
-           "RESIDUAL_BASES", "residual_base_policy"]
+           "RESIDUAL_BASES", "residual_base_policy", "residual_actions"]
 
 #: The ``voronoi-progress`` policy's over-relaxation (``ControllerParams.step_gain``): measured
 #: on forest, random and the stars maps (benchmarks/progress_rule.py), 1.5 takes 0.65-0.7x the
@@ -169,3 +170,23 @@ class RandomPolicy(Policy):
             t = self.rng.uniform(0, 2 * np.pi)
             out[a] = np.array([r * np.cos(t), r * np.sin(t)], dtype=np.float32)
         return out
+
+
+def residual_actions(env, residual, base, agents, guard: bool = False) -> np.ndarray:
+    """(K, 2) executed actions of ``agents`` (live agents of ``env``, in that order) for their
+    (K, 2) ``residual`` and ``base`` actions: ``clip_to_unit_disc(residual + base)``; with
+    ``guard`` that sum only where its target descends and the car reaches it
+    (:func:`voroflock_env.safety.descent_guard`), the base action elsewhere."""
+    act = clip_to_unit_disc(np.asarray(residual, dtype=np.float64) + np.asarray(base, dtype=np.float64))
+    if not guard or not len(agents):
+        return act
+    from voroflock_env.safety import descent_guard
+
+    unwrapped = env.unwrapped
+    rows = np.array([unwrapped._index[a] for a in agents], dtype=np.intp)
+    proposals = np.zeros_like(unwrapped.positions)  # agents not acting propose to stand: never kept
+    fallback = np.zeros_like(proposals)
+    proposals[rows] = act
+    fallback[rows] = base
+    guarded, _ = descent_guard(unwrapped, proposals, fallback)
+    return guarded[rows]

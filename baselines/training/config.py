@@ -77,6 +77,11 @@ class CommonTrainConfig:
     residual_base: str = "voronoi"
     """``residual`` mode: the scripted policy the action is added to, ``voronoi`` | ``voronoi-car``
     (the same on integrators; on cars in waypoint mode the car-aware step)."""
+    residual_guard: bool = False
+    """``residual`` mode: execute the sum only where it descends (f < f(p_i) − ε inside
+    W_i ∩ B_{u_max}) and the car reaches it this period, the base's action elsewhere
+    (:func:`voroflock_env.safety.descent_guard`); saved with the model and applied when it acts.
+    Per-copy envs only (``vector_env: false``)."""
     filter_penalty: float = 1.0
     """``filter`` mode (and ``residual`` with ``residual_filtered``): reward penalty per unit of
     filter correction / u_max (per step)."""
@@ -155,6 +160,10 @@ class CommonTrainConfig:
             _fail(source, "filter_mode", f"one of {', '.join(FILTER_MODES)}", self.filter_mode)
         if not isinstance(self.residual_filtered, bool):
             _fail(source, "residual_filtered", "true or false", self.residual_filtered)
+        if not isinstance(self.residual_guard, bool):
+            _fail(source, "residual_guard", "true or false", self.residual_guard)
+        if self.residual_guard and self.mode != "residual":
+            _fail(source, "residual_guard", "false unless mode is residual", self.residual_guard)
         if self.residual_filtered and self.mode != "residual":
             _fail(source, "residual_filtered", "false unless mode is residual (mode filter already "
                   "trains through the filter)", self.residual_filtered)

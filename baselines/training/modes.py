@@ -18,6 +18,9 @@ see exactly the same environment for the same mode:
   ``"filter"`` (``filter_mode``, the same reward penalty on its correction): the policy learns
   what the filter makes of its residual (e.g. ``safe+reachable`` on cars: only waypoints a car
   reaches inside W_i).
+
+``residual_guard``: the sum is kept only where it descends and the car reaches it
+(:func:`voroflock_env.safety.descent_guard`), else the base's action is executed.
 """
 
 from __future__ import annotations
@@ -25,11 +28,10 @@ from __future__ import annotations
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from voroflock_env.actions import clip_to_unit_disc
 from voroflock_env.errors import ConfigError
 from voroflock_env.safety import SafetyFilter
 
-from ..policies.scripted import residual_base_policy
+from ..policies.scripted import residual_actions, residual_base_policy
 
 __all__ = ["ENV_MODES", "FilterPenalty", "ResidualOnVoronoi", "wrap_for_training"]
 
@@ -57,12 +59,15 @@ class ResidualOnVoronoi(BaseParallelWrapper):
 
     The Voronoi action of each live vehicle is computed from the observations of the previous
     reset/step (the policy reads the world through the env's accessors; the observations only
-    say which agents act).
+    say which agents act).  ``guard``: the sum only where it descends and the car reaches it,
+    else the Voronoi action
+    (:func:`baselines.policies.scripted.residual_actions`).
     """
 
-    def __init__(self, env, base: str = "voronoi") -> None:
+    def __init__(self, env, base: str = "voronoi", guard: bool = False) -> None:
         super().__init__(env)
         self.voronoi = residual_base_policy(base)
+        self.guard = bool(guard)
         self._last_obs: dict = {}
 
     def reset(self, seed=None, options=None):
@@ -72,24 +77,28 @@ class ResidualOnVoronoi(BaseParallelWrapper):
         return obs, infos
 
     def step(self, actions: dict):
-        live = list(self.env.agents)
-        base = self.voronoi.predict({a: self._last_obs[a] for a in live})
-        combined = {a: clip_to_unit_disc(np.asarray(actions[a], dtype=np.float64) + np.asarray(base[a], dtype=np.float64))
-                    for a in live if a in actions}
+        live = [a for a in self.env.agents if a in actions]
+        base = self.voronoi.predict({a: self._last_obs[a] for a in self.env.agents})
+        combined = {}
+        if live:
+            act = residual_actions(self.env, np.stack([np.asarray(actions[a], dtype=np.float64) for a in live]),
+                                   np.stack([np.asarray(base[a], dtype=np.float64) for a in live]), live, self.guard)
+            combined = {a: act[k] for k, a in enumerate(live)}
         obs, rew, term, trunc, infos = self.env.step(combined)
         self._last_obs = obs
         return obs, rew, term, trunc, infos
 
 
 def wrap_for_training(env, mode: str, filter_penalty: float = 1.0, filter_mode: str = "safe",
-                      residual_base: str = "voronoi"):
+                      residual_base: str = "voronoi", residual_guard: bool = False):
     """``env`` wrapped for training ``mode`` (one of :data:`ENV_MODES`)."""
     if mode not in ENV_MODES:
         raise ConfigError(f"training env mode: expected one of {', '.join(ENV_MODES)}, got {mode!r}")
     if mode == "filter":
         return FilterPenalty(SafetyFilter(env, mode=filter_mode), filter_penalty)
     if mode == "residual":
-        return ResidualOnVoronoi(env, residual_base)
+        return ResidualOnVoronoi(env, residual_base, residual_guard)
     if mode == "residual+filter":
-        return ResidualOnVoronoi(FilterPenalty(SafetyFilter(env, mode=filter_mode), filter_penalty), residual_base)
+        return ResidualOnVoronoi(FilterPenalty(SafetyFilter(env, mode=filter_mode), filter_penalty), residual_base,
+                                 residual_guard)
     return env

@@ -200,7 +200,8 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
         env = parallel_env(config.get("scenario", "random"), **dict(config.get("overrides") or {}))
         env = wrap_for_training(env, config.get("mode", "none"), float(config.get("filter_penalty", 1.0)),
                                 filter_mode=config.get("filter_mode", "safe"),
-                                residual_base=config.get("residual_base", "voronoi"))
+                                residual_base=config.get("residual_base", "voronoi"),
+                                residual_guard=bool(config.get("residual_guard", False)))
         super().__init__(env)
         per_runner = int(config.get("envs_per_env_runner", 1))
         base_seed = config.get("seed")
@@ -221,7 +222,7 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
 def _env_config(cfg: RLlibTrainConfig) -> dict:
     return {"scenario": cfg.scenario, "overrides": dict(cfg.overrides), "mode": cfg.env_mode,
             "filter_penalty": cfg.filter_penalty, "filter_mode": cfg.filter_mode,
-            "residual_base": cfg.residual_base, "seed": cfg.seed,
+            "residual_base": cfg.residual_base, "residual_guard": cfg.residual_guard, "seed": cfg.seed,
             "envs_per_env_runner": cfg.envs_per_env_runner}
 
 
@@ -352,7 +353,8 @@ def train(config: RLlibTrainConfig, out_dir) -> Path:
         def run_eval() -> dict:
             e0 = time.perf_counter()
             policy = RLlibPolicy(learner_module(algo), residual=cfg.mode == "residual",
-                                 residual_base=cfg.residual_base, torch_threads=cfg.torch_threads)
+                                 residual_base=cfg.residual_base, residual_guard=cfg.residual_guard,
+                                 torch_threads=cfg.torch_threads)
             m = evaluate_policy(policy, cfg, evaluation_envs)
             timing["eval_s"] += time.perf_counter() - e0
             history.append({"timesteps": steps, **m})

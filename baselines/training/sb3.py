@@ -218,7 +218,8 @@ def _sb3_ppo_kwargs(cfg: TrainConfig) -> dict:
 def evaluate(model, cfg: TrainConfig, envs) -> dict:
     """Mean metrics of ``eval_episodes`` deterministic episodes per evaluation scenario."""
     return evaluate_policy(PPOPolicy(model, deterministic=True, residual=cfg.mode == "residual",
-                                     residual_base=cfg.residual_base, torch_threads=cfg.torch_threads), cfg, envs)
+                                     residual_base=cfg.residual_base, residual_guard=cfg.residual_guard,
+                                     torch_threads=cfg.torch_threads), cfg, envs)
 
 
 def behaviour_clone(model, cfg: TrainConfig) -> dict:
@@ -433,6 +434,9 @@ def train(config: TrainConfig, out_dir) -> Path:
     if use_vector and car:
         raise ConfigError(f"config: vector_env: true, but {cfg.scenario!r} has car dynamics (pymunk spaces are "
                           "per env): set vector_env: false or null")
+    if use_vector and cfg.residual_guard:
+        raise ConfigError(f"config: residual_guard: true, but {cfg.scenario!r} would step as a vector env: "
+                          "set vector_env: false (the guard runs per copy)")
     if not use_vector and cfg.vector_workers > 1:
         raise ConfigError(f"config: vector_workers: {cfg.vector_workers}, but {cfg.scenario!r} steps per copy "
                           "(car dynamics): expected 1")
@@ -445,7 +449,8 @@ def train(config: TrainConfig, out_dir) -> Path:
     else:
         venv = make_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
                             filter_penalty=cfg.filter_penalty, filter_mode=cfg.filter_mode,
-                            subprocess=cfg.subprocess, residual_base=cfg.residual_base)
+                            subprocess=cfg.subprocess, residual_base=cfg.residual_base,
+                            residual_guard=cfg.residual_guard)
     evaluations = None
     try:
         evaluation_envs = eval_envs(cfg, layout, vector=use_vector) if cfg.eval_episodes > 0 else []

@@ -80,10 +80,10 @@ class _Copy:
     the mode's wrapper).  Runs in the main process or in a worker."""
 
     def __init__(self, env, mode: str, filter_penalty: float, filter_mode: str, t0: float,
-                 residual_base: str = "voronoi") -> None:
+                 residual_base: str = "voronoi", residual_guard: bool = False) -> None:
         if callable(env) and not hasattr(env, "possible_agents"):
             env = env()
-        env = wrap_for_training(env, mode, filter_penalty, filter_mode, residual_base)
+        env = wrap_for_training(env, mode, filter_penalty, filter_mode, residual_base, residual_guard)
         self.env = env
         self.base = env.unwrapped
         self.mode = mode
@@ -250,6 +250,9 @@ class VoroflockVecEnv(VecEnv):
         The :class:`~voroflock_env.SafetyFilter` mode in those modes.
     residual_base : {"voronoi", "voronoi-car", "voronoi-car-yield"}
         ``"residual"`` / ``"residual+filter"``: the scripted policy the action is added to.
+    residual_guard : bool
+        Those modes: the sum only where it descends and the car reaches it, else the base's
+        action (:func:`baselines.training.modes.residual_actions`).
     subprocess : bool
         Step each copy in its own worker process.
     """
@@ -262,6 +265,7 @@ class VoroflockVecEnv(VecEnv):
         filter_mode: str = "safe",
         subprocess: bool = False,
         residual_base: str = "voronoi",
+        residual_guard: bool = False,
     ) -> None:
         if mode not in VEC_MODES:
             raise ConfigError(f"VoroflockVecEnv mode: expected one of {', '.join(VEC_MODES)}, got {mode!r}")
@@ -273,7 +277,7 @@ class VoroflockVecEnv(VecEnv):
         self.mode = mode
         self.subprocess = bool(subprocess)
         self._t0 = time.time()
-        payloads = [(e, mode, filter_penalty, filter_mode, self._t0, residual_base) for e in envs]
+        payloads = [(e, mode, filter_penalty, filter_mode, self._t0, residual_base, residual_guard) for e in envs]
         if self.subprocess:
             methods = mp.get_all_start_methods()
             ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
@@ -408,6 +412,7 @@ def make_vec_env(
     render_mode: str | None = None,
     residual_base: str = "voronoi",
     filter_mode: str = "safe",
+    residual_guard: bool = False,
 ) -> VoroflockVecEnv:
     """``copies`` fresh ``voroflock_env.parallel_env(scenario, **overrides)`` as one VecEnv."""
 
@@ -416,4 +421,4 @@ def make_vec_env(
     overrides = dict(overrides or {})
     envs = [parallel_env(scenario, render_mode=render_mode, **overrides) for _ in range(int(copies))]
     return VoroflockVecEnv(envs, mode=mode, filter_penalty=filter_penalty, filter_mode=filter_mode,
-                           subprocess=subprocess, residual_base=residual_base)
+                           subprocess=subprocess, residual_base=residual_base, residual_guard=residual_guard)

@@ -1,0 +1,35 @@
+# A guarded car residual: residual PPO on the car-aware step with yielding (`residual_base:
+# voronoi-car-yield`) whose sum (policy's + base's waypoint) is executed only where it descends
+# (f < f(p_i) - eps inside W_i) and the car's planner reaches it this period, the base's waypoint
+# elsewhere (`residual_guard: true`, voroflock_env.safety.descent_guard): the network chooses
+# among the moves eq. (3) allows and never stands where the car-aware step would move.
+#
+#   voroflock train configs/train/ppo_car_guard.yaml --out runs/ppo_car_guard
+#
+# README, "A learned car policy".
+scenario: car-families
+overrides: {}
+copies: 2
+subprocess: false
+vector_env: false              # cars: per-copy envs
+total_timesteps: 76800         # agent-transitions (car-steps): 60 PPO iterations
+seed: 0                        # training env seeds 0 and 1, then each copy's own generator
+mode: residual
+residual_base: voronoi-car-yield
+residual_guard: true
+bc_demos: null
+ppo:
+  learning_rate: 3.0e-4
+  n_steps: 64                  # per sub-env: 64 x 20 cars = 1280 transitions per iteration
+  batch_size: 256
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: {net_arch: [64, 64], log_std_init: -2.0}
+eval_every: 0                  # only at the end (a car evaluation episode costs minutes)
+eval_episodes: 2
+eval_max_steps: 300
+checkpoint_every: 25600
+torch_threads: 1
