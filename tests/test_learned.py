@@ -51,16 +51,26 @@ def test_shipped_model_with_the_filter_has_zero_collisions():
 
 
 def test_shipped_car_policy_loads_by_name_and_keeps_the_cars_safe_with_the_filter():
-    """``ppo-car`` (the shipped car policy, a residual on voronoi-car) through the env's safety
-    filter: no crash, no car contact, cars stay inside their W_i, f falls on the whole."""
+    """``ppo-car`` (the shipped car policy, a guarded residual on voronoi-car-yield) through the
+    env's safety filter: the filter changes none of its actions (each is a descending reachable
+    point of W_i or the car-aware step's own), no car brakes, crashes or touches another, cars
+    stay inside their W_i, f falls on the whole."""
     from baselines.policies.learned import SHIPPED_CAR_MODEL
 
     assert SHIPPED_CAR_MODEL.is_file(), "the shipped car model is committed"
     spec = parse_policy("ppo-car+filter")
     policy = spec.make(seed=0)
-    assert policy.residual and policy.residual_base == "voronoi-car"
+    assert policy.residual and policy.residual_base == "voronoi-car-yield" and policy.residual_guard
     env = SafetyFilter(voroflock_env.parallel_env("car-random", episode={"max_steps": 12}))
-    res = run_episode(env, policy, seed=3)
+    obs, _ = env.reset(seed=3)
+    policy.reset(env, seed=3)
+    for _ in range(12):
+        acts = policy.predict(obs)
+        _, changed, _ = env.filter_actions(acts)
+        assert not changed.any()
+        obs, _, _, _, infos = env.step(acts)
+        assert not any(i["braked"] or i["left_safe_set"] for i in infos.values())
+    res = run_episode(env, spec.make(seed=0), seed=3)
     m = res.metrics(env)
     assert res.steps == 12 and m["crashes"] == 0 and m["car_contacts"] == 0
     assert m["left_safe_set_fraction"] == 0.0

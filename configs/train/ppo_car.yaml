@@ -1,19 +1,17 @@
-# The shipped car policy (`ppo-car`, filtered `ppo-car+filter`): car-like vehicles (pymunk, waypoint
-# mode) on the map-family mix (`car-families`: the `families` maps with 10 default cars, a new map
-# from a random family at every reset), trained as a residual on the car-aware Voronoi step
-# (`residual_base: voronoi-car`: executed waypoint = voronoi-car's + the policy's, norm clipped to
-# u_max).  Cars keep one ParallelEnv per copy (pymunk spaces are per env).
+# The shipped car policy (`ppo-car`, filtered `ppo-car+filter`: the same actions), a guarded
+# residual on car-like vehicles (pymunk, waypoint mode) on the map-family mix (`car-families`:
+# the `families` maps with 10 default cars, a new map from a random family at every reset):
+# residual PPO on the car-aware step with yielding (`residual_base:
+# voronoi-car-yield`) whose sum (policy's + base's waypoint) is executed only where it descends
+# (f < f(p_i) - eps inside W_i) and the car's planner reaches it this period, the base's waypoint
+# elsewhere (`residual_guard: true`, voroflock_env.safety.descent_guard): the network chooses
+# among the moves eq. (3) allows and never stands where the car-aware step would move.
 #
 #   voroflock train configs/train/ppo_car.yaml --out baselines/models/ppo_car
 #
-# Why a residual on voronoi-car rather than the filter in the loop: a car env step costs
-# 0.2-0.3 s here (planner, tracker and pymunk for 10 cars), so a 45-minute run sees ~10^5
-# transitions, a tenth of what the integrator residual needed to reach its result; a policy
-# learnt from scratch through the filter would still be near random at that budget, while the
-# residual starts as voronoi-car (its mean is ~0 at initialisation).  Measured: 58 min on the
-# 2-core machine while the integrator policy trained and benchmarks ran beside it (23
-# agent-transitions/s); since issue 15's compiled planner and fused physics loop 3 min 23 s
-# alone (400-416/s), deterministic, but not the shipped model.zip (trained on an earlier main);
+# Cars keep one ParallelEnv per copy (pymunk spaces are per env).  The first car policy, an
+# unguarded residual on voronoi-car, is configs/train/ppo_car_unguarded.yaml.
+#
 # README, "A learned car policy".
 scenario: car-families
 overrides: {}
@@ -23,7 +21,8 @@ vector_env: false              # cars: per-copy envs
 total_timesteps: 76800         # agent-transitions (car-steps): 60 PPO iterations
 seed: 0                        # training env seeds 0 and 1, then each copy's own generator
 mode: residual
-residual_base: voronoi-car
+residual_base: voronoi-car-yield
+residual_guard: true
 bc_demos: null
 ppo:
   learning_rate: 3.0e-4
@@ -34,8 +33,7 @@ ppo:
   gae_lambda: 0.95
   ent_coef: 0.0
   clip_range: 0.2
-  policy_kwargs: {net_arch: [64, 64], log_std_init: -2.0}   # smaller noise than for integrators: a
-                                                             # waypoint off the reachable set stops a car
+  policy_kwargs: {net_arch: [64, 64], log_std_init: -2.0}
 eval_every: 0                  # only at the end (a car evaluation episode costs minutes)
 eval_episodes: 2
 eval_max_steps: 300

@@ -4,21 +4,28 @@ overrides: {}
 total_timesteps: 76800
 seed: 0
 mode: residual
-residual_base: voronoi-car
+residual_base: voronoi-car-yield
+residual_guard: true
 filter_penalty: 1.0
+filter_mode: safe
+residual_filtered: false
 eval_every: 0
 eval_episodes: 2
 eval_scenarios:
 - car-families
 eval_max_steps: 300
+eval_with_filter: null
 torch_threads: 1
 checkpoint_every: 25600
 copies: 2
 subprocess: false
 vector_env: false
+vector_workers: 1
 bc_demos: null
 bc_epochs: 10
 bc_learning_rate: 0.001
+eval_in_background: false
+keep_best: false
 ppo:
   learning_rate: 0.0003
   n_steps: 64

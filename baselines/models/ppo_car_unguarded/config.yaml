@@ -1,0 +1,38 @@
+backend: sb3
+scenario: car-families
+overrides: {}
+total_timesteps: 76800
+seed: 0
+mode: residual
+residual_base: voronoi-car
+filter_penalty: 1.0
+eval_every: 0
+eval_episodes: 2
+eval_scenarios:
+- car-families
+eval_max_steps: 300
+torch_threads: 1
+checkpoint_every: 25600
+copies: 2
+subprocess: false
+vector_env: false
+bc_demos: null
+bc_epochs: 10
+bc_learning_rate: 0.001
+ppo:
+  learning_rate: 0.0003
+  n_steps: 64
+  batch_size: 256
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  vf_coef: 0.5
+  clip_range: 0.2
+  max_grad_norm: 0.5
+  target_kl: null
+  policy_kwargs:
+    net_arch:
+    - 64
+    - 64
+    log_std_init: -2.0

@@ -1,0 +1,44 @@
+backend: sb3
+scenario: car-families
+overrides: {}
+total_timesteps: 76800
+seed: 0
+mode: residual
+residual_base: voronoi-car-yield
+filter_penalty: 0.1
+filter_mode: safe+reachable
+residual_filtered: true
+eval_every: 0
+eval_episodes: 2
+eval_scenarios:
+- car-families
+eval_max_steps: 300
+eval_with_filter: null
+torch_threads: 1
+checkpoint_every: 25600
+copies: 2
+subprocess: false
+vector_env: false
+vector_workers: 1
+bc_demos: null
+bc_epochs: 10
+bc_learning_rate: 0.001
+eval_in_background: false
+keep_best: false
+ppo:
+  learning_rate: 0.0003
+  n_steps: 64
+  batch_size: 256
+  n_epochs: 5
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.0
+  vf_coef: 0.5
+  clip_range: 0.2
+  max_grad_norm: 0.5
+  target_kl: null
+  policy_kwargs:
+    net_arch:
+    - 64
+    - 64
+    log_std_init: -2.0
