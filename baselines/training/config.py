@@ -76,7 +76,8 @@ class CommonTrainConfig:
     """``none`` | ``filter_eval`` | ``filter`` | ``residual`` (see :mod:`baselines.training.sb3`)."""
     residual_base: str = "voronoi"
     """``residual`` mode: the scripted policy the action is added to, ``voronoi`` | ``voronoi-car``
-    (the same on integrators; on cars in waypoint mode the car-aware step)."""
+    | ``voronoi-car-yield`` (the same on integrators; on cars in waypoint mode the car-aware step,
+    without or with yielding)."""
     residual_guard: bool = False
     """``residual`` mode: execute the sum only where it descends (f < f(p_i) − ε inside
     W_i ∩ B_{u_max}) and the car reaches it this period, the base's action elsewhere
@@ -102,8 +103,8 @@ class CommonTrainConfig:
     """Step limit of evaluation episodes; null: the scenario's ``episode.max_steps``."""
     eval_with_filter: bool | None = None
     """Evaluate through the safety filter (``filter_mode``); null: as the mode says (``filter``,
-    ``filter_eval`` and a ``residual_filtered`` residual: yes; ``none`` and ``residual``: no).  A residual meant to run filtered
-    (``ppo+filter``) is best judged through the filter."""
+    ``filter_eval`` and a ``residual_filtered`` residual: yes; ``none`` and ``residual``: no).
+    A residual meant to run filtered (``ppo+filter``) is best judged through the filter."""
     torch_threads: int = 1
     """``torch.set_num_threads`` of the learner (one thread was faster than two on the 2-core machine)."""
     checkpoint_every: int = 0

@@ -190,7 +190,8 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
 
     ``config`` (RLlib's ``env_config``, an ``EnvContext`` with ``worker_index`` on env runners):
     ``scenario`` (name or path), ``overrides``, ``mode`` (:data:`baselines.training.modes.ENV_MODES`),
-    ``filter_penalty``, ``filter_mode``, ``residual_base``, ``seed`` (base env seed) and ``envs_per_env_runner``.  The first reset
+    ``filter_penalty``, ``filter_mode``, ``residual_base``, ``residual_guard``, ``seed`` (base env
+    seed) and ``envs_per_env_runner``.  The first reset
     uses env seed ``seed + c`` (module docstring), later ones continue the env's generator.
     """
 

@@ -144,7 +144,8 @@ def make_vector_vec_env(scenario="random", copies: int = 1, overrides: dict | No
     """``copies`` copies of an integrator scenario as one :class:`VectorVecEnv`."""
     if isinstance(copies, bool) or int(copies) != copies or copies < 1:
         raise ConfigError(f"copies: expected a positive integer, got {copies!r}")
-    venv = vector_env(scenario, int(copies), filter=filter_mode if mode in ("filter", "residual+filter") else None, **dict(overrides or {}))
+    venv = vector_env(scenario, int(copies), filter=filter_mode if mode in ("filter", "residual+filter") else None,
+                      **dict(overrides or {}))
     if not isinstance(venv, VectorEnv):
         venv.close()
         raise ConfigError("the vector env's SB3 adapter takes integrator scenarios; cars train through "
