@@ -259,3 +259,16 @@ def test_learned_tables_script_reads_a_benchmark_and_judges_the_targets(smoke, t
         assert mod.main([str(path)]) == 0
         assert capsys.readouterr().out.splitlines()[-1].endswith(f"| {verdict} |"), verdict
     assert mod.main([str(tmp_path / "missing.json")]) == 2
+    # --bounds: the speed-limit bound of each row (no episode gathers faster) and the verdict
+    # when the steps target lies below it: paper-fig4's farthest vehicle is 51.1 m outside the
+    # goal disc, u_max 0.5 m: 103 steps = 0.71x a 146-step reference
+    assert mod.main([str(out / "results.json"), "--learned", "greedy", "--analytic", "voronoi", "--bounds"]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith(("| corridor", "| random"))]
+    assert len(rows) == 2 and all(r.count("|") == 6 for r in rows)
+    fig4 = {"source": "paper-fig4", "seeds": [1_000_000], "episode_metrics": [{"gathered": True}]}
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps([{**rec("voronoi", 1.0, 146.0, 0), **fig4}, {**rec("ppo+filter", 1.0, 110.0, 0), **fig4}]))
+    assert mod.main([str(path), "--bounds"]) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert "| 103 (0.71×) |" in last
+    assert last.endswith("| success yes, collisions 0, steps 0.75× no (out of reach: the bound is 0.71×) |")
