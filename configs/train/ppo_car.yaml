@@ -18,7 +18,7 @@ overrides: {}
 copies: 2
 subprocess: false
 vector_env: false              # cars: per-copy envs
-total_timesteps: 76800         # agent-transitions (car-steps): 60 PPO iterations
+total_timesteps: 153600        # agent-transitions (car-steps): 120 PPO iterations
 seed: 0                        # training env seeds 0 and 1, then each copy's own generator
 mode: residual
 residual_base: voronoi-car-yield
@@ -34,8 +34,9 @@ ppo:
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs: {net_arch: [64, 64], log_std_init: -2.0}
-eval_every: 0                  # only at the end (a car evaluation episode costs minutes)
-eval_episodes: 2
+eval_every: 25600              # 6 evaluations on car-families seeds 2,000,000+ (never benchmark seeds)
+eval_episodes: 4
 eval_max_steps: 300
 checkpoint_every: 25600
+keep_best: true                # model.zip: the best evaluation (success, then return); final_model.zip the last
 torch_threads: 1

@@ -1,7 +1,7 @@
 backend: sb3
 scenario: car-families
 overrides: {}
-total_timesteps: 76800
+total_timesteps: 153600
 seed: 0
 mode: residual
 residual_base: voronoi-car-yield
@@ -9,8 +9,8 @@ residual_guard: true
 filter_penalty: 1.0
 filter_mode: safe
 residual_filtered: false
-eval_every: 0
-eval_episodes: 2
+eval_every: 25600
+eval_episodes: 4
 eval_scenarios:
 - car-families
 eval_max_steps: 300
@@ -25,7 +25,7 @@ bc_demos: null
 bc_epochs: 10
 bc_learning_rate: 0.001
 eval_in_background: false
-keep_best: false
+keep_best: true
 ppo:
   learning_rate: 0.0003
   n_steps: 64
