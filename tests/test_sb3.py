@@ -258,33 +258,43 @@ def test_residual_on_the_car_aware_step_with_zero_action_is_voronoi_car(scenario
     v.close()
 
 
+CAR_SMALL = {"procedural": {"size": 14.0, "obstacles": 2}, "vehicles": {"count": 4}, "episode": {"max_steps": 30}}
+
+
+def _zero_residual_drives_as_voronoi_car_yield(seed, **vec_kw):
+    """A one-copy residual VecEnv on ``voronoi-car-yield`` (``vec_kw``: mode, filter, guard), given
+    zero residuals for 3 steps beside a ParallelEnv driven by that policy: the same positions
+    after every step.  Returns the VecEnv (the caller closes it)."""
+    from baselines.policies import VoronoiCarPolicy
+    from baselines.policies.scripted import YIELD_GAP
+
+    env = voroflock_env.parallel_env("car-random", **CAR_SMALL)
+    obs, _ = env.reset(seed=seed)
+    pol = VoronoiCarPolicy(yield_gap=YIELD_GAP)
+    pol.reset(env, seed=seed)
+    v = make_vec_env("car-random", copies=1, overrides=CAR_SMALL, residual_base="voronoi-car-yield", **vec_kw)
+    v.seed(seed)
+    v.reset()
+    for _ in range(3):
+        v.step(np.zeros((4, 2), dtype=np.float32))
+        obs, *_ = env.step(pol.predict(obs))
+        assert np.array_equal(v.copy_envs[0].unwrapped.positions, env.positions)
+    return v
+
+
 def test_filtered_residual_is_the_sum_through_the_reachable_filter():
     """``residual+filter`` (``residual_filtered: true``): the executed waypoint is the filter's
     projection of base + residual.  A zero residual on ``voronoi-car-yield`` drives the copy as
     that policy does (its targets are reachable: the filter keeps them); a large one is
     projected to reachable points (no car brakes), and the reward pays the penalty on the
     correction."""
-    from baselines.policies import VoronoiCarPolicy
-    from baselines.policies.scripted import YIELD_GAP
-
-    overrides = {"procedural": {"size": 14.0, "obstacles": 2}, "vehicles": {"count": 4}, "episode": {"max_steps": 30}}
-    env = voroflock_env.parallel_env("car-random", **overrides)
-    obs, _ = env.reset(seed=4)
-    pol = VoronoiCarPolicy(yield_gap=YIELD_GAP)
-    pol.reset(env, seed=4)
-    v = make_vec_env("car-random", copies=1, overrides=overrides, mode="residual+filter",
-                     residual_base="voronoi-car-yield", filter_mode="safe+reachable", filter_penalty=0.0)
-    v.seed(4)
-    v.reset()
+    v = _zero_residual_drives_as_voronoi_car_yield(4, mode="residual+filter", filter_mode="safe+reachable",
+                                                   filter_penalty=0.0)
     assert v.env_is_wrapped(voroflock_env.SafetyFilter) == [True] * 4
-    for _ in range(3):
-        v.step(np.zeros((4, 2), dtype=np.float32))
-        obs, *_ = env.step(pol.predict(obs))
-        assert np.array_equal(v.copy_envs[0].unwrapped.positions, env.positions)
     v.close()
     rewards, corrections = [], []
     for penalty in (0.0, 3.0):
-        v = make_vec_env("car-random", copies=1, overrides=overrides, mode="residual+filter",
+        v = make_vec_env("car-random", copies=1, overrides=CAR_SMALL, mode="residual+filter",
                          residual_base="voronoi-car-yield", filter_mode="safe+reachable", filter_penalty=penalty)
         v.seed(6)
         v.reset()
@@ -299,7 +309,7 @@ def test_filtered_residual_is_the_sum_through_the_reachable_filter():
         rewards.append(np.array(r_all))
         corrections.append(np.array(c_all))
     assert np.array_equal(corrections[0], corrections[1]) and corrections[0].max() > 0
-    u_max = voroflock_env.parallel_env("car-random", **overrides).controller_params.u_max
+    u_max = voroflock_env.parallel_env("car-random", **CAR_SMALL).controller_params.u_max
     assert np.allclose(rewards[0] - rewards[1], 3.0 * corrections[0] / u_max, atol=1e-5)
 
 
@@ -308,24 +318,8 @@ def test_guarded_residual_with_zero_action_is_its_base_and_never_brakes():
     targets descend and are reachable, or it yields/stands: then the base is taken anyway);
     random residuals are executed only where they descend and the car reaches them, so no car
     brakes and f falls at every kept move."""
-    from baselines.policies import VoronoiCarPolicy
-    from baselines.policies.scripted import YIELD_GAP
-
-    overrides = {"procedural": {"size": 14.0, "obstacles": 2}, "vehicles": {"count": 4}, "episode": {"max_steps": 30}}
-    env = voroflock_env.parallel_env("car-random", **overrides)
-    obs, _ = env.reset(seed=3)
-    pol = VoronoiCarPolicy(yield_gap=YIELD_GAP)
-    pol.reset(env, seed=3)
-    v = make_vec_env("car-random", copies=1, overrides=overrides, mode="residual",
-                     residual_base="voronoi-car-yield", residual_guard=True)
-    v.seed(3)
-    v.reset()
-    for _ in range(3):
-        v.step(np.zeros((4, 2), dtype=np.float32))
-        obs, *_ = env.step(pol.predict(obs))
-        assert np.array_equal(v.copy_envs[0].unwrapped.positions, env.positions)
-    v.close()
-    v = make_vec_env("car-random", copies=1, overrides=overrides, mode="residual",
+    _zero_residual_drives_as_voronoi_car_yield(3, mode="residual", residual_guard=True).close()
+    v = make_vec_env("car-random", copies=1, overrides=CAR_SMALL, mode="residual",
                      residual_base="voronoi-car-yield", residual_guard=True)
     v.seed(5)
     v.reset()
