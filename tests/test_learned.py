@@ -56,6 +56,7 @@ def test_shipped_car_policy_loads_by_name_and_keeps_the_cars_safe_with_the_filte
     point of W_i or the car-aware step's own), no car brakes, crashes or touches another, cars
     stay inside their W_i, f falls on the whole."""
     from baselines.policies.learned import SHIPPED_CAR_MODEL
+    from baselines.policies.scripted import _current_safe_sets
 
     assert SHIPPED_CAR_MODEL.is_file(), "the shipped car model is committed"
     spec = parse_policy("ppo-car+filter")
@@ -66,6 +67,8 @@ def test_shipped_car_policy_loads_by_name_and_keeps_the_cars_safe_with_the_filte
     policy.reset(env, seed=3)
     for _ in range(12):
         acts = policy.predict(obs)
+        # the guard reused the base step's W_i (they are the env's: same positions and parameters)
+        assert _current_safe_sets(policy._voronoi, env.unwrapped) is policy._voronoi.last_step.safe_sets
         _, changed, _ = env.filter_actions(acts)
         assert not changed.any()
         obs, _, _, _, infos = env.step(acts)

@@ -154,7 +154,7 @@ class SafetyFilter(BaseParallelWrapper):
         return obs, rew, term, trunc, infos
 
 
-def descent_guard(env, actions, fallback):
+def descent_guard(env, actions, fallback, safe=None):
     """Each action whose target descends and (cars) is reachable this period, else the fallback.
 
     Parameters
@@ -163,6 +163,9 @@ def descent_guard(env, actions, fallback):
     actions, fallback : (N, 2) float arrays
         Proposed actions (target p_i + u_max·a_i, norm clipped to 1 as the env does) and the
         actions to take where a proposal fails, indexed like ``possible_agents``.
+    safe : SafeSets, optional
+        The W_i of the env's current positions and controller parameters if the caller has them
+        already (the base policy's step); computed here otherwise.
 
     Returns
     -------
@@ -181,7 +184,8 @@ def descent_guard(env, actions, fallback):
     p = base.positions
     a = clip_to_unit_disc(np.asarray(actions, dtype=float).reshape(p.shape))
     fallback = np.asarray(fallback, dtype=float).reshape(p.shape)
-    safe = compute_safe_sets(p, nav, params)
+    if safe is None:
+        safe = compute_safe_sets(p, nav, params)
     q, changed, descends = nearest_safe_points(safe, p + params.u_max * a, nav, params, descent=True)
     out = np.where(changed[:, None], clip_to_unit_disc((q - p) / params.u_max), a)
     kept = descends & np.any(out != 0.0, axis=1)

@@ -165,7 +165,7 @@ class LearnedPolicy(Policy):
             base = self._voronoi.predict(observations)
             base = np.stack([np.asarray(base[a], dtype=np.float64) for a in agents])
             if self.residual_guard:
-                act = residual_actions(self.env, act, base, agents, guard=True)
+                act = residual_actions(self.env, act, base, agents, guard=True, base_policy=self._voronoi)
             else:
                 act = clip_to_unit_disc(act + base)
         actions = {a: act[k] for k, a in enumerate(agents)}

@@ -172,11 +172,13 @@ class RandomPolicy(Policy):
         return out
 
 
-def residual_actions(env, residual, base, agents, guard: bool = False) -> np.ndarray:
+def residual_actions(env, residual, base, agents, guard: bool = False, base_policy=None) -> np.ndarray:
     """(K, 2) executed actions of ``agents`` (live agents of ``env``, in that order) for their
     (K, 2) ``residual`` and ``base`` actions: ``clip_to_unit_disc(residual + base)``; with
     ``guard`` that sum only where its target descends and the car reaches it
-    (:func:`voroflock_env.safety.descent_guard`), the base action elsewhere."""
+    (:func:`voroflock_env.safety.descent_guard`), the base action elsewhere.  ``base_policy``:
+    the Voronoi policy that gave ``base`` this step; the guard reuses its W_i where they are the
+    env's (same positions and parameters) instead of computing them again."""
     act = clip_to_unit_disc(np.asarray(residual, dtype=np.float64) + np.asarray(base, dtype=np.float64))
     if not guard or not len(agents):
         return act
@@ -188,5 +190,14 @@ def residual_actions(env, residual, base, agents, guard: bool = False) -> np.nda
     fallback = np.zeros_like(proposals)
     proposals[rows] = act
     fallback[rows] = base
-    guarded, _ = descent_guard(unwrapped, proposals, fallback)
+    guarded, _ = descent_guard(unwrapped, proposals, fallback, safe=_current_safe_sets(base_policy, unwrapped))
     return guarded[rows]
+
+
+def _current_safe_sets(policy, env):
+    """``policy``'s last W_i if they are ``env``'s now (same positions, same parameters), else None."""
+    step = getattr(policy, "last_step", None)
+    if step is None or not isinstance(policy, VoronoiPolicy) or policy._controller_params() != env.controller_params:
+        return None
+    safe = step.safe_sets
+    return safe if np.array_equal(safe.positions, env.positions) else None

@@ -82,7 +82,8 @@ class ResidualOnVoronoi(BaseParallelWrapper):
         combined = {}
         if live:
             act = residual_actions(self.env, np.stack([np.asarray(actions[a], dtype=np.float64) for a in live]),
-                                   np.stack([np.asarray(base[a], dtype=np.float64) for a in live]), live, self.guard)
+                                   np.stack([np.asarray(base[a], dtype=np.float64) for a in live]), live, self.guard,
+                                   base_policy=self.voronoi)
             combined = {a: act[k] for k, a in enumerate(live)}
         obs, rew, term, trunc, infos = self.env.step(combined)
         self._last_obs = obs
