@@ -86,10 +86,11 @@ def test_car_in_contact_has_no_target_and_stays():
     assert out.reachable[2]
 
 
-def test_on_integrators_voronoi_car_is_the_voronoi_policy():
+@pytest.mark.parametrize("name", ["voronoi-car", "voronoi-car-yield", "voronoi-car-queue"])
+def test_on_integrators_voronoi_car_is_the_voronoi_policy(name):
     env = parallel_env("paper-fig3")
     obs, _ = env.reset(seed=0)
-    a, b = make_policy("voronoi"), make_policy("voronoi-car")
+    a, b = make_policy("voronoi"), make_policy(name)
     a.reset(env, 0)
     b.reset(env, 0)
     pa, pb = a.predict(obs), b.predict(obs)
@@ -187,10 +188,129 @@ def test_yielding_is_used_somewhere_on_packed_flocks():
     assert total > 0
 
 
-def test_voronoi_car_yield_on_the_physics_keeps_every_car_inside_its_W():
-    """voronoi-car-yield on a jam: nine cars packed 2r + 3 cm apart in front of car-corridor's
-    gap (within the yielding range).  Cars yield, and on the recorded physics none leaves the
-    W_i it was given, crashes or touches another."""
+def _holding_crowd(seed):
+    """A jam: cars on a hexagonal lattice 2r + 1–3 cm apart (jittered, random headings, random
+    rows and columns) in front of a 1.6 m gap in a wall, and the car-aware step's inputs there."""
+    rng = np.random.default_rng(seed)
+    walls = [Polygon([(6.0, 0.0), (7.0, 0.0), (7.0, 5.2), (6.0, 5.2)]),
+             Polygon([(6.0, 6.8), (7.0, 6.8), (7.0, 12.0), (6.0, 12.0)])]
+    nav = NavigationFunction((0.0, 0.0, 12.0, 12.0), (10.0, 6.0), obstacles=walls, connectivity=(4, 8)[seed % 2])
+    car = CarParams()
+    params = ControllerParams(radius=round(car.footprint_radius + 0.005, 3), u_max=0.3)
+    pitch = 2 * params.radius + rng.uniform(0.01, 0.03)
+    rows, cols = rng.integers(3, 6), rng.integers(3, 5)
+    p = np.array([[5.7 - pitch * (c + 0.5 * (r % 2)), 6.0 + pitch * 0.87 * (r - rows // 2)]
+                  for r in range(rows) for c in range(cols)]) + rng.uniform(-0.004, 0.004, (rows * cols, 2))
+    poses = np.concatenate([p, rng.uniform(-np.pi, np.pi, len(p))[:, None]], axis=1)
+    step = flock_step(p, nav, params, validate=False)
+    return nav, car, params, p, poses, step, safe_set_oracle(step.safe_sets, nav, params)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
+def test_holding_cars_never_close_in_on_a_stuck_downhill_neighbour(seed):
+    """Step 4b: a car that moves to a descent never gets closer to a stuck downhill neighbour
+    within 2r + 2·gap (stuck: no target in the end, held cars included); its target is still a
+    reachable descent inside W_i; a car with no such neighbour keeps the target it had without
+    holding; every held or stuck car stands or yields (away from its downhill neighbours)."""
+    from voroflock_env.dynamics.car_planner import STAY_RADIUS
+    nav, car, params, p, poses, step, inside = _holding_crowd(seed)
+    n, gap = len(p), 0.1
+    zeros = np.zeros(n)
+    free = car_aware_targets(step, poses, zeros, zeros, inside, nav, params, car, yield_gap=gap)
+    out = car_aware_targets(step, poses, zeros, zeros, inside, nav, params, car, yield_gap=gap, hold=True)
+    stuck = ~out.reachable
+    assert np.all(stuck >= ~free.reachable)  # holding only ever removes targets
+    dist = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
+    guard = (dist < 2 * params.radius + 2 * gap) & (step.f_before[None, :] < step.f_before[:, None]) & stuck[None, :]
+    np.fill_diagonal(guard, False)
+    movers = np.flatnonzero(out.reachable)
+    q = out.targets[movers]
+    for k, i in enumerate(movers):
+        assert np.all(np.linalg.norm(p[guard[i]] - q[k], axis=1) >= dist[i, guard[i]])
+        if not guard[i].any():
+            assert np.array_equal(q[k], free.targets[i])
+    assert inside(movers, q[:, None, :]).all()
+    assert np.all(nav.value(q) < step.f_before[movers] - params.epsilon)
+    plans = plan_manoeuvres(poses[movers], zeros[movers], q, lambda r, pts: inside(movers[r], pts), car, margin=0.03)
+    assert plans.feasible.all()
+    for i in np.flatnonzero(stuck):
+        if out.yielded[i]:
+            downhill = (dist[i] < 2 * params.radius + 2 * gap) & (step.f_before < step.f_before[i])
+            downhill[i] = False
+            assert np.all(np.linalg.norm(p[downhill] - out.targets[i], axis=1) > dist[i, downhill] + STAY_RADIUS)
+        else:
+            assert np.array_equal(out.targets[i], p[i])
+
+
+def test_holding_happens_on_packed_crowds():
+    """The hold above is not vacuous: over these crowds some car with a descent of its own is held."""
+    held = 0
+    for seed in range(6):
+        nav, car, params, p, poses, step, inside = _holding_crowd(seed)
+        zeros = np.zeros(len(p))
+        free = car_aware_targets(step, poses, zeros, zeros, inside, nav, params, car, yield_gap=0.1)
+        out = car_aware_targets(step, poses, zeros, zeros, inside, nav, params, car, yield_gap=0.1, hold=True)
+        held += int((free.reachable & ~out.reachable).sum())
+    assert held > 0
+
+
+def _alignment(heading, grad):
+    """cos of the angle between a heading (rad) and −∇f, (K,) from (K,) and (K, 2)."""
+    g = np.asarray(grad, float)
+    return -(np.cos(heading) * g[:, 0] + np.sin(heading) * g[:, 1]) / np.linalg.norm(g, axis=1)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_turning_cars_end_better_aligned_with_the_descent(seed):
+    """Step 6: only cars that reach none of W_i's descent points (not held ones) and do not
+    yield turn; a turning car's target is reachable inside W_i, and the planned end heading
+    there points down −∇f better than the car does now by TURN_MIN_GAIN; every other car's
+    target is the one without turning."""
+    from voroflock_env.controller import Terrain
+    from voroflock_env.dynamics.car_step import TURN_MIN_GAIN
+    nav, car, params, p, poses, step, inside = _holding_crowd(seed)
+    n = len(p)
+    zeros = np.zeros(n)
+    kw = dict(yield_gap=0.1, hold=True)
+    base = car_aware_targets(step, poses, zeros, zeros, inside, nav, params, car, **kw)
+    out = car_aware_targets(step, poses, zeros, zeros, inside, nav, params, car, turn=True, **kw)
+    t = out.turned
+    assert not base.turned.any() and not (t & (out.reachable | out.yielded)).any()
+    assert np.array_equal(out.targets[~t], base.targets[~t])
+    assert np.array_equal(base.targets[t], p[t])  # only cars that would have stood
+    plain = car_aware_targets(step, poses, zeros, zeros, inside, nav, params, car)
+    assert not (t & plain.reachable).any()  # ... and not because they were held
+    if not t.any():
+        pytest.skip("no car of this jam turns")
+    rows = np.flatnonzero(t)
+    q = out.targets[t]
+    assert inside(rows, q[:, None, :]).all()
+    plans = plan_manoeuvres(poses[t], zeros[t], q, lambda r, pts: inside(rows[r], pts), car, margin=0.03)
+    assert plans.feasible.all()
+    terrain = Terrain(nav, step.safe_sets.maps)
+    _, g_end = terrain.value_and_gradient(q, rows)
+    _, g_now = terrain.value_and_gradient(p[t], rows)
+    end = plans.heading[np.arange(len(rows)), plans.n_points - 1]
+    assert np.all(_alignment(end, g_end) > _alignment(poses[t, 2], g_now) + TURN_MIN_GAIN)
+
+
+def test_turning_happens_in_jams():
+    """The skip above is not the rule: over these jams some car turns."""
+    turned = 0
+    for seed in range(6):
+        nav, car, params, p, poses, step, inside = _holding_crowd(seed)
+        zeros = np.zeros(len(p))
+        out = car_aware_targets(step, poses, zeros, zeros, inside, nav, params, car, yield_gap=0.1, hold=True,
+                                turn=True)
+        turned += int(out.turned.sum())
+    assert turned > 0
+
+
+@pytest.mark.parametrize("name", ["voronoi-car-yield", "voronoi-car-queue"])
+def test_voronoi_car_yield_on_the_physics_keeps_every_car_inside_its_W(name):
+    """voronoi-car-yield / -queue on a jam: nine cars packed 2r + 3 cm apart in front of
+    car-corridor's gap (within the yielding range).  Cars yield, and on the recorded physics none
+    leaves the W_i it was given, crashes or touches another."""
     from voroflock_env.scenario import load_scenario
     base = load_scenario("car-corridor")
     pitch = 2 * base.vehicles.radius + 0.03
@@ -198,7 +318,7 @@ def test_voronoi_car_yield_on_the_physics_keeps_every_car_inside_its_W():
     env = parallel_env(base.with_overrides({"vehicles.count": 9, "vehicles.start.region": None,
                                             "vehicles.start.spacing": None, "vehicles.start.positions": start}))
     obs, _ = env.reset(seed=0)
-    policy = make_policy("voronoi-car-yield")
+    policy = make_policy(name)
     policy.reset(env, 0)
     yielded = 0
     for _ in range(6):

@@ -225,7 +225,7 @@ class PPOPolicy(LearnedPolicy):
         Project the actions into the safe sets with :class:`voroflock_env.SafetyFilter`.
     residual : bool, optional
         Add the Voronoi action (norm clipped to 1).  Default: what the saved config says.
-    residual_base : {"voronoi", "voronoi-car", "voronoi-car-yield"}, optional
+    residual_base : {"voronoi", "voronoi-car", "voronoi-car-yield", "voronoi-car-queue"}, optional
         Which scripted action a residual is added to.  Default: the saved config's
         ``residual_base`` (``voronoi`` for models saved before the key existed).
     residual_guard : bool, optional

@@ -138,6 +138,9 @@ register_policy("voronoi-progress",
 register_policy("voronoi-car", lambda seed=None: VoronoiCarPolicy())
 # the car-aware step with yielding (car_step's step 5): stuck cars make room for downhill ones
 register_policy("voronoi-car-yield", lambda seed=None: VoronoiCarPolicy(yield_gap=YIELD_GAP))
+# ... and holding (step 4b: no car closes in on a stuck downhill neighbour, so the room made stays)
+# and turning (step 6: a car that reaches no descent turns towards one): the car policy
+register_policy("voronoi-car-queue", lambda seed=None: VoronoiCarPolicy(yield_gap=YIELD_GAP, hold=True, turn=True))
 register_policy("greedy", lambda seed=None: GreedyPolicy())
 register_policy("random", lambda seed=None: RandomPolicy(seed))
 register_policy("olfati-saber", lambda seed=None: OlfatiSaberPolicy())

@@ -83,16 +83,21 @@ class VoronoiCarPolicy(VoronoiPolicy):
     inside W_i.  On integrator vehicles every point of W_i is reachable: it is the Voronoi policy.
     ``last_targets`` keeps the last :class:`~voroflock_env.dynamics.car_step.CarTargets`.
     ``yield_gap`` > 0 (the ``voronoi-car-yield`` policy, :data:`YIELD_GAP`): a car with no such
-    point makes room for its downhill neighbours instead (step 5 of the car-aware step).
+    point makes room for its downhill neighbours instead (step 5 of the car-aware step);
+    with ``hold`` as well no car closes in on a stuck downhill neighbour in that range (step 4b),
+    so the room made stays made; with ``turn`` a car that reaches no descent turns towards one
+    (step 6).  The ``voronoi-car-queue`` policy is all three.
     """
 
     name = "voronoi-car"
 
     def __init__(self, params=None, progress: str | None = None, step_gain: float | None = None,
-                 yield_gap: float = 0.0) -> None:
+                 yield_gap: float = 0.0, hold: bool = False, turn: bool = False) -> None:
         super().__init__(params, progress, step_gain)
-        self.name = "voronoi-car-yield" if yield_gap > 0 else "voronoi-car"
+        self.name = ("voronoi-car-queue" if hold or turn else "voronoi-car-yield") if yield_gap > 0 else "voronoi-car"
         self.yield_gap = float(yield_gap)
+        self.hold = bool(hold)
+        self.turn = bool(turn)
         self.last_targets = None
 
     def predict(self, observations: dict) -> dict:
@@ -112,7 +117,8 @@ class VoronoiCarPolicy(VoronoiPolicy):
         self.last_targets = car_aware_targets(out, poses, env.speeds, env.steering,
                                               safe_set_oracle(out.safe_sets, nav, params), nav, params, car,
                                               braking_room=braking_room_oracle(out.safe_sets, params) if flowing
-                                              else None, yield_gap=self.yield_gap)
+                                              else None, yield_gap=self.yield_gap, hold=self.hold,
+                                              turn=self.turn)
         self.compute_seconds += time.perf_counter() - t0
         self.last_step = out
         return self._per_agent((self.last_targets.targets - out.safe_sets.positions) / params.u_max, observations)
@@ -124,10 +130,11 @@ class VoronoiCarPolicy(VoronoiPolicy):
 YIELD_GAP = 0.1
 
 #: The scripted policies a learned residual can be added to (training key ``residual_base``):
-#: the paper's step, or the car-aware step, with or without yielding (the same action on
-#: integrator vehicles).
+#: the paper's step, or the car-aware step, with or without yielding and holding (the same action
+#: on integrator vehicles).
 RESIDUAL_BASES = {"voronoi": VoronoiPolicy, "voronoi-car": VoronoiCarPolicy,
-                  "voronoi-car-yield": lambda: VoronoiCarPolicy(yield_gap=YIELD_GAP)}
+                  "voronoi-car-yield": lambda: VoronoiCarPolicy(yield_gap=YIELD_GAP),
+                  "voronoi-car-queue": lambda: VoronoiCarPolicy(yield_gap=YIELD_GAP, hold=True, turn=True)}
 
 
 def residual_base_policy(base: str = "voronoi", label: str = "residual_base"):

@@ -76,8 +76,8 @@ class CommonTrainConfig:
     """``none`` | ``filter_eval`` | ``filter`` | ``residual`` (see :mod:`baselines.training.sb3`)."""
     residual_base: str = "voronoi"
     """``residual`` mode: the scripted policy the action is added to, ``voronoi`` | ``voronoi-car``
-    | ``voronoi-car-yield`` (the same on integrators; on cars in waypoint mode the car-aware step,
-    without or with yielding)."""
+    | ``voronoi-car-yield`` | ``voronoi-car-queue`` (the same on integrators; on cars in waypoint
+    mode the car-aware step, without or with yielding, and with holding too)."""
     residual_guard: bool = False
     """``residual`` mode: execute the sum only where it descends (f < f(p_i) − ε inside
     W_i ∩ B_{u_max}) and the car reaches it this period, the base's action elsewhere

@@ -12,7 +12,7 @@ Modes (``mode`` in the config)
 * ``filter``: the filter in the loop (each copy wrapped in the filter, reward penalty
   ``filter_penalty · filter_correction / u_max``); evaluated with the filter.
 * ``residual``: the policy's action is added to the Voronoi policy's (norm clipped to 1), or
-  with ``residual_base: voronoi-car`` (``voronoi-car-yield``) to the car-aware step's (cars in
+  with ``residual_base: voronoi-car`` (``-yield``, ``-queue``) to the car-aware step's (cars in
   waypoint mode; the same action on integrators); evaluated the same way
   (:class:`baselines.policies.learned.PPOPolicy` reads the saved config).  With
   ``residual_filtered: true`` the sum then goes through the safety filter (``filter_mode``) in

@@ -248,7 +248,7 @@ class VoroflockVecEnv(VecEnv):
         ``"filter"`` / ``"residual+filter"``: reward penalty per unit of ``filter_correction / u_max``.
     filter_mode : {"safe", "safe+progress", "safe+reachable"}
         The :class:`~voroflock_env.SafetyFilter` mode in those modes.
-    residual_base : {"voronoi", "voronoi-car", "voronoi-car-yield"}
+    residual_base : {"voronoi", "voronoi-car", "voronoi-car-yield", "voronoi-car-queue"}
         ``"residual"`` / ``"residual+filter"``: the scripted policy the action is added to.
     residual_guard : bool
         Those modes: the sum only where it descends and the car reaches it, else the base's

@@ -22,6 +22,13 @@ target it does reach is reached within the tracking error only, so f can rise by
    period as the env's waypoint step), a few per car per round, batched over cars; the first
    candidate with a feasible manoeuvre is the car's target;
 4. none: the car's own position (the env's planner stays: the car brakes inside W_i);
+4b. holding (``hold``, with ``yield_gap`` > 0; in the ``voronoi-car-queue`` policy): a car does not
+   close in on a *stuck* downhill neighbour (one left with no target by 1–4) within
+   ``2r + 2·yield_gap``: its candidates that shrink the distance to one are dropped and it is
+   planned again; with none left it is stuck too, so the hold spreads back along a queue.
+   Without it, the car behind a yielding one takes the room it has just made (the yielding
+   car, no longer stuck, then moves back: the pair shuttles) and a crowd packed at a narrow
+   mouth never loosens; with it, the room made stays made (measured in the README);
 5. yielding (``yield_gap`` > 0, the ``voronoi-car-yield`` policy; off by default): a car left
    with no target in 1–4 whose *downhill* neighbours (``f(p_j) < f(p_i)``) lie within
    ``2r + 2·yield_gap`` of it makes room for them instead: its target is the reachable point
@@ -32,6 +39,14 @@ target it does reach is reached within the tracking error only, so f can rise by
    the car ahead only gets room when the ones behind give it: yielding breaks that (measured
    in the README).  The cost: f rises at the yielding cars, by at most u_max·√2 a period
    (problem (3)'s descent is given up there, never W_i: a reachable point of W_i is safe).
+6. turning (``turn``; in the ``voronoi-car-queue`` policy): a car that has not yielded and cannot
+   reach any of W_i's descent points (not a held one: the leader of a jam, facing along the wall
+   beside a mouth) turns towards them instead: every point of its polar grid is planned, and the target
+   is the one whose planned end heading points most nearly down −∇f there, less
+   :data:`TURN_CLIMB_COST` per metre of f climbed, if it aligns the car better than now by at
+   least :data:`TURN_MIN_GAIN` (the cosine).  Typically a reverse that swings the nose round; the
+   next period's descent is then within reach.  Like yielding it gives up problem (3)'s descent
+   for that period, never W_i.
 
 Because the env plans the same target with the same planner and inputs, the manoeuvre it drives
 is the one found feasible here.  Pure arrays: no env, no pymunk.
@@ -72,6 +87,8 @@ class CarTargets:
         Candidates given to the planner.
     yielded : (N,) bool
         The target makes room for downhill neighbours (step 5; ``reachable`` is False there).
+    turned : (N,) bool
+        The target turns the car towards −∇f (step 6; ``reachable`` is False there).
     """
 
     targets: np.ndarray
@@ -80,6 +97,7 @@ class CarTargets:
     strict: np.ndarray
     candidates_planned: np.ndarray
     yielded: np.ndarray
+    turned: np.ndarray
 
 
 def _polar_grid(safe, rel, nav, params: ControllerParams, directions: int, radii):
@@ -127,12 +145,13 @@ def _candidates(step, nav, params: ControllerParams, directions: int, radii):
     span = float(np.max(d2, initial=0.0)) + 2.0  # every first-tier key < span - 1
     key = np.where(strict, d2, np.where(descends, span + d2, np.inf))
     key[:, 0] = np.where(strict[:, 0], -1.0, np.where(descends[:, 0], span - 1.0, np.inf))
-    return cand, key, strict, fq.reshape(n, j)
+    return cand, key, strict, fq.reshape(n, j), grad.reshape(n, j, 2)
 
 
 def car_aware_targets(step, poses, speeds, steering, inside, nav, params: ControllerParams, car: CarParams, *,
                       directions: int = 16, radii=(1.0, 2.0 / 3.0, 1.0 / 3.0), batch: int = 4,
-                      margin: float = 0.03, braking_room=None, yield_gap: float = 0.0) -> CarTargets:
+                      margin: float = 0.03, braking_room=None, yield_gap: float = 0.0,
+                      hold: bool = False, turn: bool = False) -> CarTargets:
     """The car-aware p_i(k+1) of every car (see the module docstring).
 
     Parameters
@@ -162,6 +181,14 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
     yield_gap : float
         Step 5 (m): a car with no target yields to downhill neighbours closer than
         ``2r + 2·yield_gap``; 0 (default) switches it off.
+    hold : bool
+        Step 4b (with ``yield_gap`` > 0): a car does not close in on a *stuck* downhill neighbour
+        within ``2r + 2·yield_gap`` (one left without a target by 1–4, or held itself): its
+        candidates that shrink the distance to one are dropped, and with none left it is stuck
+        too (and yields, step 5).
+    turn : bool
+        Step 6: a car that reaches none of W_i's descent points and does not yield turns towards
+        them (the reachable point whose planned end heading points most nearly down −∇f).
 
     Returns
     -------
@@ -169,13 +196,20 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
     """
     poses = np.asarray(poses, dtype=float).reshape(-1, 3)
     n = len(poses)
-    cand, key, strict, f_cand = _candidates(step, nav, params, int(directions), radii)
+    cand, key, strict, f_cand, g_cand = _candidates(step, nav, params, int(directions), radii)
     chosen, planned = first_reachable(cand, key, poses, speeds, steering, inside, car, batch=batch, margin=margin,
                                       braking_room=braking_room)
     targets = step.safe_sets.positions.copy()
     got = chosen >= 0
+    unreachable = ~got  # no reachable descent at all (held cars, below, have one)
     targets[got] = cand[np.flatnonzero(got), chosen[got]]
     yielded = np.zeros(n, dtype=bool)
+    if hold and yield_gap > 0.0 and not got.all():
+        chosen, got, planned = _hold(step, cand, key, chosen, planned, poses, speeds, steering, inside, car,
+                                     params, float(yield_gap), batch=batch, margin=margin,
+                                     braking_room=braking_room)
+        targets = step.safe_sets.positions.copy()
+        targets[got] = cand[np.flatnonzero(got), chosen[got]]
     if yield_gap > 0.0 and not got.all():
         stuck = np.flatnonzero(~got)
         # the polar grid and its f, as _candidates computed them (column 0 is the paper's point)
@@ -193,9 +227,106 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
         yielded[stuck[moves]] = True
         planned = planned.copy()
         planned[stuck] += yplanned
+    turned = np.zeros(n, dtype=bool)
+    if turn:
+        left = np.flatnonzero(unreachable & ~yielded & np.isfinite(key).any(axis=1))
+        if left.size:
+            tcol, tplanned = _turn_targets(step, left, cand[left, 1:], f_cand[left, 1:], g_cand[left, 1:], poses,
+                                           speeds, steering, inside, nav, car, margin=margin, braking_room=braking_room)
+            moves = tcol >= 0
+            targets[left[moves]] = cand[left[moves], 1 + tcol[moves]]
+            turned[left[moves]] = True
+            planned = planned.copy()
+            planned[left] += tplanned
     return CarTargets(targets=targets, reachable=got, paper_reachable=got & (chosen == 0),
                       strict=got & strict[np.arange(n), np.maximum(chosen, 0)], candidates_planned=planned,
-                      yielded=yielded)
+                      yielded=yielded, turned=turned)
+
+
+def _hold(step, cand, key, chosen, planned, poses, speeds, steering, inside, car: CarParams,
+          params: ControllerParams, gap: float, *, batch: int, margin: float, braking_room):
+    """Step 4b: re-plan, without the candidates that close in on a stuck downhill neighbour
+    within ``2r + 2·gap``, every car whose chosen point does; a car left with none is stuck
+    too, so the hold spreads back along a queue (to a fixed point: the stuck set only grows).
+    Returns the updated ``chosen``, ``got`` and ``planned``."""
+    p = step.safe_sets.positions
+    n = len(p)
+    f0 = step.f_before
+    dist = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)  # (N, N)
+    near = (dist < 2.0 * params.radius + 2.0 * gap) & (f0[None, :] < f0[:, None])
+    np.fill_diagonal(near, False)
+    chosen = chosen.copy()
+    planned = planned.copy()
+    speeds = np.broadcast_to(np.asarray(speeds, dtype=float), (n,))
+    steering = np.broadcast_to(np.asarray(steering, dtype=float), (n,))
+    while True:
+        got = chosen >= 0
+        guard = near & ~got[None, :]  # (N, N): stuck downhill neighbours in range
+        rows = np.flatnonzero(got & guard.any(axis=1))
+        if rows.size == 0:
+            break
+        # (R, J, N): how much each candidate shrinks the distance to each guarded neighbour
+        closer = dist[rows][:, None, :] - np.linalg.norm(cand[rows][:, :, None, :] - p[None, None, :, :], axis=3)
+        bad = np.where(guard[rows][:, None, :], closer > 0.0, False).any(axis=2)  # (R, J)
+        hit = bad[np.arange(rows.size), chosen[rows]]
+        if not hit.any():
+            break
+        rows, bad = rows[hit], bad[hit]
+        rkey = np.where(bad, np.inf, key[rows])
+        rchosen, rplanned = first_reachable(
+            cand[rows], rkey, poses[rows], speeds[rows], steering[rows],
+            lambda r, pts: inside(rows[np.asarray(r, dtype=np.intp)], pts), car, batch=batch, margin=margin,
+            braking_room=None if braking_room is None else
+            (lambda r, pts: braking_room(rows[np.asarray(r, dtype=np.intp)], pts)))
+        chosen[rows] = rchosen
+        planned[rows] += rplanned
+    return chosen, chosen >= 0, planned
+
+
+#: Step 6: the least gain in heading alignment (cosine) with −∇f that makes a turning move worth
+#: it, and the climb (m of f) that costs as much as a unit of alignment.
+TURN_MIN_GAIN = 0.2
+TURN_CLIMB_COST = 1.0
+
+
+def _turn_targets(step, cars, grid, f_grid, g_grid, poses, speeds, steering, inside, nav, car: CarParams, *,
+                  margin: float, braking_room):
+    """Step 6's (S,) column of ``grid`` (S, J, 2) for each car of ``cars`` (S,) (−1: none): the
+    reachable point whose planned end heading points most nearly down −∇f there (f ``f_grid``
+    (S, J), ∇f ``g_grid`` (S, J, 2)), less :data:`TURN_CLIMB_COST` per metre of f climbed, and
+    better aligned than the car is now by :data:`TURN_MIN_GAIN`.  Every point is planned (one
+    batch): the end heading is the planner's.  Returns it and the (S,) candidates planned."""
+    p = step.safe_sets.positions
+    s_n, j = grid.shape[:2]
+    here = p[cars]
+    ok = np.isfinite(f_grid) & (np.linalg.norm(grid - here[:, None, :], axis=2) > STAY_RADIUS)
+    sk, jk = np.nonzero(ok)
+    out = np.full(s_n, -1, dtype=np.intp)
+    if sk.size == 0:
+        return out, np.zeros(s_n, dtype=np.intp)
+    rows = cars[sk]
+    speeds = np.broadcast_to(np.asarray(speeds, dtype=float), (len(p),))
+    steering = np.broadcast_to(np.asarray(steering, dtype=float), (len(p),))
+    plans = plan_manoeuvres(poses[rows], speeds[rows], grid[sk, jk],
+                            lambda r, pts: inside(rows[np.asarray(r, dtype=np.intp)], pts), car, margin=margin,
+                            steering=steering[rows],
+                            braking_room=None if braking_room is None else
+                            (lambda r, pts: braking_room(rows[np.asarray(r, dtype=np.intp)], pts)))
+    end = plans.heading[np.arange(sk.size), plans.n_points - 1]
+    g = g_grid[sk, jk]
+    gn = np.maximum(np.linalg.norm(g, axis=1), 1e-12)
+    align = -(np.cos(end) * g[:, 0] + np.sin(end) * g[:, 1]) / gn
+    _, g0 = Terrain(nav, step.safe_sets.maps).value_and_gradient(here, cars)
+    h0 = poses[cars, 2]
+    now = -(np.cos(h0) * g0[:, 0] + np.sin(h0) * g0[:, 1]) / np.maximum(np.linalg.norm(g0, axis=1), 1e-12)
+    score = align - TURN_CLIMB_COST * np.maximum(f_grid[sk, jk] - step.f_before[cars][sk], 0.0)
+    good = plans.feasible & (align > now[sk] + TURN_MIN_GAIN)
+    score = np.where(good, score, -np.inf)
+    order = np.lexsort((jk, -score, sk))  # per car: best score first, then grid order
+    first = order[np.r_[True, sk[order][1:] != sk[order][:-1]]]
+    first = first[np.isfinite(score[first])]
+    out[sk[first]] = jk[first]
+    return out, np.bincount(sk, minlength=s_n).astype(np.intp)
 
 
 def _yield_keys(step, stuck, grid, f_grid, params: ControllerParams, gap: float):
