@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.resources
 import math
 import pickle
@@ -89,8 +90,8 @@ def test_builtin_names():
 
 
 def test_car_variants_of_every_integrator_builtin():
-    """``car-NAME``: the same map, goal and controller with waypoint-mode cars whose radius
-    covers the body, a start lattice that fits them, 1.5x the step budget; saved, it reloads as
+    """``car-NAME``: the same map, goal and controller (with the 8-connected f) with waypoint-mode
+    cars whose radius covers the body, a start lattice that fits them, 1.5x the step budget; saved, it reloads as
     the same scenario; a start realised from it is valid for its radius."""
     from voroflock_env.dynamics.car_params import CarParams
     from voroflock_env.scenario import car_variant_names
@@ -102,7 +103,8 @@ def test_car_variants_of_every_integrator_builtin():
         base, car = load_scenario(name[4:]), load_scenario(name)
         assert car.name == name and car.dynamics.model == "car" and car.dynamics.action == "waypoint"
         assert car.vehicles.radius >= CarParams().footprint_radius
-        assert car.controller == base.controller and car.procedural == base.procedural
+        assert car.controller == dataclasses.replace(base.controller, connectivity=8)
+        assert car.procedural == base.procedural
         if base.procedural is None:
             assert car.map == base.map
         assert car.episode.max_steps == int(np.ceil(1.5 * base.episode.max_steps))

@@ -14,7 +14,7 @@
 #
 # README, "A learned car policy".
 scenario: car-families
-overrides: {}
+overrides: {controller.connectivity: 4}   # the f it was trained on (car variants: 8 since 2026-12-25)
 copies: 2
 subprocess: false
 vector_env: false              # cars: per-copy envs

@@ -17,7 +17,7 @@
 # alone (400-416/s), deterministic, but not its model.zip (trained on an earlier main);
 # README, "A learned car policy".
 scenario: car-families
-overrides: {}
+overrides: {controller.connectivity: 4}   # the f it was trained on (car variants: 8 since 2026-12-25)
 copies: 2
 subprocess: false
 vector_env: false              # cars: per-copy envs

@@ -524,6 +524,12 @@ CAR_STEP_BUDGET = 1.5
 #: spacing beyond two radii (m).
 CAR_RADIUS_SLACK = 0.005
 CAR_SPACING_SLACK = 0.1
+#: The navigation grid's connectivity in a car variant: 8 (Dijkstra with diagonal moves), not the
+#: paper's 4.  The 4-connected f is an L1 (staircase) distance: where the geodesic bends, a car on
+#: it sees every turn of its 0.5 m radius as uphill (a quarter turn gains as much along one axis
+#: as it climbs along the other), and with no reachable descent it stands for ever (car-u-trap,
+#: car-two-gaps; README "Yielding").  Integrators turn on the spot and keep the paper's choice.
+CAR_CONNECTIVITY = 8
 
 
 def car_radius(scenario: Scenario) -> float:
@@ -540,13 +546,14 @@ def car_variant(scenario: Scenario) -> Scenario:
     "centre in W_i" keeps the body in the free set); a lattice start (region or procedural) with
     spacing at least ``2 r +`` :data:`CAR_SPACING_SLACK`; explicit start positions are kept (the
     validation rejects them if they no longer fit); ``episode.max_steps`` times
-    :data:`CAR_STEP_BUDGET`; named ``car-NAME``.  A car scenario is returned as is.
+    :data:`CAR_STEP_BUDGET`; the 8-connected navigation function (:data:`CAR_CONNECTIVITY`);
+    named ``car-NAME``.  A car scenario is returned as is.
     """
     if scenario.dynamics.model == "car":
         return scenario
     radius = car_radius(scenario)
     over = {"name": CAR_PREFIX + scenario.name, "dynamics": {"model": "car", "action": "waypoint"},
-            "vehicles.radius": radius,
+            "vehicles.radius": radius, "controller.connectivity": CAR_CONNECTIVITY,
             "episode.max_steps": int(math.ceil(CAR_STEP_BUDGET * scenario.episode.max_steps))}
     spacing = scenario.vehicles.start.spacing
     if spacing is not None and spacing < 2.0 * radius + CAR_SPACING_SLACK:

@@ -1,6 +1,7 @@
 backend: sb3
 scenario: car-families
-overrides: {}
+overrides:
+  controller.connectivity: 4
 total_timesteps: 153600
 seed: 0
 mode: residual

@@ -1,6 +1,7 @@
 backend: sb3
 scenario: car-families
-overrides: {}
+overrides:
+  controller.connectivity: 4
 total_timesteps: 76800
 seed: 0
 mode: residual
