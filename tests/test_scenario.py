@@ -94,7 +94,7 @@ def test_car_variants_of_every_integrator_builtin():
     cars whose radius covers the body, a start lattice that fits them, 1.5x the step budget; saved, it reloads as
     the same scenario; a start realised from it is valid for its radius."""
     from voroflock_env.dynamics.car_params import CarParams
-    from voroflock_env.scenario import car_variant_names
+    from voroflock_env.scenario import CAR_CONNECTIVITY, car_variant_names
 
     names = car_variant_names()
     integrators = [n for n in BUILTINS if load_scenario(n).dynamics.model == "integrator"]
@@ -103,7 +103,7 @@ def test_car_variants_of_every_integrator_builtin():
         base, car = load_scenario(name[4:]), load_scenario(name)
         assert car.name == name and car.dynamics.model == "car" and car.dynamics.action == "waypoint"
         assert car.vehicles.radius >= CarParams().footprint_radius
-        assert car.controller == dataclasses.replace(base.controller, connectivity=8)
+        assert car.controller == dataclasses.replace(base.controller, connectivity=CAR_CONNECTIVITY)
         assert car.procedural == base.procedural
         if base.procedural is None:
             assert car.map == base.map

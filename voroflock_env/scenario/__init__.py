@@ -86,8 +86,8 @@ from .model import (
     VehicleSpec,
 )
 from .limits import LIMITS_ENV, ScenarioLimits
-from .parse import (CAR_PREFIX, builtin_names, builtin_path, car_radius, car_variant, car_variant_names, load_scenario,
-                    parse_scenario)
+from .parse import (CAR_CONNECTIVITY, CAR_PREFIX, builtin_names, builtin_path, car_radius, car_variant,
+                    car_variant_names, load_scenario, parse_scenario)
 from .procedural import generate_random_scenario
 
 __all__ = [
@@ -112,6 +112,7 @@ __all__ = [
     "car_variant",
     "car_variant_names",
     "CAR_PREFIX",
+    "CAR_CONNECTIVITY",
     "builtin_path",
     "generate_random_scenario",
 ]

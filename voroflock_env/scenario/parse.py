@@ -51,8 +51,8 @@ from .model import (
     _builder,
 )
 
-__all__ = ["parse_scenario", "load_scenario", "builtin_names", "builtin_path", "CAR_PREFIX", "car_radius",
-           "car_variant", "car_variant_names"]
+__all__ = ["parse_scenario", "load_scenario", "builtin_names", "builtin_path", "CAR_PREFIX", "CAR_CONNECTIVITY",
+           "car_radius", "car_variant", "car_variant_names"]
 
 
 # ============================================================================ parsing
