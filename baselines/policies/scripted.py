@@ -130,8 +130,8 @@ class VoronoiCarPolicy(VoronoiPolicy):
 YIELD_GAP = 0.1
 
 #: The scripted policies a learned residual can be added to (training key ``residual_base``):
-#: the paper's step, or the car-aware step, with or without yielding and holding (the same action
-#: on integrator vehicles).
+#: the paper's step, or the car-aware step, with or without yielding, holding and turning (the
+#: same action on integrator vehicles).
 RESIDUAL_BASES = {"voronoi": VoronoiPolicy, "voronoi-car": VoronoiCarPolicy,
                   "voronoi-car-yield": lambda: VoronoiCarPolicy(yield_gap=YIELD_GAP),
                   "voronoi-car-queue": lambda: VoronoiCarPolicy(yield_gap=YIELD_GAP, hold=True, turn=True)}

@@ -77,7 +77,7 @@ class CommonTrainConfig:
     residual_base: str = "voronoi"
     """``residual`` mode: the scripted policy the action is added to, ``voronoi`` | ``voronoi-car``
     | ``voronoi-car-yield`` | ``voronoi-car-queue`` (the same on integrators; on cars in waypoint
-    mode the car-aware step, without or with yielding, and with holding too)."""
+    mode the car-aware step, without or with yielding, and with holding and turning too)."""
     residual_guard: bool = False
     """``residual`` mode: execute the sum only where it descends (f < f(p_i) − ε inside
     W_i ∩ B_{u_max}) and the car reaches it this period, the base's action elsewhere
