@@ -73,11 +73,11 @@ def test_listing_into_a_closed_pipe_is_quiet():
 
 
 def test_benchmark_on_a_car_variant_writes_the_car_table(tmp_path, capsys):
-    rc = main(["benchmark", "--scenarios", "car-paper-fig4", "--policies", "voronoi,voronoi-car", "--episodes", "1",
-               "--steps", "2", "--out", str(tmp_path), "--quiet"])
+    rc = main(["benchmark", "--scenarios", "car-paper-fig4", "--policies", "voronoi,voronoi-car,voronoi-car-queue",
+               "--episodes", "1", "--steps", "2", "--out", str(tmp_path), "--quiet"])
     assert rc == 0
     doc = (tmp_path / "results.md").read_text()
-    assert "## Cars" in doc and "| voronoi-car | car-paper-fig4 |" in doc
+    assert "## Cars" in doc and "| voronoi-car | car-paper-fig4 |" in doc and "| voronoi-car-queue | car-paper-fig4 |" in doc
     records = json.loads((tmp_path / "results.json").read_text())
     records = records["records"] if isinstance(records, dict) else records
     for r in records:
