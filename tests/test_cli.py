@@ -77,7 +77,8 @@ def test_benchmark_on_a_car_variant_writes_the_car_table(tmp_path, capsys):
                "--episodes", "1", "--steps", "2", "--out", str(tmp_path), "--quiet"])
     assert rc == 0
     doc = (tmp_path / "results.md").read_text()
-    assert "## Cars" in doc and "| voronoi-car | car-paper-fig4 |" in doc and "| voronoi-car-queue | car-paper-fig4 |" in doc
+    assert "## Cars" in doc and "| voronoi-car | car-paper-fig4 |" in doc
+    assert "| voronoi-car-queue | car-paper-fig4 |" in doc
     records = json.loads((tmp_path / "results.json").read_text())
     records = records["records"] if isinstance(records, dict) else records
     for r in records:
