@@ -242,8 +242,8 @@ def test_holding_cars_never_close_in_on_a_stuck_downhill_neighbour(seed):
             assert np.array_equal(out.targets[i], p[i])
 
 
-def test_holding_happens_on_packed_crowds():
-    """The hold above is not vacuous: over these crowds some car with a descent of its own is held."""
+def test_holding_happens_in_jams():
+    """The hold above is not vacuous: over these jams some car with a descent of its own is held."""
     held = 0
     for seed in range(6):
         nav, car, params, p, poses, step, inside = _holding_crowd(seed)
