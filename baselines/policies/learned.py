@@ -40,7 +40,7 @@ __all__ = ["LearnedPolicy", "PPOPolicy", "RLlibPolicy", "make_ppo_policy", "make
 #: The shipped model (trained with ``configs/train/ppo_families.yaml``: the map-family mix).
 SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "models" / "ppo_integrator" / "model.zip"
 #: The shipped car policy (trained with ``configs/train/ppo_car.yaml``; ``ppo-car``): a guarded
-#: residual on ``voronoi-car-yield``.
+#: residual on ``voronoi-car-queue``.
 SHIPPED_CAR_MODEL = Path(__file__).resolve().parents[1] / "models" / "ppo_car" / "model.zip"
 #: The shipped RLlib run (trained with ``configs/train/rllib_ppo.yaml``).
 SHIPPED_RLLIB = Path(__file__).resolve().parents[1] / "models" / "rllib_integrator"

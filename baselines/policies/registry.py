@@ -146,7 +146,7 @@ register_policy("random", lambda seed=None: RandomPolicy(seed))
 register_policy("olfati-saber", lambda seed=None: OlfatiSaberPolicy())
 # learned: the shipped model, or ppo:PATH (stable-baselines3 is imported only when one is made)
 register_policy("ppo", make_ppo_policy)
-# the shipped car policy (waypoint mode, a guarded residual on voronoi-car-yield), or ppo-car:PATH
+# the shipped car policy (waypoint mode, a guarded residual on voronoi-car-queue), or ppo-car:PATH
 register_policy("ppo-car", make_ppo_car_policy)
 # an RLlib checkpoint, rllib:PATH (ray[rllib] is imported only when one is made)
 register_policy("rllib", make_rllib_policy)

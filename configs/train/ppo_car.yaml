@@ -1,27 +1,27 @@
 # The shipped car policy (`ppo-car`, filtered `ppo-car+filter`: the same actions), a guarded
-# residual on car-like vehicles (pymunk, waypoint mode) on the map-family mix (`car-families`:
-# the `families` maps with 10 default cars, a new map from a random family at every reset):
-# residual PPO on the car-aware step with yielding (`residual_base:
-# voronoi-car-yield`) whose sum (policy's + base's waypoint) is executed only where it descends
-# (f < f(p_i) - eps inside W_i) and the car's planner reaches it this period, the base's waypoint
-# elsewhere (`residual_guard: true`, voroflock_env.safety.descent_guard): the network chooses
-# among the moves eq. (3) allows and never stands where the car-aware step would move.
+# residual on car-like vehicles (pymunk, waypoint mode) on the map-family mix (`car-families`,
+# the car variants' 8-connected f): residual PPO on `voronoi-car-queue` (the car-aware step with
+# yielding, holding and turning: the analytic car policy that gathers on every car built-in) whose
+# sum (policy's + base's waypoint) is executed only where it descends (f < f(p_i) - eps inside
+# W_i) and the car's planner reaches it this period, the base's waypoint elsewhere
+# (`residual_guard: true`, voroflock_env.safety.descent_guard).
 #
 #   voroflock train configs/train/ppo_car.yaml --out baselines/models/ppo_car
 #
-# Cars keep one ParallelEnv per copy (pymunk spaces are per env).  The first car policy, an
-# unguarded residual on voronoi-car, is configs/train/ppo_car_unguarded.yaml.
+# The same recipe on voronoi-car-yield and the 4-connected f (the shipped policy until
+# 2026-12-25) is configs/train/ppo_car_yield.yaml; the first car policy, an unguarded residual on
+# voronoi-car, configs/train/ppo_car_unguarded.yaml.
 #
 # README, "A learned car policy".
 scenario: car-families
-overrides: {controller.connectivity: 4}   # the f it was trained on (car variants: 8 since 2026-12-25)
+overrides: {}                   # the car variants' 8-connected f
 copies: 2
 subprocess: false
 vector_env: false              # cars: per-copy envs
 total_timesteps: 153600        # agent-transitions (car-steps): 120 PPO iterations
 seed: 0                        # training env seeds 0 and 1, then each copy's own generator
 mode: residual
-residual_base: voronoi-car-yield
+residual_base: voronoi-car-queue
 residual_guard: true
 bc_demos: null
 ppo:

@@ -1,10 +1,11 @@
 backend: sb3
 scenario: car-families
-overrides: {}
+overrides:
+  controller.connectivity: 4
 total_timesteps: 153600
 seed: 0
 mode: residual
-residual_base: voronoi-car-queue
+residual_base: voronoi-car-yield
 residual_guard: true
 filter_penalty: 1.0
 filter_mode: safe
