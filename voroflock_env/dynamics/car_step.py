@@ -219,9 +219,8 @@ def car_aware_targets(step, poses, speeds, steering, inside, nav, params: Contro
         steering = np.broadcast_to(np.asarray(steering, dtype=float), (n,))
         ychosen, yplanned = first_reachable(
             ycand, ykey, poses[stuck], speeds[stuck], steering[stuck],
-            lambda r, pts: inside(stuck[np.asarray(r, dtype=np.intp)], pts), car, batch=batch, margin=margin,
-            braking_room=None if braking_room is None else
-            (lambda r, pts: braking_room(stuck[np.asarray(r, dtype=np.intp)], pts)))
+            _on_rows(inside, stuck), car, batch=batch, margin=margin,
+            braking_room=_on_rows(braking_room, stuck))
         moves = ychosen >= 0
         targets[stuck[moves]] = ycand[np.flatnonzero(moves), ychosen[moves]]
         yielded[stuck[moves]] = True
@@ -275,9 +274,8 @@ def _hold(step, cand, key, chosen, planned, poses, speeds, steering, inside, car
         rkey = np.where(bad, np.inf, key[rows])
         rchosen, rplanned = first_reachable(
             cand[rows], rkey, poses[rows], speeds[rows], steering[rows],
-            lambda r, pts: inside(rows[np.asarray(r, dtype=np.intp)], pts), car, batch=batch, margin=margin,
-            braking_room=None if braking_room is None else
-            (lambda r, pts: braking_room(rows[np.asarray(r, dtype=np.intp)], pts)))
+            _on_rows(inside, rows), car, batch=batch, margin=margin,
+            braking_room=_on_rows(braking_room, rows))
         chosen[rows] = rchosen
         planned[rows] += rplanned
     return chosen, chosen >= 0, planned
@@ -308,10 +306,9 @@ def _turn_targets(step, cars, grid, f_grid, g_grid, poses, speeds, steering, ins
     speeds = np.broadcast_to(np.asarray(speeds, dtype=float), (len(p),))
     steering = np.broadcast_to(np.asarray(steering, dtype=float), (len(p),))
     plans = plan_manoeuvres(poses[rows], speeds[rows], grid[sk, jk],
-                            lambda r, pts: inside(rows[np.asarray(r, dtype=np.intp)], pts), car, margin=margin,
+                            _on_rows(inside, rows), car, margin=margin,
                             steering=steering[rows],
-                            braking_room=None if braking_room is None else
-                            (lambda r, pts: braking_room(rows[np.asarray(r, dtype=np.intp)], pts)))
+                            braking_room=_on_rows(braking_room, rows))
     end = plans.heading[np.arange(sk.size), plans.n_points - 1]
     g = g_grid[sk, jk]
     gn = np.maximum(np.linalg.norm(g, axis=1), 1e-12)
@@ -355,6 +352,14 @@ def _yield_keys(step, stuck, grid, f_grid, params: ControllerParams, gap: float)
     return key
 
 
+def _on_rows(oracle, rows):
+    """``oracle`` (``(cars, points) -> bool``, the env's W_i or braking-room test) for a batch whose
+    row k is car ``rows[k]``; None stays None."""
+    if oracle is None:
+        return None
+    return lambda r, pts: oracle(rows[np.asarray(r, dtype=np.intp)], pts)
+
+
 def first_reachable(cand, key, poses, speeds, steering, inside, car: CarParams, *, batch: int = 4,
                     margin: float = 0.03, braking_room=None):
     """Per car, the best-ranked candidate point the env's planner can reach this period.
@@ -384,10 +389,9 @@ def first_reachable(cand, key, poses, speeds, steering, inside, car: CarParams, 
         rank = pos[rows] + np.arange(take.sum()) - np.repeat(np.cumsum(take) - take, take)
         col = order[rows, rank]
         plans = plan_manoeuvres(poses[rows], speeds[rows], cand[rows, col],
-                                lambda r, pts: inside(rows[np.asarray(r, dtype=np.intp)], pts), car,
+                                _on_rows(inside, rows), car,
                                 margin=margin, steering=steering[rows],
-                                braking_room=None if braking_room is None else
-                                (lambda r, pts: braking_room(rows[np.asarray(r, dtype=np.intp)], pts)))
+                                braking_room=_on_rows(braking_room, rows))
         planned[todo] += take
         pos[todo] += take
         for k in np.flatnonzero(plans.feasible)[::-1]:  # the best-ranked feasible of each car wins
