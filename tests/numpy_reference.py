@@ -13,6 +13,8 @@ forms, ``_sample`` with ``_segments``, ``_check_points`` and ``_durations`` (mai
 unchanged but for their docstrings.  Not used by the package.
 """
 
+import math
+
 import numpy as np
 import shapely
 from pymunk.batch import BodyFields as _F
@@ -420,8 +422,66 @@ def tracker_call(self, world):
     hold = self.done | wait
     thr = np.where(hold, _clip(-self.gain * v, -1.0, 1.0), thr)
     steer = np.where(self.done, 0.0, steer)
+    if self.shield_on:
+        shield_brake(self, world, pos, e, v, delta_now, stopped, thr, steer)
     self.elapsed += prm.physics_dt
     return thr, steer
+
+
+def _stop_arc_leaves(p, vel, yaw_rate, reach, step, centre, table):
+    """The stopping arc along ``vel`` turning at the yaw rate, every ``step`` m, against the sector bounds."""
+    m = len(table)
+    sp = math.sqrt(vel[0] * vel[0] + vel[1] * vel[1])
+    if sp == 0.0:
+        return False
+    u = (vel[0] / sp, vel[1] / sp)
+    k = yaw_rate / sp
+    n_pts = max(int(math.ceil(reach / step)), 1)
+    for q in range(1, n_pts + 1):
+        s = reach * q / n_pts
+        half = 0.5 * k * s
+        chord = s if abs(half) < 1e-12 else math.sin(half) / (0.5 * k)
+        ch, sh = math.cos(half), math.sin(half)
+        rx = p[0] + chord * (u[0] * ch - u[1] * sh) - centre[0]
+        ry = p[1] + chord * (u[1] * ch + u[0] * sh) - centre[1]
+        dist = math.sqrt(rx * rx + ry * ry)
+        if dist == 0.0:
+            continue
+        j = int(math.floor(math.atan2(ry, rx) * (m / (2.0 * math.pi)))) % m
+        if not dist < table[j]:
+            return True
+    return False
+
+
+def shield_brake(self, world, pos, e, v, delta_now, stopped, thr, steer):
+    """The tracker's safety shield (in place): halt a moving car whose stopping arc leaves W_i."""
+    prm = self.params
+    vel, yaw = self._motion(world, e[:, 0], e[:, 1], v, delta_now)
+    for i in range(len(v)):
+        if self.done[i]:
+            continue
+        if not self.halted[i] and not stopped[i]:
+            sp = math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1])
+            reach = sp * sp / (2.0 * self.shield_decel) + self.shield_pad + self.shield_lag * sp
+            dx, dy = pos[i, 0] - self.shield_centres[i, 0], pos[i, 1] - self.shield_centres[i, 1]
+            if math.sqrt(dx * dx + dy * dy) + reach < self.shield_inner[i]:
+                pass  # inside the disc every sector contains
+            elif _stop_arc_leaves(pos[i], vel[i], yaw[i], reach, self.shield_arc_step,
+                                self.shield_centres[i], self.shield_table[i]):
+                self.halted[i] = True
+        if self.halted[i]:
+            if stopped[i]:
+                self.done[i] = True
+                thr[i] = min(max(-self.gain * v[i], -1.0), 1.0)
+                steer[i] = 0.0
+            else:
+                if v[i] > self.shield_full_speed:
+                    thr[i] = -1.0
+                elif v[i] < -self.shield_full_speed:
+                    thr[i] = 1.0
+                else:
+                    thr[i] = min(max(-self.gain * v[i], -1.0), 1.0)
+                steer[i] = min(max(delta_now[i] / prm.max_steer, -1.0), 1.0)
 
 
 def car_forces(self, thr: np.ndarray, delta_cmd: np.ndarray):

@@ -27,11 +27,14 @@ install caches in the user's cache directory): ~20 s once per machine for all of
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
 __all__ = ["bucket_segments", "collinear_compact", "fan_exponent", "fan_nodes", "fan_sub_exponent", "fan_sub_nodes",
            "fan_sub_sums", "fan_sums", "fan_total", "grid_eval4", "grid_walk", "halfplane_bound",
+           "halfplane_sector_bound",
            "line_crossings", "merge_vertex_rays", "pattern_search", "ray_bisect", "ray_samples", "segment_candidates"]
 
 
@@ -312,6 +315,48 @@ def halfplane_bound(directions, normals, offsets, want_index, columns):  # pragm
                 if want_index:
                     which[r, q] = -1
     return ext, which
+
+
+@njit(cache=True, nogil=True)
+def halfplane_sector_bound(normals, offsets, columns, edges):  # pragma: no cover - compiled
+    """Per row and angular sector the least ray length to the half-planes' boundary over the
+    sector's directions (the reduction of ``controller.sector_extent``), (N, M): sector j spans
+    the unit vectors ``edges[j]`` to ``edges[(j + 1) % M]`` counter-clockwise.  A half-plane's
+    ``s = n / b`` stops a ray u at ``1 / (s·u)``; over a sector ``s·u`` is largest at the edge
+    nearer s's direction, or ``|s|`` in the sector holding it.  Row r reads its first
+    ``columns[r]`` half-planes (all when ``columns`` is empty); inf where none binds."""
+    n, m = normals.shape[0], edges.shape[0]
+    s0 = np.empty(normals.shape[1])
+    s1 = np.empty(normals.shape[1])
+    dots = np.empty(m)
+    best = np.empty(m)
+    out = np.empty((n, m))
+    for r in range(n):
+        c = columns[r] if len(columns) else normals.shape[1]
+        _plane_scales(normals, offsets, r, c, s0, s1)
+        for j in range(m):
+            best[j] = 0.0
+        for k in range(c):
+            a0 = s0[k]
+            a1 = s1[k]
+            if a0 == 0.0 and a1 == 0.0:
+                continue  # padding (b = inf)
+            for j in range(m):
+                dots[j] = edges[j, 0] * a0 + edges[j, 1] * a1
+            for j in range(m - 1):
+                g = dots[j] if dots[j] > dots[j + 1] else dots[j + 1]
+                if g > best[j]:
+                    best[j] = g
+            g = dots[m - 1] if dots[m - 1] > dots[0] else dots[0]
+            if g > best[m - 1]:
+                best[m - 1] = g
+            jn = int(math.floor(math.atan2(a1, a0) * (m / (2.0 * math.pi)))) % m
+            g = math.hypot(a0, a1)
+            if g > best[jn]:
+                best[jn] = g
+        for j in range(m):
+            out[r, j] = 1.0 / best[j] if best[j] > 1e-12 else np.inf
+    return out
 
 
 @njit(cache=True, nogil=True, inline="always")

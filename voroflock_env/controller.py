@@ -126,6 +126,7 @@ __all__ = [
     "find_neighbours",
     "cell_halfplanes",
     "ray_extent",
+    "sector_extent",
     "nearest_safe_points",
     "needs_mirrors",
     "compute_safe_sets",
@@ -940,6 +941,39 @@ def ray_extent(safe: SafeSets, rows: np.ndarray, directions: np.ndarray, nav, pa
         ext[sub] = np.minimum(ext[sub], vis)
     ext = np.where(_in_contact(safe.offsets[rows])[:, None], 0.0, ext)
     return np.maximum(ext, 0.0)
+
+
+def sector_extent(safe: SafeSets, nav, params, n_sectors: int, sub_rays: int = 4) -> np.ndarray:
+    """Lower bounds of W_i's ray lengths (:func:`ray_extent`) over angular sectors.
+
+    Sector j holds the directions from angle 2πj/M to 2π(j+1)/M (M = ``n_sectors``).  Returns
+    (N, M) ``bound`` with ``bound[i, j] <= ray_extent(i, u)`` for every direction u of sector j:
+    exact for the half-planes (the Voronoi cell's and mirror neighbours' lines: a line's ray
+    length is least at the sector's direction nearest its normal) and the disc; for the obstacle
+    part (vehicles whose W_i the obstacles cut) the least of ``sub_rays + 1`` visibility rays
+    across the sector, edges included — where an obstacle corner points into W_i between two of
+    them it over-reaches by the corner's depth over their gap.  The safety shield of the car
+    tracker tests points against it every physics step (a table look-up instead of a ray cast).
+    """
+    m = int(n_sectors)
+    n = len(safe.positions)
+    ang = (_TWO_PI / m) * np.arange(m)
+    edges = np.ascontiguousarray(np.stack([np.cos(ang), np.sin(ang)], axis=1))
+    columns = np.zeros(0, dtype=np.intp) if safe.columns is None else np.asarray(safe.columns, dtype=np.intp)
+    bound = _kernels.halfplane_sector_bound(np.asarray(safe.normals, dtype=float),
+                                            np.asarray(safe.offsets, dtype=float), columns, edges)
+    bound = np.minimum(bound, params.disc_radius)
+    near = np.flatnonzero(safe.visible_limited)
+    if len(near):
+        rays = m * int(sub_rays)
+        a = (_TWO_PI / rays) * np.arange(rays)
+        dirs = np.ascontiguousarray(np.broadcast_to(np.stack([np.cos(a), np.sin(a)], axis=1), (len(near), rays, 2)))
+        vis = _obstacle_extent(safe.positions[near], dirs, params.disc_radius, Terrain(nav, safe.maps),
+                               owners=near).reshape(len(near), m, int(sub_rays))
+        vis = np.minimum(vis.min(axis=2), np.roll(vis[:, :, 0], -1, axis=1))  # each sector's far edge too
+        bound[near] = np.minimum(bound[near], vis)
+    bound = np.where(_in_contact(safe.offsets)[:, None], 0.0, bound)
+    return np.maximum(bound, 0.0)
 
 
 # --------------------------------------------------------------------------------------------

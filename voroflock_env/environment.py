@@ -88,6 +88,8 @@ excursion             float  cars, waypoint mode: how far outside W_i (m)
 target_error          float  cars, waypoint mode: final distance to the waypoint (m)
 end_speed             float  cars, waypoint mode: the plan's speed at the period's end (m/s):
                              0 unless ``dynamics.motion: flow`` let it end moving
+shielded              bool   cars, waypoint mode: the tracker's safety shield stopped the car
+                             short of its plan (its stopping arc was about to leave W_i)
 ====================  =====  ================================================================
 
 :class:`~voroflock_env.SafetyFilter` adds ``filter_changed`` (bool) and ``filter_correction``
@@ -162,7 +164,7 @@ CAR_INFO_KEYS = {"crashed": bool, "car_contacts": int}
 #: Info keys added by cars in waypoint mode (``manoeuvre``: a code of
 #: :data:`voroflock_env.dynamics.car_planner.KIND_NAMES`).
 WAYPOINT_INFO_KEYS = {"manoeuvre": int, "braked": bool, "left_safe_set": bool, "excursion": float,
-                      "target_error": float, "end_speed": float}
+                      "target_error": float, "end_speed": float, "shielded": bool}
 #: Per-vehicle fields of ``state()``, in order (name, size); cars add :data:`CAR_STATE_FIELDS`.
 STATE_FIELDS = (("position", 2), ("velocity", 2), ("nav_value", 1), ("alive", 1))
 CAR_STATE_FIELDS = (("heading", 2), ("speed", 1), ("steering", 1))
@@ -355,7 +357,8 @@ class VoroflockEnv(ParallelEnv):
             columns.update(crashed=np.zeros(n, dtype=bool), car_contacts=zero_i)
             if "manoeuvre" in self._info_keys:
                 columns.update(manoeuvre=zero_i, braked=np.zeros(n, dtype=bool), left_safe_set=np.zeros(n, dtype=bool),
-                               excursion=np.zeros(n), target_error=np.zeros(n), end_speed=np.zeros(n))
+                               excursion=np.zeros(n), target_error=np.zeros(n), end_speed=np.zeros(n),
+                               shielded=np.zeros(n, dtype=bool))
         infos = self._infos(columns)
         if self._renderer is not None:
             self._renderer.reset()
@@ -414,7 +417,7 @@ class VoroflockEnv(ParallelEnv):
                 from .dynamics.car_planner import KIND_CODES
 
                 columns["manoeuvre"] = np.array([KIND_CODES[k] for k in car_info["manoeuvre"]], dtype=np.intp)
-                for key in ("braked", "left_safe_set", "excursion", "target_error", "end_speed"):
+                for key in ("braked", "left_safe_set", "excursion", "target_error", "end_speed", "shielded"):
                     columns[key] = car_info[key]
         infos = self._infos(columns)
         rewards = dict(zip(self.agents, reward[[self._index[a] for a in self.agents]].tolist()))

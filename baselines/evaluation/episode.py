@@ -61,6 +61,7 @@ class EpisodeResult:
     braked: list = field(default_factory=list)
     stood: list = field(default_factory=list)
     flowed: list = field(default_factory=list)
+    shielded: list = field(default_factory=list)
     stall_causes: list = field(default_factory=list)
     interrupted: bool = False
     seed: int | None = None
@@ -129,6 +130,9 @@ class EpisodeResult:
             # car-steps whose plan ended the period moving (dynamics.motion: flow)
             m["flowed_fraction"] = (float(np.mean(np.asarray(self.flowed)[valid]))
                                     if valid.any() and len(self.flowed) == len(exc) else 0.0)
+            # car-steps the tracker's safety shield stopped short (its stopping arc was leaving W_i)
+            m["shielded_fraction"] = (float(np.mean(np.asarray(self.shielded)[valid]))
+                                      if valid.any() and len(self.shielded) == len(exc) else 0.0)
         m["interventions"] = int(np.sum(self.interventions)) if self.interventions else 0
         m["interrupted"] = bool(self.interrupted)
         m["seed"] = self.seed
@@ -175,6 +179,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
             brk = np.zeros(n, dtype=bool)
             stood = np.zeros(n, dtype=bool)
             flowed = np.zeros(n, dtype=bool)
+            shielded = np.zeros(n, dtype=bool)
             for i, agent in enumerate(base.possible_agents):
                 info = infos.get(agent, {})
                 cv[i] = info.get("collisions_vehicle", 0)
@@ -186,6 +191,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
                 brk[i] = bool(info.get("braked", False))
                 stood[i] = "manoeuvre" in info and int(info["manoeuvre"]) in _NO_MOVE
                 flowed[i] = float(info.get("end_speed", 0.0)) > 0.0
+                shielded[i] = bool(info.get("shielded", False))
             res.positions.append(base.positions)
             if base.headings is not None:
                 res.headings.append(base.headings)
@@ -199,6 +205,7 @@ def run_episode(env, policy, seed: int | None, max_steps: int | None = None, on_
             res.braked.append(brk)
             res.stood.append(stood)
             res.flowed.append(flowed)
+            res.shielded.append(shielded)
             res.stall_causes.append(cause)
             step += 1
             if on_step is not None:
@@ -255,6 +262,7 @@ def run_episodes_vector(venv, policy, seed: int, max_steps: int | None = None) -
                 res.braked.append(np.zeros(n, dtype=bool))
                 res.stood.append(np.zeros(n, dtype=bool))
                 res.flowed.append(np.zeros(n, dtype=bool))
+                res.shielded.append(np.zeros(n, dtype=bool))
                 res.stall_causes.append(None)
             live &= ~done
             step += 1

@@ -103,7 +103,7 @@ def car_benchmark_table(records) -> str:
     """The car columns of the benchmark records with car dynamics (95 % t-intervals in brackets)."""
     head = ("policy", "scenario", "episodes", "success rate [95 % CI]", "crashes", "car contacts",
             "steps to gather [95 % CI]", "f increases (/ep)", "car-steps braked", "car-steps standing",
-            "car-steps flowing", "car-steps outside W_i", "ms/step (policy / wall)")
+            "car-steps flowing", "car-steps outside W_i", "car-steps shielded", "ms/step (policy / wall)")
     rows = []
     for r in records:
         if r.get("dynamics") != "car":
@@ -115,6 +115,7 @@ def car_benchmark_table(records) -> str:
                      format_ci(a.get("steps_to_gather"), 1, (0.0, math.inf)), format_mean(a.get("nav_increases"), 1),
                      format_mean(a.get("braked_fraction"), 3), format_mean(a.get("stood_fraction"), 3),
                      format_mean(a.get("flowed_fraction"), 3), format_mean(a.get("left_safe_set_fraction"), 4),
+                     format_mean(a.get("shielded_fraction"), 4),
                      f"{format_mean(a.get('compute_ms_per_step'), 1)} / {format_mean(a.get('wall_ms_per_step'), 1)}"))
     return markdown_table(head, rows)
 
@@ -193,7 +194,8 @@ def _markdown_doc(records) -> str:
         + (f"\n## Cars\n\nCrashes: obstacle contacts (a car that touches one is frozen); braked: no manoeuvre "
            f"fitted W_i and the period; standing: no move planned (braked, a stalled step, or no reachable "
            f"point); flowing: car-steps whose plan ended the period moving (dynamics.motion: flow); outside W_i: "
-           f"car-steps whose physics trajectory left the W_i it was given.\n\n"
+           f"car-steps whose physics trajectory left the W_i it was given; shielded: car-steps the tracker's "
+           f"safety shield stopped short, its stopping arc leaving W_i.\n\n"
            f"{car_benchmark_table(records)}\n" if any(r.get("dynamics") == "car" for r in records) else "")
     )
 

@@ -19,8 +19,10 @@ kernels; ``track_command``, ``substep_forces`` and ``generate_candidates`` call 
 ``cos``/``sin``/``atan``/``atan2`` themselves, which are numpy's wherever numpy has no SIMD
 versions of them (x86-64 without AVX-512: checked, and the bit-for-bit tests made exact, by
 ``tests/test_car_kernels.py``); elsewhere they differ from the numpy formulation in the last
-bits, deterministically.  The numpy formulations are kept in ``tests/numpy_reference.py`` as the
-oracle of ``tests/test_car_kernels.py``.
+bits, deterministically.  ``shield_brake`` (the tracker's safety shield) calls the C library's
+``sin``/``cos``/``atan2`` in both loops, as its reference does through Python's ``math``.
+The numpy formulations are kept in ``tests/numpy_reference.py`` as the oracle of
+``tests/test_car_kernels.py``.
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["servo_angles", "tyre_forces", "track_before_steer", "track_after_steer", "commands", "track_command",
+__all__ = ["servo_angles", "tyre_forces", "track_before_steer", "track_after_steer", "shield_brake", "commands",
+           "track_command",
            "substep_forces", "generate_candidates", "sample_candidates", "check_points",
            "candidate_durations"]
 
@@ -261,6 +264,75 @@ def track_after_steer(delta, delta_now, max_steer, steer_tol, gain, v, stopped, 
         steer[i] = 0.0 if done[i] else st
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _stop_arc_leaves(px, py, vx, vy, yaw_rate, reach, step, cx, cy, table):  # pragma: no cover - compiled
+    """Whether the centre's stopping arc leaves the polar table of W_i: the arc along the
+    centre's velocity (vx, vy) turning at the yaw rate (curvature yaw_rate / speed, so a car
+    that slides keeps sliding) for ``reach`` m, tested every ``step`` m and at its end against
+    ``table`` (M sector bounds around (cx, cy), sector j the directions 2πj/M to 2π(j+1)/M)."""
+    m = table.shape[0]
+    sp = math.sqrt(vx * vx + vy * vy)
+    if sp == 0.0:
+        return False
+    ux, uy = vx / sp, vy / sp
+    k = yaw_rate / sp
+    n_pts = int(math.ceil(reach / step))
+    if n_pts < 1:
+        n_pts = 1
+    for q in range(1, n_pts + 1):
+        s = reach * q / n_pts
+        half = 0.5 * k * s
+        chord = s if abs(half) < 1e-12 else math.sin(half) / (0.5 * k)
+        ch, sh = math.cos(half), math.sin(half)
+        rx = px + chord * (ux * ch - uy * sh) - cx
+        ry = py + chord * (uy * ch + ux * sh) - cy
+        dist = math.sqrt(rx * rx + ry * ry)
+        if dist == 0.0:
+            continue
+        j = int(math.floor(math.atan2(ry, rx) * (m / (2.0 * math.pi)))) % m
+        if not dist < table[j]:
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def shield_brake(pos, vel, yaw_rate, v, delta_now, stopped, done, halted, centres, table, inner, decel, pad, lag,
+                 arc_step, full_speed, gain, max_steer, thr, steer):  # pragma: no cover - compiled
+    """WaypointTracker's safety shield, after :func:`track_after_steer`: a moving car whose
+    stopping arc (``|vel|²/(2·decel) + pad + lag·|vel|`` m along its velocity, turning at its
+    yaw rate, tested every ``arc_step`` m) would leave its table of W_i is ``halted`` for the
+    rest of the period: full brake against ``v`` (the signed speed along the heading;
+    proportional below ``full_speed``), the wheels held where they are, ``done`` once stopped.
+    ``inner[i]``: the least of row i's table (a car whose arc stays nearer its centre is not
+    tested further).  ``thr``, ``steer``, ``done``, ``halted`` are updated in place."""
+    for i in range(len(v)):
+        if done[i]:
+            continue
+        if not halted[i] and not stopped[i]:
+            sp = math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1])
+            reach = sp * sp / (2.0 * decel) + pad + lag * sp
+            dx = pos[i, 0] - centres[i, 0]
+            dy = pos[i, 1] - centres[i, 1]
+            if math.sqrt(dx * dx + dy * dy) + reach < inner[i]:
+                pass  # the whole arc lies in the disc every sector contains
+            elif _stop_arc_leaves(pos[i, 0], pos[i, 1], vel[i, 0], vel[i, 1], yaw_rate[i], reach, arc_step,
+                                centres[i, 0], centres[i, 1], table[i]):
+                halted[i] = True
+        if halted[i]:
+            if stopped[i]:
+                done[i] = True
+                thr[i] = _clip(-gain * v[i], -1.0, 1.0)
+                steer[i] = 0.0
+            else:
+                if v[i] > full_speed:
+                    thr[i] = -1.0
+                elif v[i] < -full_speed:
+                    thr[i] = 1.0
+                else:
+                    thr[i] = _clip(-gain * v[i], -1.0, 1.0)
+                steer[i] = _clip(delta_now[i] / max_steer, -1.0, 1.0)
+
+
 @njit(cache=True, nogil=True)
 def commands(throttle, steer, max_steer, crashed, thr, st):  # pragma: no cover - compiled
     """CarWorld._commands on (N,) arrays: False if a command is not finite, else ``thr`` =
@@ -289,11 +361,12 @@ def commands(throttle, steer, max_steer, crashed, thr, st):  # pragma: no cover 
 
 
 @njit(cache=True, nogil=True)
-def track_command(rec, rows, ca, cp, cv, paths, arcs, tangents, sdir, seg_end_of, last, kappa, idx, start, end,
+def track_command(rec, rows, ca, cp, cv, cw, paths, arcs, tangents, sdir, seg_end_of, last, kappa, idx, start, end,
                   launched, done, flowing, end_speed, cruise, deadline, elapsed, any_flow, b, wheelbase, physics_dt,
                   a_brake, max_speed, gain, mass, engine_force, lateral_accel, look_lo, look_hi, window, la_window,
                   cusp_tol, end_tol, stop_speed, steer_tol, max_steer, steer_now, crashed, thr_out, st_out,
-                  traj, k):  # pragma: no cover - compiled
+                  traj, k, shield_on, halted, sh_centres, sh_table, sh_inner, sh_decel, sh_pad, sh_lag, sh_arc_step,
+                  sh_full_speed):  # pragma: no cover - compiled
     """The tracker's commands for one physics step, read from the records ``rec`` (car i in row
     ``rows[i]``; angle, position, velocity at columns ``ca``, ``cp``, ``cv``), clipped and
     zeroed for crashed cars as CarWorld._commands (``thr_out``, ``st_out``: throttle in [−1, 1],
@@ -326,6 +399,16 @@ def track_command(rec, rows, ca, cp, cv, paths, arcs, tangents, sdir, seg_end_of
         delta[i] = math.atan(tan_delta[i])
     steer = np.empty(n)
     track_after_steer(delta, steer_now, max_steer, steer_tol, gain, v, stopped, launched, done, thr, steer)
+    if shield_on:
+        vel = np.empty((n, 2))
+        yaw = np.empty(n)
+        for i in range(n):
+            r = rows[i]
+            vel[i, 0] = rec[r, cv]
+            vel[i, 1] = rec[r, cv + 1]
+            yaw[i] = rec[r, cw]
+        shield_brake(pos, vel, yaw, v, steer_now, stopped, done, halted, sh_centres, sh_table, sh_inner, sh_decel,
+                     sh_pad, sh_lag, sh_arc_step, sh_full_speed, gain, max_steer, thr, steer)
     return commands(thr, steer, max_steer, crashed, thr_out, st_out)
 
 

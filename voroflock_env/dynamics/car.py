@@ -613,12 +613,13 @@ class CarWorld:
         lo, hi = t.lookahead
         track, forces = _car_kernels.track_command, _car_kernels.substep_forces
         for k in range(steps):
-            if not track(rec, rows, ca, cp, cv, t._paths, t._arcs, t._tangents, t.sdir, t.seg_end_of, t.last,
+            if not track(rec, rows, ca, cp, cv, cw, t._paths, t._arcs, t._tangents, t.sdir, t.seg_end_of, t.last,
                          t.plans.kappa, t.idx, t.start, t.end, t.launched, t.done, t.flowing, t.end_speed, t.cruise,
                          t.deadline, t.elapsed, t._any_flow, t.b, prm.wheelbase, prm.physics_dt, t.a_brake,
                          prm.max_speed, t.gain, prm.mass, prm.engine_force, t.lateral_accel, lo, hi, t.window,
                          t.la_window, t.cusp_tol, t.end_tol, t.stop_speed, t.steer_tol, prm.max_steer, self._steer,
-                         self._crashed, thr, st, traj, k):
+                         self._crashed, thr, st, traj, k, t.shield_on, t.halted, t.shield_centres, t.shield_table, t.shield_inner,
+                         t.shield_decel, t.shield_pad, t.shield_lag, t.shield_arc_step, t.shield_full_speed):
                 self._cache = None
                 raise ValueError("throttle/steer: expected finite commands")
             t.elapsed += prm.physics_dt

@@ -18,6 +18,22 @@ so the car arrives at the period's end at about the end speed; passing the end i
 straight (the braking path the planner checked).  A launch (a plan that starts moving) never
 stops to set its steering.
 
+Safety shield
+-------------
+The planner's tracking margin (3 cm) covers the physics' usual tracking error (≤ 2 cm), not all
+of it: a max-curvature reverse-then-forward manoeuvre was measured 4 cm off its plan (tyre slip
+at the cornering limit, after a reverse that ended 2 cm off), and its car left W_i by 0.6 mm.  So
+the tracker also watches W_i itself.  :func:`drive_to_targets` takes ``shield_table``, per car
+lower bounds of W_i's extent over 256 angular sectors around its centre (the env's:
+:func:`~voroflock_env.dynamics.fleet.shield_table`, exact for the half-planes; any oracle's:
+:func:`shield_tables`), and every physics step a moving car tests its *stopping arc* — where
+its centre would go braking now, ``|v|²/(2·0.9·engine_force/mass) + 5 mm + |v|·physics_dt``
+along its velocity, turning at its yaw rate (so a sliding car is predicted to slide on), every
+5 mm — against the table.  Where that arc would leave W_i the car is halted for the rest of the
+period: full brake, wheels held, done once stopped (info ``shielded``).  A car that tracks its
+plan never triggers it (its stopping arc stays near the plan, which is 3 cm inside W_i), so
+rollouts where the margin sufficed are unchanged.
+
 The tracker runs every physics step (200 times a control period), so it is two compiled passes
 over the cars (:mod:`~voroflock_env.dynamics._car_kernels`) around numpy's ``arctan`` of the
 steering angle: the numpy formulation's arithmetic, bit for bit (``tests/test_car_kernels.py``).
@@ -40,7 +56,16 @@ from .car import recorded_drive
 from .car_params import CarParams
 from .car_planner import LATERAL_ACCEL, Plans, plan_acceleration, plan_manoeuvres
 
-__all__ = ["WaypointTracker", "drive_to_targets"]
+__all__ = ["WaypointTracker", "drive_to_targets", "shield_tables"]
+
+#: Sectors of the shield's polar table of W_i (1.4° wide), and the rays cast across each.
+SHIELD_DIRECTIONS = 256
+SHIELD_SUB_RAYS = 4
+#: The shield's braking deceleration, as a share of the engine's (full brake: engine_force/mass,
+#: plus rolling resistance): below 1 so the stopping distance it tests is an over-estimate.
+SHIELD_DECEL_SHARE = 0.9
+#: m kept between the shield's table and W_i's boundary.
+SHIELD_SLACK = 0.001
 
 
 class WaypointTracker:
@@ -66,6 +91,9 @@ class WaypointTracker:
     lateral_accel : float
         Cornering speed limit ``sqrt(lateral_accel / κ)`` (m/s²) over the path up to the lookahead
         point: keeps the tyre slip, hence the deviation from the kinematic plan, small.
+    shield : (centres (N, 2), table (N, M)) or None
+        The safety shield (module docstring): W_i's sector bounds around each car's centre at
+        planning time; ``halted`` marks the cars it stopped.  None: no shield.
     """
 
     window = 12  # samples searched ahead for the projection
@@ -74,9 +102,12 @@ class WaypointTracker:
     end_tol = 0.004  # m of remaining length at which a stopped car is done at the target
     stop_speed = 0.05  # m/s counted as stopped
     steer_tol = 0.06  # rad: steering error allowed before driving off from standstill
+    shield_pad = 0.005  # m added to the shield's stopping distance (the proportional tail below full_speed)
+    shield_full_speed = 0.06  # m/s above which a halted car brakes at full force
+    shield_arc_step = 0.005  # m between the points of the stopping arc the shield tests
 
     def __init__(self, plans: Plans, params: CarParams, *, gain: float = 4.0, lookahead=(0.08, 0.14),
-                 tolerance: float = 0.03, lateral_accel: float = LATERAL_ACCEL) -> None:
+                 tolerance: float = 0.03, lateral_accel: float = LATERAL_ACCEL, shield=None) -> None:
         self.plans = plans
         self.params = params
         self.gain = float(gain)
@@ -137,6 +168,18 @@ class WaypointTracker:
         # reference never does (measured on car-paper-fig3: 1.3 cm short per period without it)
         self.deadline = np.asarray(plans.duration, float)
         self.elapsed = 0.0
+        # the safety shield (module docstring): W_i's sector bounds, or none
+        self.shield_on = shield is not None
+        if self.shield_on:
+            centres, table = shield
+            self.shield_centres = np.ascontiguousarray(centres, dtype=float).reshape(N, 2)
+            self.shield_table = np.ascontiguousarray(table, dtype=float).reshape(N, -1)
+        else:
+            self.shield_centres, self.shield_table = np.zeros((N, 2)), np.zeros((N, 1))
+        self.shield_inner = self.shield_table.min(axis=1)
+        self.halted = np.zeros(N, dtype=bool)
+        self.shield_decel = SHIELD_DECEL_SHARE * params.engine_force / params.mass
+        self.shield_lag = params.physics_dt
 
     @staticmethod
     def _cumlen(p):
@@ -151,18 +194,40 @@ class WaypointTracker:
         n = self.N
         tan_delta, thr, stopped = np.empty(n), np.empty(n), np.empty(n, dtype=bool)
         # one compiled pass per car; the trigonometry stays numpy's (module _car_kernels)
+        ec, es = np.cos(th), np.sin(th)
         _car_kernels.track_before_steer(
-            pos, np.cos(th), np.sin(th), v, self._paths, self._arcs, self._tangents, self.sdir, self.seg_end_of,
+            pos, ec, es, v, self._paths, self._arcs, self._tangents, self.sdir, self.seg_end_of,
             self.last, self.plans.kappa, self.idx, self.start, self.end, self.launched, self.done, self.flowing,
             self.end_speed, self.cruise, self.deadline, self.elapsed, self._any_flow, self.b, prm.wheelbase,
             prm.physics_dt, self.a_brake, prm.max_speed, self.gain, prm.mass, prm.engine_force, self.lateral_accel,
             self.lookahead[0], self.lookahead[1], self.window, self.la_window, self.cusp_tol, self.end_tol,
             self.stop_speed, tan_delta, thr, stopped)
         steer = np.empty(n)
-        _car_kernels.track_after_steer(np.arctan(tan_delta), np.asarray(world.steering, float), prm.max_steer,
+        delta_now = np.ascontiguousarray(world.steering, dtype=float)
+        _car_kernels.track_after_steer(np.arctan(tan_delta), delta_now, prm.max_steer,
                                        self.steer_tol, self.gain, v, stopped, self.launched, self.done, thr, steer)
+        if self.shield_on:
+            vel, yaw = self._motion(world, ec, es, v, delta_now)
+            _car_kernels.shield_brake(pos, vel, yaw, v, delta_now, stopped, self.done, self.halted,
+                                      self.shield_centres, self.shield_table, self.shield_inner, self.shield_decel,
+                                      self.shield_pad, self.shield_lag, self.shield_arc_step, self.shield_full_speed,
+                                      self.gain, prm.max_steer, thr, steer)
         self.elapsed += prm.physics_dt
         return thr, steer
+
+    def _motion(self, world, ec, es, v, delta_now):
+        """The centres' velocities (N, 2) and yaw rates (N,) for the shield: the world's
+        (a CarWorld: with the tyres' slip), else the kinematic bicycle's at the wheel angles."""
+        vel = getattr(world, "velocities", None)
+        yaw = getattr(world, "yaw_rates", None)
+        if vel is not None and yaw is not None:
+            return np.ascontiguousarray(vel, dtype=float), np.ascontiguousarray(yaw, dtype=float)
+        kr = np.tan(delta_now) / self.params.wheelbase
+        beta = np.arctan(self.b * kr)
+        c, s = np.cos(beta), np.sin(beta)
+        speed = v / c  # the centre's speed: the rear axle's over cos(beta)
+        vel = np.stack([speed * (ec * c - es * s), speed * (es * c + ec * s)], axis=1)
+        return vel, v * kr
 
     def status(self, world) -> dict:
         """Per car: ``reached`` (within ``tolerance`` of the target), ``error`` (m), ``done``."""
@@ -173,13 +238,36 @@ class WaypointTracker:
 # ----------------------------------------------------------------------------- env step
 
 
+def shield_tables(centres, extent, n_directions: int = SHIELD_DIRECTIONS, sub_rays: int = SHIELD_SUB_RAYS):
+    """The safety shield's polar tables for any safe sets given by their ray lengths: (N, M).
+
+    ``extent(rows (n,), directions (n, J, 2)) -> (n, J)`` is the length of W_i along rays from
+    ``centres[i]`` (a point at distance d along a ray is inside iff d < extent).  ``table[i, j]``
+    bounds W_i's sector j (directions 2πj/M to 2π(j+1)/M): the least length over ``sub_rays + 1``
+    rays across it (both edges included), times cos(π/(M·sub_rays)) (a point of a convex set between
+    two rays, nearer than both lengths, is inside it: the chord), less :data:`SHIELD_SLACK`.  The
+    env's cars use :func:`voroflock_env.dynamics.fleet.shield_table` instead (exact sector bounds
+    of the half-planes, rays only where obstacles cut W_i).
+    """
+    centres = np.asarray(centres, dtype=float)
+    n, rays = len(centres), n_directions * sub_rays
+    ang = (2.0 * np.pi / rays) * np.arange(rays)
+    dirs = np.broadcast_to(np.stack([np.cos(ang), np.sin(ang)], axis=1), (n, rays, 2))
+    ext = np.asarray(extent(np.arange(n), np.ascontiguousarray(dirs)), dtype=float).reshape(n, n_directions, sub_rays)
+    edge = np.roll(ext[:, :, 0], -1, axis=1)  # each sector's far edge: the next sector's first ray
+    table = np.minimum(ext.min(axis=2), edge)
+    return table * np.cos(np.pi / rays) - SHIELD_SLACK
+
+
 def drive_to_targets(world, targets, inside, params: CarParams, *, margin: float = 0.03, tracker_kwargs=None,
-                     **plan_kwargs) -> dict:
+                     shield_table=None, **plan_kwargs) -> dict:
     """Plan and drive all cars of ``world`` to ``targets`` for one control period.
 
     ``world`` is a :class:`~voroflock_env.dynamics.car.CarWorld` (or
     :class:`~voroflock_env.dynamics.car_kinematic.KinematicCars`);
-    it advances ``params.physics_steps_per_control`` physics steps.
+    it advances ``params.physics_steps_per_control`` physics steps.  ``shield_table`` ((N, M),
+    optional): the safety shield's sector bounds of W_i around the cars' current centres (module
+    docstring; the env passes :func:`~voroflock_env.dynamics.fleet.shield_table`).
 
     Returns
     -------
@@ -190,7 +278,7 @@ def drive_to_targets(world, targets, inside, params: CarParams, *, margin: float
         for recorded centres outside W, the distance to the nearest recorded centre inside W —
         an upper bound of the true distance outside W), ``length`` and ``duration`` (planned),
         and ``plans``, ``trajectory`` ((T+1, N, 2) centres at every physics step),
-        ``plan_time`` (s of wall time spent planning).
+        ``plan_time`` (s of wall time spent planning), ``shielded`` (bool: the shield halted the car).
     """
     import time
 
@@ -200,7 +288,8 @@ def drive_to_targets(world, targets, inside, params: CarParams, *, margin: float
     plans = plan_manoeuvres(poses, world.speeds, targets, inside, params, margin=margin,
                             steering=world.steering, **plan_kwargs)
     plan_time = time.perf_counter() - t0
-    tracker = WaypointTracker(plans, params, **(tracker_kwargs or {}))
+    shield = None if shield_table is None else (world.positions, shield_table)
+    tracker = WaypointTracker(plans, params, shield=shield, **(tracker_kwargs or {}))
     if hasattr(world, "drive"):  # CarWorld: the fused physics loop, the same motion
         traj = world.drive(tracker, params.physics_steps_per_control)
     else:
@@ -230,4 +319,5 @@ def drive_to_targets(world, targets, inside, params: CarParams, *, margin: float
         "plans": plans,
         "trajectory": traj,
         "plan_time": plan_time,
+        "shielded": tracker.halted.copy(),
     }

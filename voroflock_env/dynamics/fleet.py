@@ -21,10 +21,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..actions import clip_to_unit_disc
-from ..controller import compute_safe_sets, ray_extent
+from ..controller import compute_safe_sets, ray_extent, sector_extent
 from .car import CarWorld
 
-__all__ = ["CarFleet", "safe_set_oracle", "braking_room_oracle"]
+__all__ = ["CarFleet", "safe_set_oracle", "shield_table", "braking_room_oracle"]
 
 
 def safe_set_oracle(safe, nav, params, margin: float = 0.0):
@@ -44,6 +44,18 @@ def safe_set_oracle(safe, nav, params, margin: float = 0.0):
         return dist < ext * (1.0 - 1e-9) - params.safety_margin - margin
 
     return inside
+
+
+def shield_table(safe, nav, params):
+    """The car tracker's safety-shield table of the safe sets, (N, M) with M =
+    :data:`~voroflock_env.dynamics.car_tracker.SHIELD_DIRECTIONS`: a point at distance d from
+    car i's centre, in sector j, with d < table[i, j] is inside W_i as :func:`safe_set_oracle`
+    measures it (:func:`voroflock_env.controller.sector_extent`, less the safety margin and
+    :data:`~voroflock_env.dynamics.car_tracker.SHIELD_SLACK`)."""
+    from .car_tracker import SHIELD_DIRECTIONS, SHIELD_SLACK, SHIELD_SUB_RAYS
+
+    bound = sector_extent(safe, nav, params, SHIELD_DIRECTIONS, SHIELD_SUB_RAYS)
+    return bound * (1.0 - 1e-9) - params.safety_margin - SHIELD_SLACK
 
 
 def braking_room_oracle(safe, params):
@@ -146,7 +158,7 @@ class CarFleet:
 
             room = braking_room_oracle(safe, w.params) if w.scenario.dynamics.motion == "flow" else None
             res = drive_to_targets(self.sim, targets, safe_set_oracle(safe, w.nav, w.params), self.car,
-                                   braking_room=room)
+                                   braking_room=room, shield_table=shield_table(safe, w.nav, w.params))
             kinds = np.asarray(res["kind"])
             out["manoeuvre"] = np.array([KIND_NAMES[int(k)] for k in kinds], dtype=object)
             out["braked"] = ~np.asarray(res["feasible"], dtype=bool) & live
@@ -154,6 +166,7 @@ class CarFleet:
             out["excursion"] = np.asarray(res["excursion"], dtype=float)
             out["target_error"] = np.asarray(res["error"], dtype=float)
             out["end_speed"] = np.asarray(res["plans"].end_speed, dtype=float)
+            out["shielded"] = np.asarray(res["shielded"], dtype=bool) & live
         else:
             throttle = np.clip(a[:, 0], -1.0, 1.0)
             steer = np.clip(a[:, 1], -1.0, 1.0)
