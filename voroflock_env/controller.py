@@ -956,7 +956,6 @@ def sector_extent(safe: SafeSets, nav, params, n_sectors: int, sub_rays: int = 4
     tracker tests points against it every physics step (a table look-up instead of a ray cast).
     """
     m = int(n_sectors)
-    n = len(safe.positions)
     ang = (_TWO_PI / m) * np.arange(m)
     edges = np.ascontiguousarray(np.stack([np.cos(ang), np.sin(ang)], axis=1))
     columns = np.zeros(0, dtype=np.intp) if safe.columns is None else np.asarray(safe.columns, dtype=np.intp)
