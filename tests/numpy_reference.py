@@ -453,6 +453,17 @@ def _stop_arc_leaves(p, vel, yaw_rate, reach, step, centre, table):
     return False
 
 
+def _sector_min(dx, dy, r, reach, table):
+    """The least bound of the sectors within reach of the point, one more each side."""
+    m = len(table)
+    half = math.asin(reach / r)
+    a0 = math.atan2(dy, dx)
+    scale = m / (2.0 * math.pi)
+    jlo = int(math.floor((a0 - half) * scale)) - 1
+    jhi = min(int(math.floor((a0 + half) * scale)) + 1, jlo + m - 1)
+    return min(table[j % m] for j in range(jlo, jhi + 1))
+
+
 def shield_brake(self, world, pos, e, v, delta_now, stopped, thr, steer):
     """The tracker's safety shield (in place): halt a moving car whose stopping arc leaves W_i."""
     prm = self.params
@@ -464,8 +475,10 @@ def shield_brake(self, world, pos, e, v, delta_now, stopped, thr, steer):
             sp = math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1])
             reach = sp * sp / (2.0 * self.shield_decel) + self.shield_pad + self.shield_lag * sp
             dx, dy = pos[i, 0] - self.shield_centres[i, 0], pos[i, 1] - self.shield_centres[i, 1]
-            if math.sqrt(dx * dx + dy * dy) + reach < self.shield_inner[i]:
-                pass  # inside the disc every sector contains
+            r = math.sqrt(dx * dx + dy * dy)
+            if r + reach < self.shield_inner[i] or (reach < r and r + reach < _sector_min(dx, dy, r, reach,
+                                                                                      self.shield_table[i])):
+                pass  # the arc is nearer the centre than every sector it can reach
             elif _stop_arc_leaves(pos[i], vel[i], yaw[i], reach, self.shield_arc_step,
                                 self.shield_centres[i], self.shield_table[i]):
                 self.halted[i] = True

@@ -97,6 +97,7 @@ change a bit of any vehicle's result.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, fields
 
@@ -943,6 +944,18 @@ def ray_extent(safe: SafeSets, rows: np.ndarray, directions: np.ndarray, nav, pa
     return np.maximum(ext, 0.0)
 
 
+@functools.lru_cache(maxsize=8)
+def _sector_directions(m: int, sub_rays: int):
+    """Unit vectors of the M sector edges (M, 2) and of the M·sub_rays rays across them."""
+    ang = (_TWO_PI / m) * np.arange(m)
+    edges = np.ascontiguousarray(np.stack([np.cos(ang), np.sin(ang)], axis=1))
+    a = (_TWO_PI / (m * sub_rays)) * np.arange(m * sub_rays)
+    rays = np.ascontiguousarray(np.stack([np.cos(a), np.sin(a)], axis=1))
+    edges.flags.writeable = False
+    rays.flags.writeable = False
+    return edges, rays
+
+
 def sector_extent(safe: SafeSets, nav, params, n_sectors: int, sub_rays: int = 4) -> np.ndarray:
     """Lower bounds of W_i's ray lengths (:func:`ray_extent`) over angular sectors.
 
@@ -956,17 +969,14 @@ def sector_extent(safe: SafeSets, nav, params, n_sectors: int, sub_rays: int = 4
     tracker tests points against it every physics step (a table look-up instead of a ray cast).
     """
     m = int(n_sectors)
-    ang = (_TWO_PI / m) * np.arange(m)
-    edges = np.ascontiguousarray(np.stack([np.cos(ang), np.sin(ang)], axis=1))
+    edges, rays = _sector_directions(m, int(sub_rays))
     columns = np.zeros(0, dtype=np.intp) if safe.columns is None else np.asarray(safe.columns, dtype=np.intp)
     bound = _kernels.halfplane_sector_bound(np.asarray(safe.normals, dtype=float),
                                             np.asarray(safe.offsets, dtype=float), columns, edges)
     bound = np.minimum(bound, params.disc_radius)
     near = np.flatnonzero(safe.visible_limited)
     if len(near):
-        rays = m * int(sub_rays)
-        a = (_TWO_PI / rays) * np.arange(rays)
-        dirs = np.ascontiguousarray(np.broadcast_to(np.stack([np.cos(a), np.sin(a)], axis=1), (len(near), rays, 2)))
+        dirs = np.broadcast_to(rays, (len(near),) + rays.shape)
         vis = _obstacle_extent(safe.positions[near], dirs, params.disc_radius, Terrain(nav, safe.maps),
                                owners=near).reshape(len(near), m, int(sub_rays))
         vis = np.minimum(vis.min(axis=2), np.roll(vis[:, :, 0], -1, axis=1))  # each sector's far edge too

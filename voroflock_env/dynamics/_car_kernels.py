@@ -295,6 +295,26 @@ def _stop_arc_leaves(px, py, vx, vy, yaw_rate, reach, step, cx, cy, table):  # p
     return False
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _sector_min(dx, dy, r, reach, table):  # pragma: no cover - compiled
+    """The least bound of the sectors a point within ``reach`` of (dx, dy) (from the centre,
+    at distance r > reach) can lie in, one sector more on each side: the arc's early out."""
+    m = table.shape[0]
+    half = math.asin(reach / r)
+    a0 = math.atan2(dy, dx)
+    scale = m / (2.0 * math.pi)
+    jlo = int(math.floor((a0 - half) * scale)) - 1
+    jhi = int(math.floor((a0 + half) * scale)) + 1
+    if jhi - jlo + 1 >= m:
+        jhi = jlo + m - 1
+    mn = np.inf
+    for j in range(jlo, jhi + 1):
+        t = table[j % m]
+        if t < mn:
+            mn = t
+    return mn
+
+
 @njit(cache=True, nogil=True)
 def shield_brake(pos, vel, yaw_rate, v, delta_now, stopped, done, halted, centres, table, inner, decel, pad, lag,
                  arc_step, full_speed, gain, max_steer, thr, steer):  # pragma: no cover - compiled
@@ -313,8 +333,9 @@ def shield_brake(pos, vel, yaw_rate, v, delta_now, stopped, done, halted, centre
             reach = sp * sp / (2.0 * decel) + pad + lag * sp
             dx = pos[i, 0] - centres[i, 0]
             dy = pos[i, 1] - centres[i, 1]
-            if math.sqrt(dx * dx + dy * dy) + reach < inner[i]:
-                pass  # the whole arc lies in the disc every sector contains
+            r = math.sqrt(dx * dx + dy * dy)
+            if r + reach < inner[i] or (reach < r and r + reach < _sector_min(dx, dy, r, reach, table[i])):
+                pass  # the whole arc lies nearer the centre than every sector it can reach
             elif _stop_arc_leaves(pos[i, 0], pos[i, 1], vel[i, 0], vel[i, 1], yaw_rate[i], reach, arc_step,
                                 centres[i, 0], centres[i, 1], table[i]):
                 halted[i] = True
