@@ -4,7 +4,7 @@ margin (the case it exists for: a max-curvature reverse-then-forward manoeuvre t
 off its plan, 3 cm being the margin).
 
 The planner is run with ``margin=0`` here: its plans touch W_i's boundary, so any tracking
-error towards it would leave W_i without the shield (the companion test shows it does)."""
+error towards it would leave W_i without the shield (the same test drives them without it too)."""
 
 from __future__ import annotations
 

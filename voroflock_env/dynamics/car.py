@@ -618,8 +618,9 @@ class CarWorld:
                          t.deadline, t.elapsed, t._any_flow, t.b, prm.wheelbase, prm.physics_dt, t.a_brake,
                          prm.max_speed, t.gain, prm.mass, prm.engine_force, t.lateral_accel, lo, hi, t.window,
                          t.la_window, t.cusp_tol, t.end_tol, t.stop_speed, t.steer_tol, prm.max_steer, self._steer,
-                         self._crashed, thr, st, traj, k, t.shield_on, t.halted, t.shield_centres, t.shield_table, t.shield_inner,
-                         t.shield_decel, t.shield_pad, t.shield_lag, t.shield_arc_step, t.shield_full_speed):
+                         self._crashed, thr, st, traj, k, t.shield_on, t.halted, t.shield_centres, t.shield_table,
+                         t.shield_inner, t.shield_decel, t.shield_pad, t.shield_lag, t.shield_arc_step,
+                         t.shield_full_speed):
                 self._cache = None
                 raise ValueError("throttle/steer: expected finite commands")
             t.elapsed += prm.physics_dt
