@@ -128,7 +128,9 @@ Version history
 * v0: first release (integrator dynamics).  Later in v0: flat infos (``reward_<term>`` instead
   of the ``reward_terms`` dict, ``manoeuvre`` as an int code), ``state()``, action validation;
   cars: ``dynamics.motion: flow`` and the ``end_speed`` info key (default ``stop``: rollouts
-  unchanged bit for bit).
+  unchanged bit for bit); the car variants' 8-connected f; the tracker's safety shield and the
+  ``shielded`` info key (a car rollout changes from the first car-step the shield fires in:
+  measured, only where cars jam or crowd a gap).
 """
 
 from __future__ import annotations
