@@ -112,9 +112,9 @@ def test_shield_keeps_every_centre_inside_w(stiffness):
 
 
 def test_shield_tables_are_conservative():
-    """Every point the table's rule accepts (nearer than the smaller of its two neighbouring
-    directions' lengths) lies inside W, for random convex W (the rule is exact there; W_i is
-    convex but where obstacles cut it, and those cuts are star-shaped from the car)."""
+    """Every point the shield's rule accepts (nearer the centre than its sector's bound, the
+    kernel's test) lies inside W, for random convex W (``shield_tables`` is exact there: the
+    chord between two rays; W_i is convex but where obstacles cut it), and the bound is tight."""
     rng = np.random.default_rng(5)
     for _ in range(20):
         ang = np.linspace(0, 2 * np.pi, int(rng.integers(3, 30)), endpoint=False) + rng.uniform(0, 1)
@@ -127,7 +127,7 @@ def test_shield_tables_are_conservative():
         q = rng.uniform(-1, 1, (4000, 2))
         d = np.linalg.norm(q, axis=1)
         j = np.floor(np.arctan2(q[:, 1], q[:, 0]) * (SHIELD_DIRECTIONS / (2 * np.pi))).astype(int) % SHIELD_DIRECTIONS
-        accepted = d < np.minimum(table[0, j], table[0, (j + 1) % SHIELD_DIRECTIONS])
+        accepted = d < table[0, j]
         assert shapely.contains_xy(poly, q[accepted, 0], q[accepted, 1]).all()
         assert accepted.sum() > 0.9 * shapely.contains_xy(poly, q[:, 0], q[:, 1]).sum()  # and not much smaller
 
