@@ -168,3 +168,36 @@ def test_env_shield_table_is_inside_the_safe_sets(scenario):
         near_rows += int(safe.visible_limited.sum())
     if scenario == "car-forest":
         assert near_rows > 0  # obstacle-cut safe sets were among them
+
+
+def test_shield_on_kinematic_cars():
+    """The kinematic reference cars have no velocity or yaw-rate records: the shield predicts
+    from the bicycle model (centre velocity and yaw rate at the wheel angle), which matches the
+    cars' own motion over one physics step; with the shield, margin-free plans stay inside W."""
+    from voroflock_env.dynamics.car_kinematic import KinematicCars
+    from voroflock_env.dynamics.car_planner import plan_manoeuvres
+    from voroflock_env.dynamics.car_tracker import WaypointTracker
+
+    p = CarParams(control_period=2.0)
+    rng = np.random.default_rng(3)
+    n = 20
+    pos, head, tgt, polys = _tight_cases(rng, n)
+    w = KinematicCars(p, pos, head)
+    w._v[:] = rng.uniform(-1.0, 1.0, n)
+    w._steer[:] = rng.uniform(-0.5, 0.5, n)
+    pl = plan_manoeuvres(np.c_[pos, head], np.zeros(n), tgt, _oracle(polys), p)
+    tr = WaypointTracker(pl, p)
+    th = w.headings
+    vel, yaw = tr._motion(w, np.cos(th), np.sin(th), w.speeds, w.steering)
+    x0, th0 = w.positions, w.headings
+    w.step(np.zeros(n), w.steering / p.max_steer, n_physics_steps=1)  # coast, wheels held
+    np.testing.assert_allclose((w.positions - x0) / p.physics_dt, vel, atol=0.02)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (w.headings - th0))) / p.physics_dt, yaw, atol=0.02)
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        pos, head, tgt, polys = _tight_cases(rng, n)
+        w = KinematicCars(p, pos, head)
+        res = drive_to_targets(w, tgt, _oracle(polys), p, margin=0.0,
+                               shield_table=shield_tables(pos, _extent(polys, pos)))
+        traj = res["trajectory"]
+        assert all(shapely.contains_xy(polys[i], traj[:, i, 0], traj[:, i, 1]).all() for i in range(n))
