@@ -956,6 +956,12 @@ def _sector_directions(m: int, sub_rays: int):
     return edges, rays
 
 
+def _least_over_sectors(lengths: np.ndarray) -> np.ndarray:
+    """(n, M) least of (n, M, S) ray lengths per sector (the S rays of :func:`_sector_directions`
+    from its first edge), the next sector's first ray (its far edge) included."""
+    return np.minimum(lengths.min(axis=2), np.roll(lengths[:, :, 0], -1, axis=1))
+
+
 def sector_extent(safe: SafeSets, nav, params, n_sectors: int, sub_rays: int = 4) -> np.ndarray:
     """Lower bounds of W_i's ray lengths (:func:`ray_extent`) over angular sectors.
 
@@ -979,8 +985,7 @@ def sector_extent(safe: SafeSets, nav, params, n_sectors: int, sub_rays: int = 4
         dirs = np.broadcast_to(rays, (len(near),) + rays.shape)
         vis = _obstacle_extent(safe.positions[near], dirs, params.disc_radius, Terrain(nav, safe.maps),
                                owners=near).reshape(len(near), m, int(sub_rays))
-        vis = np.minimum(vis.min(axis=2), np.roll(vis[:, :, 0], -1, axis=1))  # each sector's far edge too
-        bound[near] = np.minimum(bound[near], vis)
+        bound[near] = np.minimum(bound[near], _least_over_sectors(vis))
     bound = np.where(_in_contact(safe.offsets)[:, None], 0.0, bound)
     return np.maximum(bound, 0.0)
 

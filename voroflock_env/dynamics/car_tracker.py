@@ -52,6 +52,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._lazy import car_kernels as _car_kernels
+from ..controller import _least_over_sectors, _sector_directions
 from .car import recorded_drive
 from .car_params import CarParams
 from .car_planner import LATERAL_ACCEL, Plans, plan_acceleration, plan_manoeuvres
@@ -249,14 +250,11 @@ def shield_tables(centres, extent, n_directions: int = SHIELD_DIRECTIONS, sub_ra
     env's cars use :func:`voroflock_env.dynamics.fleet.shield_table` instead (exact sector bounds
     of the half-planes, rays only where obstacles cut W_i).
     """
-    centres = np.asarray(centres, dtype=float)
-    n, rays = len(centres), n_directions * sub_rays
-    ang = (2.0 * np.pi / rays) * np.arange(rays)
-    dirs = np.broadcast_to(np.stack([np.cos(ang), np.sin(ang)], axis=1), (n, rays, 2))
-    ext = np.asarray(extent(np.arange(n), np.ascontiguousarray(dirs)), dtype=float).reshape(n, n_directions, sub_rays)
-    edge = np.roll(ext[:, :, 0], -1, axis=1)  # each sector's far edge: the next sector's first ray
-    table = np.minimum(ext.min(axis=2), edge)
-    return table * np.cos(np.pi / rays) - SHIELD_SLACK
+    n = len(np.asarray(centres, dtype=float))
+    _, rays = _sector_directions(int(n_directions), int(sub_rays))
+    dirs = np.ascontiguousarray(np.broadcast_to(rays, (n,) + rays.shape))
+    ext = np.asarray(extent(np.arange(n), dirs), dtype=float).reshape(n, n_directions, sub_rays)
+    return _least_over_sectors(ext) * np.cos(np.pi / len(rays)) - SHIELD_SLACK
 
 
 def drive_to_targets(world, targets, inside, params: CarParams, *, margin: float = 0.03, tracker_kwargs=None,
