@@ -1,4 +1,4 @@
-"""The ``voroflock`` command line: run, evaluate, gap, benchmark, demos, scenarios, check.
+"""The ``voroflock`` command line: run, evaluate, gap, benchmark, demos, train, scenarios, policies, check.
 
 User errors (a bad scenario file, a bad flag) exit with status 2 and one readable line, never
 a traceback.  Outputs are written atomically; a run interrupted with Ctrl-C keeps a valid
@@ -50,7 +50,7 @@ from .evaluation.episode import headings_from_trajectory, run_episode
 from .evaluation.evaluate import EvaluationInterrupted, evaluate
 from .evaluation.gap_report import gap_report
 from .evaluation.reports import benchmark_table, car_benchmark_table, evaluate_table, gap_table
-from .policies.registry import parse_policy, safety_filter
+from .policies.registry import parse_policy, policy_table, safety_filter, spec_help
 
 __all__ = ["main", "build_parser", "UsageError"]
 
@@ -352,6 +352,15 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
+def cmd_policies(args) -> int:
+    rows = [("policy", "dynamics", "use it when")] + policy_table()
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    for spec, dyn, use in rows:
+        print(f"{spec:<{w0}}  {dyn:<{w1}}  {use}")
+    return 0
+
+
 def cmd_check(args) -> int:
     sc = load_scenario(args.file)
     if sc.procedural is None:
@@ -367,14 +376,20 @@ def _add_backend_arguments(parser) -> None:
                         help="Ray cluster address for --backend ray (default: start a local Ray)")
 
 
+def _version() -> str:
+    from voroflock_env import __version__
+
+    return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="voroflock", description="Safe multi-vehicle flocking: run, evaluate and check scenarios.")
+    p.add_argument("--version", action="version", version=f"voroflock {_version()}")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
     r = sub.add_parser("run", help="run one episode and write its outputs")
     r.add_argument("scenario", nargs="?", default="paper-fig3", help="built-in name or YAML path (default paper-fig3)")
-    r.add_argument("--policy", default="voronoi",
-                   help="NAME[:ARG][+filter|+reach]: voronoi, olfati-saber, greedy, random, ppo, ppo:PATH (default voronoi)")
+    r.add_argument("--policy", default="voronoi", help=spec_help("voronoi"))
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--steps", type=int, default=None, help="step limit (default: the scenario's max_steps)")
     r.add_argument("--out", default=None, help="output folder (default runs/SCENARIO-POLICY-seedS)")
@@ -385,7 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="seeded episodes per scenario, aggregate metrics")
     e.add_argument("scenarios", nargs="+", help="built-in names or YAML paths")
-    e.add_argument("--policy", default="voronoi", help="NAME[:ARG][+filter|+reach], as for run")
+    e.add_argument("--policy", default="voronoi", help=spec_help("voronoi"))
     e.add_argument("--episodes", type=int, default=5)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--out", default=None, help="folder for metrics.json")
@@ -406,7 +421,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("benchmark", help="seed-matched benchmark of several policies on several scenarios")
     b.add_argument("--scenarios", nargs="+", required=True, metavar="SCENARIO", help="built-in names or YAML paths")
     b.add_argument("--policies", required=True,
-                   help="comma-separated NAME[:ARG][+filter|+reach], e.g. voronoi,greedy,random+filter")
+                   help="comma-separated policies, e.g. voronoi,greedy+filter; each " + spec_help())
     b.add_argument("--episodes", type=int, default=5, help="episodes per policy and scenario (default 5)")
     b.add_argument("--seed", type=int, default=0, help="episode e uses env seed 1000000 + SEED + e")
     b.add_argument("--out", default="runs/benchmark", help="output folder (default runs/benchmark)")
@@ -435,6 +450,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=cmd_scenarios)
 
+    pl = sub.add_parser("policies", help="list the policies and presets, with when to use each")
+    pl.set_defaults(func=cmd_policies)
+
     c = sub.add_parser("check", help="validate a scenario file")
     c.add_argument("file")
     c.set_defaults(func=cmd_check)
@@ -452,10 +470,25 @@ def _silence_stdout() -> None:
         pass
 
 
+def _one_line_deprecations():
+    """Deprecation warnings (an old policy name) shown once each, as one ``voroflock:`` line."""
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"voroflock: {category.__name__}: {message}", file=sys.stderr)
+
+    ctx = warnings.catch_warnings()
+    ctx.__enter__()
+    warnings.simplefilter("default", DeprecationWarning)
+    warnings.showwarning = show
+    return ctx
+
+
 def main(argv=None) -> int:
     """Run the command line; returns the exit status (0 ok, 2 user error, 130 Ctrl-C,
     143 SIGTERM: SIGTERM is handled like Ctrl-C while the command runs)."""
     parser = build_parser()
+    warned = _one_line_deprecations()
     try:
         with sigterm_as_interrupt():
             args = parser.parse_args(argv)
@@ -479,6 +512,8 @@ def main(argv=None) -> int:
         print(f"voroflock: error: out of memory ({str(exc).splitlines()[0][:200] if str(exc) else 'MemoryError'}); "
               "fewer vehicles, a smaller controller.R or n_rays", file=sys.stderr)
         return 2
+    finally:
+        warned.__exit__(None, None, None)
 
 
 if __name__ == "__main__":

@@ -96,7 +96,7 @@ def control_steps(quick: bool) -> None:
     physics with the low-level tracker), with random waypoints and with the Voronoi policy."""
     import voroflock_env
     from baselines.evaluation.gap_report import as_dynamics
-    from baselines.policies import RandomPolicy, VoronoiCarPolicy, VoronoiPolicy
+    from baselines.policies import RandomPolicy, VoronoiPolicy
     from voroflock_env.scenario import load_scenario
 
     scenarios = [("paper-fig6", load_scenario("paper-fig6"))]
@@ -109,7 +109,7 @@ def control_steps(quick: bool) -> None:
     print(f"{'scenario':<22} {'N':>5} {'motion':>6} {'policy':>11} {'control steps/s':>16} {'physics steps/s':>16}")
     for (name, sc), motion in ((case, motion) for case in scenarios for motion in ("stop", "flow")):
         env = voroflock_env.parallel_env(sc.with_overrides({"dynamics.motion": motion}))
-        for policy in (RandomPolicy(seed=0), VoronoiPolicy(), VoronoiCarPolicy()):
+        for policy in (RandomPolicy(seed=0), VoronoiPolicy("paper"), VoronoiPolicy("car")):
             if motion == "flow" and isinstance(policy, RandomPolicy):
                 continue  # random waypoints mostly stop either way
             obs, _ = env.reset(seed=0)

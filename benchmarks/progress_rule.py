@@ -1,8 +1,8 @@
 """The progress rule against the paper's problem (3): success, steps, stalls, collisions, f rises,
 and where the flock's steps shrink.
 
-Runs the policies ``voronoi`` (the paper's rule) and ``voronoi-progress`` (``ControllerParams.progress
-= "descent"`` with ``step_gain`` = ``PROGRESS_STEP_GAIN``; or any registry names given with
+Runs the policies ``voronoi:paper`` (the paper's rule) and ``voronoi:progress`` (``ControllerParams.progress
+= "descent"`` with ``step_gain`` = ``voroflock_env.voronoi.PROGRESS_STEP_GAIN``; or any registry names given with
 ``--policies``) through the evaluation loop, same env seeds, on the fixed stars map of
 ``benchmarks/stall_diagnosis.py`` (r = 0.1 and 0.25), the ``stars`` family (built-in procedural
 template: spiky stars, a new map per seed), ``forest``, ``random`` and ``paper-fig3``, and prints
@@ -16,7 +16,7 @@ u_max and the fast path took it), by W_i or the descent constraint (the solver's
 replaced by the progress rule.
 
 Usage: ``python benchmarks/progress_rule.py [--seeds 3] [--random-seeds 30] [--jobs 2]
-[--policies voronoi,voronoi-progress] [--maps stars-r0.1,stars-r0.25,stars,forest,random,paper-fig3]
+[--policies voronoi:paper,voronoi:progress] [--maps stars-r0.1,stars-r0.25,stars,forest,random,paper-fig3]
 [--steps N] [--json out.json]``; the defaults take about 8 minutes on 2 cores, ``--steps 5
 --random-seeds 1 --seeds 1`` is a smoke test.
 """
@@ -131,7 +131,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3, help="env seeds 0..S-1 on forest and the stars maps")
     ap.add_argument("--random-seeds", type=int, default=30, help="env seeds 0..S-1 on random")
-    ap.add_argument("--policies", default="voronoi,voronoi-progress")
+    ap.add_argument("--policies", default="voronoi:paper,voronoi:progress")
     ap.add_argument("--maps", default="stars-r0.1,stars-r0.25,stars,forest,random,paper-fig3")
     ap.add_argument("--steps", type=int, default=None, help="override every map's step limit")
     ap.add_argument("--jobs", type=int, default=2)

@@ -34,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from baselines.evaluation.episode import load_with_overrides, run_episode  # noqa: E402
 from baselines.policies.scripted import VoronoiPolicy  # noqa: E402
-from voroflock_env import controller as ctl  # noqa: E402
+from voroflock_env.controller import step as ctl  # noqa: E402  (flock_step looks stall_causes up there)
 from voroflock_env.controller import STALL_CAUSES, STALL_FRACTION, ControllerParams, flock_step  # noqa: E402
 from voroflock_env.environment import parallel_env  # noqa: E402
 from voroflock_env.metrics import stall_mask  # noqa: E402
@@ -68,7 +68,7 @@ def star_scenario(radius: float = 0.1, steps: int = 1100, map_seed: int = 0, siz
 def diagnose(scenario, seed: int) -> dict:
     """One Voronoi episode; its metrics and a per-cause table of the stalled vehicle-steps."""
     env = parallel_env(scenario)
-    policy = VoronoiPolicy()
+    policy = VoronoiPolicy("paper")
     near = []
     res = run_episode(env, policy, seed,
                       on_step=lambda k, info: near.append(policy.last_step.safe_sets.visible_limited))

@@ -1,7 +1,7 @@
 """Print the README's learned-vs-analytic tables from a benchmark's ``results.json``.
 
     python docs/learned_tables.py docs/benchmark/learned/fixed/results.json ... \
-        [--learned ppo+filter] [--analytic voronoi,voronoi-progress] [--steps-ratio 0.6] [--bounds]
+        [--learned ppo+filter] [--analytic voronoi:paper,voronoi:progress] [--steps-ratio 0.6] [--bounds]
 
 One row per scenario (in the order they first appear; several files are concatenated, a later
 file's record replacing an earlier one of the same policy and scenario): for each policy,
@@ -104,7 +104,7 @@ def main(argv=None) -> int:
                     help="results.json files (records concatenated; a later file's record replaces an earlier "
                          "one of the same policy and scenario)")
     ap.add_argument("--learned", default="ppo+filter")
-    ap.add_argument("--analytic", default="voronoi,voronoi-progress",
+    ap.add_argument("--analytic", default="voronoi:paper,voronoi:progress",
                     help="comma-separated; the first is the steps reference")
     ap.add_argument("--steps-ratio", type=float, default=0.6)
     ap.add_argument("--bounds", action="store_true",

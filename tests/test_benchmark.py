@@ -136,7 +136,7 @@ class _Constant(Policy):
 
 
 def test_policy_with_argument_from_the_registry(monkeypatch):
-    monkeypatch.setitem(registry._FACTORIES, "constant", lambda seed=None, arg="0/0": _Constant(arg))
+    monkeypatch.setitem(registry.POLICIES, "constant", registry.PolicyEntry("constant", lambda seed=None, arg="0/0": _Constant(arg), ""))
     records = run_benchmark(["corridor"], ["constant:0.5/0"], episodes=1, seed=0, max_steps=2)
     assert records[0]["policy"] == "constant:0.5/0" and records[0]["policy_arg"] == "0.5/0"
     traj = records[0]["_trajectory"]["positions"]
@@ -191,7 +191,8 @@ def test_demos_refuse_benchmark_seeds():
         (["benchmark", "--scenarios", "corridor", "--policies", "voronoi", "--steps", "0"], "--steps"),
         (["benchmark", "--scenarios", "no-such-map", "--policies", "voronoi"], "no-such-map"),
         (["benchmark", "--scenarios", "corridor", "--policies", ","], "--policies"),
-        (["benchmark", "--scenarios", "corridor", "--policies", "voronoi:x"], "argument"),
+        (["benchmark", "--scenarios", "corridor", "--policies", "voronoi:x"], "unknown preset 'x'"),
+        (["benchmark", "--scenarios", "corridor", "--policies", "greedy:x"], "argument"),
         (["demos", "corridor", "--episodes", "0", "--out", "x.npz"], "--episodes"),
         (["demos", "corridor", "--out", "x.txt"], ".npz"),
     ],
@@ -255,7 +256,8 @@ def test_learned_tables_script_reads_a_benchmark_and_judges_the_targets(smoke, t
     ]
     for learned, verdict in cases:
         path = tmp_path / "r.json"
-        path.write_text(json.dumps([rec("voronoi", 1.0, 100.0, 0), rec("voronoi-progress", 0.8, 70.0, 0), learned]))
+        path.write_text(json.dumps([rec("voronoi:paper", 1.0, 100.0, 0), rec("voronoi:progress", 0.8, 70.0, 0),
+                                    learned]))
         assert mod.main([str(path)]) == 0
         assert capsys.readouterr().out.splitlines()[-1].endswith(f"| {verdict} |"), verdict
     assert mod.main([str(tmp_path / "missing.json")]) == 2
@@ -267,7 +269,7 @@ def test_learned_tables_script_reads_a_benchmark_and_judges_the_targets(smoke, t
     assert len(rows) == 2 and all(r.count("|") == 6 for r in rows)
     fig4 = {"source": "paper-fig4", "seeds": [1_000_000], "episode_metrics": [{"gathered": True}]}
     path = tmp_path / "r.json"
-    path.write_text(json.dumps([{**rec("voronoi", 1.0, 146.0, 0), **fig4}, {**rec("ppo+filter", 1.0, 110.0, 0), **fig4}]))
+    path.write_text(json.dumps([{**rec("voronoi:paper", 1.0, 146.0, 0), **fig4}, {**rec("ppo+filter", 1.0, 110.0, 0), **fig4}]))
     assert mod.main([str(path), "--bounds"]) == 0
     last = capsys.readouterr().out.splitlines()[-1]
     assert "| 103 (0.71×) |" in last

@@ -85,7 +85,7 @@ def test_crashed_car_stops_and_is_terminated():
 
 def test_voronoi_policy_drives_cars_through_the_gap_without_crashing():
     env = car_env("waypoint", episode={"max_steps": 60})
-    res = run_episode(env, VoronoiPolicy(), seed=0)
+    res = run_episode(env, VoronoiPolicy("paper"), seed=0)
     m = res.metrics(env)
     assert m["crashes"] == 0
     assert m["min_clearance"] > 0
@@ -96,7 +96,7 @@ def test_voronoi_policy_drives_cars_through_the_gap_without_crashing():
 def test_voronoi_policy_on_random_maps_with_cars_never_crashes(seed):
     sc = as_dynamics("random", "car").with_overrides({"episode.max_steps": 25})
     env = voroflock_env.parallel_env(sc)
-    res = run_episode(env, VoronoiPolicy(), seed=seed)
+    res = run_episode(env, VoronoiPolicy("paper"), seed=seed)
     assert res.metrics(env)["crashes"] == 0
 
 

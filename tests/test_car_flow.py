@@ -147,7 +147,7 @@ def test_moving_car_without_a_fitting_plan_brakes_inside_W():
     assert abs(w.speeds[0]) < 0.02 and res["steps_outside"][0] == 0
 
 
-@pytest.mark.parametrize("policy_name", ["voronoi-car", "voronoi"])
+@pytest.mark.parametrize("policy_name", ["voronoi:car", "voronoi:paper"])
 def test_flowing_cars_on_the_physics_stay_inside_their_W(policy_name):
     """20 pymunk cars on a random map with ``dynamics.motion: flow``: no car leaves the W_i it was
     given, none crashes or touches another, and cars carry speed across periods."""
@@ -163,7 +163,7 @@ def test_flowing_cars_on_the_physics_stay_inside_their_W(policy_name):
         obs, rew, term, trunc, info = env.step(policy.predict(obs))
         for a in env.possible_agents:
             assert not info[a]["left_safe_set"] and not info[a]["crashed"] and info[a]["car_contacts"] == 0
-        if policy_name == "voronoi-car":
+        if policy_name == "voronoi:car":
             assert np.all(nav.value(env.unwrapped.positions) <= f_before + TRACKING_TOLERANCE + 1e-9)
         moving += int(np.sum(np.abs(env.unwrapped.speeds) > 0.01))
     assert moving > 0

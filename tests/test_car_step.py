@@ -1,4 +1,4 @@
-"""The car-aware high-level step (voroflock_env.dynamics.car_step) and the ``voronoi-car`` policy.
+"""The car-aware high-level step (voroflock_env.dynamics.car_step) and the ``voronoi:car*`` presets.
 
 Properties on random flocks and headings the test does not choose: every chosen target is a
 point of W_i ∩ B_{u_max}(p_i) whose f (plus the tracking allowance) is below f(p_i) − ε, the
@@ -86,11 +86,11 @@ def test_car_in_contact_has_no_target_and_stays():
     assert out.reachable[2]
 
 
-@pytest.mark.parametrize("name", ["voronoi-car", "voronoi-car-yield", "voronoi-car-queue"])
+@pytest.mark.parametrize("name", ["voronoi:car", "voronoi:car-yield", "voronoi:car-queue"])
 def test_on_integrators_voronoi_car_is_the_voronoi_policy(name):
     env = parallel_env("paper-fig3")
     obs, _ = env.reset(seed=0)
-    a, b = make_policy("voronoi"), make_policy(name)
+    a, b = make_policy("voronoi:paper"), make_policy(name)
     a.reset(env, 0)
     b.reset(env, 0)
     pa, pb = a.predict(obs), b.predict(obs)
@@ -104,7 +104,7 @@ def test_voronoi_car_on_the_physics_keeps_every_car_inside_its_W():
     sc = as_dynamics("random", "car")
     env = parallel_env(sc)
     obs, _ = env.reset(seed=3)
-    policy = make_policy("voronoi-car")
+    policy = make_policy("voronoi:car")
     policy.reset(env, 3)
     nav = env.unwrapped.navigation_function
     for _ in range(6):
@@ -306,7 +306,7 @@ def test_turning_happens_in_jams():
     assert turned > 0
 
 
-@pytest.mark.parametrize("name", ["voronoi-car-yield", "voronoi-car-queue"])
+@pytest.mark.parametrize("name", ["voronoi:car-yield", "voronoi:car-queue"])
 def test_voronoi_car_yield_on_the_physics_keeps_every_car_inside_its_W(name):
     """voronoi-car-yield / -queue on a jam: nine cars packed 2r + 3 cm apart in front of
     car-corridor's gap (within the yielding range).  Cars yield, and on the recorded physics none

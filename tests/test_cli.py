@@ -73,12 +73,12 @@ def test_listing_into_a_closed_pipe_is_quiet():
 
 
 def test_benchmark_on_a_car_variant_writes_the_car_table(tmp_path, capsys):
-    rc = main(["benchmark", "--scenarios", "car-paper-fig4", "--policies", "voronoi,voronoi-car,voronoi-car-queue",
+    rc = main(["benchmark", "--scenarios", "car-paper-fig4", "--policies", "voronoi:paper,voronoi:car,voronoi:car-queue",
                "--episodes", "1", "--steps", "2", "--out", str(tmp_path), "--quiet"])
     assert rc == 0
     doc = (tmp_path / "results.md").read_text()
-    assert "## Cars" in doc and "| voronoi-car | car-paper-fig4 |" in doc
-    assert "| voronoi-car-queue | car-paper-fig4 |" in doc
+    assert "## Cars" in doc and "| voronoi:car | car-paper-fig4 |" in doc
+    assert "| voronoi:car-queue | car-paper-fig4 |" in doc
     records = json.loads((tmp_path / "results.json").read_text())
     records = records["records"] if isinstance(records, dict) else records
     for r in records:
@@ -128,7 +128,7 @@ def test_interrupted_run_keeps_valid_outputs(tmp_path, monkeypatch):
                 raise KeyboardInterrupt
             return super().predict(observations)
 
-    monkeypatch.setitem(registry._FACTORIES, "voronoi", lambda seed=None: Interrupting())
+    monkeypatch.setitem(registry.POLICIES, "voronoi", registry.PolicyEntry("voronoi", lambda seed=None: Interrupting(), ""))
     out = tmp_path / "int"
     assert main(["run", "paper-fig3", "--steps", "50", "--out", str(out), "--quiet"]) == 130
     t = np.load(out / "trajectory.npz")
@@ -142,3 +142,12 @@ def test_console_entry_point_runs():
     assert r.returncode == 0 and "paper-fig3" in r.stdout
     r = subprocess.run([sys.executable, "-m", "baselines.cli", "check", "/no/such.yaml"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_version_prints_the_package_version(capsys):
+    from voroflock_env import __version__
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"voroflock {__version__}"

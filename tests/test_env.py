@@ -39,7 +39,7 @@ def test_max_cycles():
 def test_registered_with_pettingzoo():
     import pettingzoo
 
-    env = pettingzoo.make("parallel", "voroflock_v0", scenario="random", max_cycles=5)
+    env = pettingzoo.make("parallel", "voroflock/VoronoiFlock-v1", scenario="random", max_cycles=5)
     obs, _ = env.reset(seed=1)
     assert set(obs) == set(env.possible_agents)
 
@@ -193,7 +193,7 @@ def test_episode_ends_when_gathered_or_truncated():
 @given(seed=st.integers(0, 2**31 - 1))
 def test_voronoi_policy_has_zero_collisions_on_random_maps(seed):
     env = small("random", episode={"max_steps": 80})
-    res = run_episode(env, VoronoiPolicy(), seed=seed)
+    res = run_episode(env, VoronoiPolicy("paper"), seed=seed)
     arr = res.arrays()
     assert arr["collisions_vehicle"].sum() == 0 and arr["collisions_obstacle"].sum() == 0
     r = env.unwrapped.scenario.vehicles.radius

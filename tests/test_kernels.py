@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 import numpy_reference as ref
 from voroflock_env import controller as ctl
+from voroflock_env.controller import cell as ctl_cell
 from voroflock_env.controller import ControllerParams, compute_safe_sets, flock_step, ray_extent
 from voroflock_env.geometry import (drop_collinear_vertices, fan_centroid, grid_ray_cast,
                                     halfplane_extent)
@@ -229,8 +230,8 @@ def _flock(nav, rng, n, spread, radius):
 
 
 def _no_column_cut(monkeypatch):
-    real = ctl._prune_constraints
-    monkeypatch.setattr(ctl, "_prune_constraints", lambda *a: real(*a)[:2] + (None,))
+    real = ctl_cell._prune_constraints
+    monkeypatch.setattr(ctl_cell, "_prune_constraints", lambda *a: real(*a)[:2] + (None,))
 
 
 @settings(max_examples=25, deadline=None)
@@ -460,7 +461,7 @@ def test_blocking_decides_nodes_on_hull_sides_exactly():
         want, got = _blocked_both(nav, parts)
         assert np.array_equal(got, _square_truth(nav, parts))
     # and the fallback was needed: the compiled pass alone leaves such tests undecided
-    from voroflock_env import _kernels
+    from voroflock_env.navigation import _kernels
 
     ring = np.asarray(tri.exterior.coords)
     a, c = ring[:-1], ring[1:]

@@ -51,7 +51,7 @@ def test_shipped_model_with_the_filter_has_zero_collisions():
 
 
 def test_shipped_car_policy_loads_by_name_and_keeps_the_cars_safe_with_the_filter():
-    """``ppo-car`` (the shipped car policy, a guarded residual on voronoi-car-queue) through the
+    """``ppo:car`` (the shipped car policy, a guarded residual on voronoi:car-queue) through the
     env's safety filter: the filter changes none of its actions (each is a descending reachable
     point of W_i or the car-aware step's own), no car brakes, crashes or touches another, cars
     stay inside their W_i, f falls on the whole."""
@@ -59,9 +59,9 @@ def test_shipped_car_policy_loads_by_name_and_keeps_the_cars_safe_with_the_filte
     from baselines.policies.scripted import _current_safe_sets
 
     assert SHIPPED_CAR_MODEL.is_file(), "the shipped car model is committed"
-    spec = parse_policy("ppo-car+filter")
+    spec = parse_policy("ppo:car+filter")
     policy = spec.make(seed=0)
-    assert policy.residual and policy.residual_base == "voronoi-car-queue" and policy.residual_guard
+    assert policy.residual and policy.residual_base == "voronoi:car-queue" and policy.residual_guard
     env = SafetyFilter(voroflock_env.parallel_env("car-random", episode={"max_steps": 12}))
     obs, _ = env.reset(seed=3)
     policy.reset(env, seed=3)

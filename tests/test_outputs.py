@@ -178,7 +178,7 @@ def test_second_ctrl_c_while_writing_keeps_every_critical_output(tmp_path, monke
         seen.append("sent")
         return real_npz(path, **arrays)
 
-    monkeypatch.setitem(registry._FACTORIES, "voronoi", lambda seed=None: Interrupting())
+    monkeypatch.setitem(registry.POLICIES, "voronoi", registry.PolicyEntry("voronoi", lambda seed=None: Interrupting(), ""))
     monkeypatch.setattr(cli, "write_npz_atomic", npz_with_second_ctrl_c)
     out = tmp_path / "run"
     assert main(["run", "paper-fig3", "--steps", "50", "--out", str(out), "--quiet"]) == 130
@@ -238,7 +238,7 @@ if mode in ("slow_policy", "slow_policy_slow_npz"):
                 time.sleep(0.05)
             return super().predict(observations)
 
-    registry._FACTORIES["voronoi"] = lambda seed=None: Slow()
+    registry.POLICIES["voronoi"] = registry.PolicyEntry("voronoi", lambda seed=None: Slow(), "")
 
 if mode == "slow_policy_slow_npz":
     import numpy as np

@@ -167,22 +167,25 @@ def test_scenario_field_progress():
 
 def test_registry_names():
     from baselines.policies.registry import make_policy, parse_policy, policy_names
-    from baselines.policies.scripted import PROGRESS_STEP_GAIN, VoronoiPolicy
+    from baselines.policies.scripted import VoronoiPolicy
+    from voroflock_env.voronoi import PROGRESS_STEP_GAIN
 
-    assert {"voronoi", "voronoi-progress"} <= set(policy_names())
-    plain, prog = make_policy("voronoi"), make_policy("voronoi-progress")
-    assert isinstance(prog, VoronoiPolicy) and prog.name == "voronoi-progress"
-    assert prog.overrides == {"progress": "descent", "step_gain": PROGRESS_STEP_GAIN}
-    assert plain.overrides == {} and plain.name == "voronoi"
-    assert parse_policy("voronoi-progress+filter").filtered
+    assert "voronoi" in policy_names() and "voronoi-progress" not in policy_names()
+    paper, prog = make_policy("voronoi", arg="paper"), make_policy("voronoi", arg="progress")
+    assert isinstance(prog, VoronoiPolicy) and prog.name == "voronoi:progress"
+    assert prog.options.controller_overrides() == {"progress": "descent", "step_gain": PROGRESS_STEP_GAIN}
+    assert paper.options.controller_overrides() == {"progress": "paper", "step_gain": 1.0}
+    assert paper.name == "voronoi:paper"
+    assert parse_policy("voronoi:progress+filter").filtered
 
 
 def test_voronoi_progress_policy_forces_the_rule_on_any_scenario():
     from baselines.policies.registry import make_policy
+    from voroflock_env.voronoi import PROGRESS_STEP_GAIN
 
     env = voroflock_env.parallel_env("random")
     obs, _ = env.reset(seed=20)
-    policy = make_policy("voronoi-progress")
+    policy = make_policy("voronoi", arg="progress")
     policy.reset(env, seed=20)
     for _ in range(79):
         actions = policy.predict(obs)
@@ -191,7 +194,6 @@ def test_voronoi_progress_policy_forces_the_rule_on_any_scenario():
     p = base.positions
     actions = policy.predict(obs)
     params = base.controller_params
-    from baselines.policies.scripted import PROGRESS_STEP_GAIN
 
     expect = flock_step(p, base.navigation_function,
                         dataclasses.replace(params, progress="descent", step_gain=PROGRESS_STEP_GAIN))
@@ -209,7 +211,7 @@ def test_progress_rule_benchmark_smoke():
                         "--random-seeds", "1", "--jobs", "1", "--maps", "forest,random"],
                        capture_output=True, text=True, cwd=root, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "voronoi-progress" in r.stdout and "limiter" in r.stdout
+    assert "voronoi:progress" in r.stdout and "limiter" in r.stdout
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])

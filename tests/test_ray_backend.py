@@ -156,7 +156,7 @@ def test_ray_matches_local(ray_cluster):
 
 
 def test_failing_task_is_reported_not_fatal(ray_cluster, monkeypatch, tmp_path):
-    monkeypatch.setitem(registry._FACTORIES, "driver-only", lambda seed=None: VoronoiPolicy())
+    monkeypatch.setitem(registry.POLICIES, "driver-only", registry.PolicyEntry("driver-only", lambda seed=None: VoronoiPolicy("paper"), ""))
     ticks = []
     records = run_benchmark(["random"], ["voronoi", "driver-only"], episodes=2, seed=0, max_steps=4,
                             out=tmp_path, backend="ray", progress=lambda: ticks.append(1))
@@ -238,7 +238,7 @@ def test_cli_evaluate_ray_matches_local(ray_cluster, tmp_path):
 
 
 def test_cli_evaluate_failed_episodes_are_listed_not_fatal(ray_cluster, monkeypatch, tmp_path, capsys):
-    monkeypatch.setitem(registry._FACTORIES, "driver-only", lambda seed=None: VoronoiPolicy())
+    monkeypatch.setitem(registry.POLICIES, "driver-only", registry.PolicyEntry("driver-only", lambda seed=None: VoronoiPolicy("paper"), ""))
     rc = main(["evaluate", "random", "--policy", "driver-only", "--episodes", "2", "--seed", "3",
                "--set", "episode.max_steps=4", "--backend", "ray", "--out", str(tmp_path), "--quiet"])
     assert rc == 0

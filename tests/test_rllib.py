@@ -115,7 +115,7 @@ def test_env_adapter_residual_mode_with_zero_action_is_voronoi():
     ref = voroflock_env.parallel_env("random", **SMALL)
     obs, _ = env.reset()
     ref_obs, _ = ref.reset(seed=7)
-    voronoi = VoronoiPolicy()
+    voronoi = VoronoiPolicy("paper")
     voronoi.reset(ref, seed=7)
     for _ in range(5):
         obs, rew, term, trunc, _ = env.step({a: np.zeros(2, np.float32) for a in obs})

@@ -119,7 +119,7 @@ def test_without_the_filter_the_adversaries_do_collide(policy):
 def test_safe_actions_pass_unchanged():
     env = SafetyFilter(voroflock_env.parallel_env("paper-fig3"))
     obs, _ = env.reset(seed=0)
-    pol = VoronoiPolicy()
+    pol = VoronoiPolicy("paper")
     pol.reset(env, seed=0)
     for _ in range(5):
         acts = pol.predict(obs)
@@ -207,13 +207,13 @@ def test_reachable_filter_is_the_safe_filter_on_integrators():
 def test_reach_suffix_selects_the_reachable_filter():
     from baselines.policies.registry import parse_policy
 
-    spec = parse_policy("greedy+reach")
+    spec = parse_policy("greedy+filter:reach")
     assert spec.filtered and spec.filter_mode == "safe+reachable" and spec.name == "greedy"
-    assert parse_policy("greedy+filter").filter_mode == "safe" and parse_policy("greedy").filter_mode is None
+    assert parse_policy("greedy+filter:safe").filter_mode == "safe" and parse_policy("greedy").filter_mode is None
     env = spec.wrap_env(voroflock_env.parallel_env("car-paper-fig3"))
     assert isinstance(env, SafetyFilter) and env.mode == "safe+reachable"
-    with pytest.raises(ConfigError, match="reach"):
-        parse_policy("nobody+reach")
+    with pytest.raises(ConfigError, match="nobody"):
+        parse_policy("nobody+filter:reach")
 
 
 @pytest.mark.parametrize("scenario, motion", [("car-u-trap", "stop"), ("car-random", "flow"), ("u-trap", "stop")])
@@ -222,7 +222,7 @@ def test_descent_guard_keeps_only_descending_reachable_moves(scenario, motion):
     and (cars) the planner reaches it; every other row is the fallback, bit for bit; a proposal
     already allowed passes as it is.  Driven for a few steps with random proposals and the
     car-aware step as the fallback, no car brakes, leaves its W_i, crashes or touches."""
-    from baselines.policies import VoronoiCarPolicy
+    from baselines.policies import VoronoiPolicy
     from voroflock_env.controller import compute_safe_sets
     from voroflock_env.dynamics.car_planner import plan_manoeuvres
     from voroflock_env.dynamics.fleet import safe_set_oracle
@@ -231,7 +231,7 @@ def test_descent_guard_keeps_only_descending_reachable_moves(scenario, motion):
     over = {"dynamics": {"motion": motion}} if scenario.startswith("car-") else {}
     env = voroflock_env.parallel_env(scenario, **over)
     obs, _ = env.reset(seed=6)
-    base = VoronoiCarPolicy()
+    base = VoronoiPolicy("car")
     base.reset(env, seed=6)
     rng = np.random.default_rng(6)
     car = env.scenario.dynamics.model == "car"

@@ -218,7 +218,7 @@ def test_residual_mode_with_zero_action_is_the_voronoi_policy():
     v.reset()
     env = voroflock_env.parallel_env("random", **overrides)
     obs, _ = env.reset(seed=8)
-    pol = VoronoiPolicy()
+    pol = VoronoiPolicy("paper")
     pol.reset(env, seed=8)
     for _ in range(4):
         vobs, _, _, _ = v.step(np.zeros((3, 2), dtype=np.float32))
@@ -230,20 +230,18 @@ def test_residual_mode_with_zero_action_is_the_voronoi_policy():
 
 @pytest.mark.parametrize("scenario", ["random", "car-random"])
 def test_residual_on_the_car_aware_step_with_zero_action_is_voronoi_car(scenario):
-    """``residual_base="voronoi-car"``: a zero residual drives the copy exactly as the
-    ``voronoi-car`` policy (on cars, the car-aware step; on integrators, the Voronoi step)."""
-    from baselines.policies import VoronoiCarPolicy
-
+    """``residual_base="voronoi:car"``: a zero residual drives the copy exactly as the
+    ``voronoi:car`` policy (on cars, the car-aware step; on integrators, the Voronoi step)."""
     overrides = {**SMALL, "episode": {"max_steps": 30}}
-    v = make_vec_env(scenario, copies=1, overrides=overrides, mode="residual", residual_base="voronoi-car")
+    v = make_vec_env(scenario, copies=1, overrides=overrides, mode="residual", residual_base="voronoi:car")
     v.seed(5)
     v.reset()
-    assert type(v.copy_envs[0].voronoi) is VoronoiCarPolicy
+    assert v.copy_envs[0].voronoi.name == "voronoi:car"
     env = voroflock_env.parallel_env(scenario, **overrides)
     obs, _ = env.reset(seed=5)
-    pol = VoronoiCarPolicy()
+    pol = VoronoiPolicy("car")
     pol.reset(env, seed=5)
-    ref = VoronoiPolicy()
+    ref = VoronoiPolicy("paper")
     ref.reset(env, seed=5)
     moved = False
     for _ in range(3):
@@ -262,17 +260,14 @@ CAR_SMALL = {"procedural": {"size": 14.0, "obstacles": 2}, "vehicles": {"count":
 
 
 def _zero_residual_drives_as_voronoi_car_yield(seed, **vec_kw):
-    """A one-copy residual VecEnv on ``voronoi-car-yield`` (``vec_kw``: mode, filter, guard), given
+    """A one-copy residual VecEnv on ``voronoi:car-yield`` (``vec_kw``: mode, filter, guard), given
     zero residuals for 3 steps beside a ParallelEnv driven by that policy: the same positions
     after every step.  Returns the VecEnv (the caller closes it)."""
-    from baselines.policies import VoronoiCarPolicy
-    from baselines.policies.scripted import YIELD_GAP
-
     env = voroflock_env.parallel_env("car-random", **CAR_SMALL)
     obs, _ = env.reset(seed=seed)
-    pol = VoronoiCarPolicy(yield_gap=YIELD_GAP)
+    pol = VoronoiPolicy("car-yield")
     pol.reset(env, seed=seed)
-    v = make_vec_env("car-random", copies=1, overrides=CAR_SMALL, residual_base="voronoi-car-yield", **vec_kw)
+    v = make_vec_env("car-random", copies=1, overrides=CAR_SMALL, residual_base="voronoi:car-yield", **vec_kw)
     v.seed(seed)
     v.reset()
     for _ in range(3):
@@ -284,7 +279,7 @@ def _zero_residual_drives_as_voronoi_car_yield(seed, **vec_kw):
 
 def test_filtered_residual_is_the_sum_through_the_reachable_filter():
     """``residual+filter`` (``residual_filtered: true``): the executed waypoint is the filter's
-    projection of base + residual.  A zero residual on ``voronoi-car-yield`` drives the copy as
+    projection of base + residual.  A zero residual on ``voronoi:car-yield`` drives the copy as
     that policy does (its targets are reachable: the filter keeps them); a large one is
     projected to reachable points (no car brakes), and the reward pays the penalty on the
     correction."""
@@ -295,7 +290,7 @@ def test_filtered_residual_is_the_sum_through_the_reachable_filter():
     rewards, corrections = [], []
     for penalty in (0.0, 3.0):
         v = make_vec_env("car-random", copies=1, overrides=CAR_SMALL, mode="residual+filter",
-                         residual_base="voronoi-car-yield", filter_mode="safe+reachable", filter_penalty=penalty)
+                         residual_base="voronoi:car-yield", filter_mode="safe+reachable", filter_penalty=penalty)
         v.seed(6)
         v.reset()
         rng = np.random.default_rng(1)
@@ -314,13 +309,13 @@ def test_filtered_residual_is_the_sum_through_the_reachable_filter():
 
 
 def test_guarded_residual_with_zero_action_is_its_base_and_never_brakes():
-    """``residual_guard``: a zero residual on ``voronoi-car-yield`` drives as that policy (its
+    """``residual_guard``: a zero residual on ``voronoi:car-yield`` drives as that policy (its
     targets descend and are reachable, or it yields/stands: then the base is taken anyway);
     random residuals are executed only where they descend and the car reaches them, so no car
     brakes and f falls at every kept move."""
     _zero_residual_drives_as_voronoi_car_yield(3, mode="residual", residual_guard=True).close()
     v = make_vec_env("car-random", copies=1, overrides=CAR_SMALL, mode="residual",
-                     residual_base="voronoi-car-yield", residual_guard=True)
+                     residual_base="voronoi:car-yield", residual_guard=True)
     v.seed(5)
     v.reset()
     rng = np.random.default_rng(5)
@@ -384,7 +379,7 @@ def test_config_rejects_unknown_keys(tmp_path):
     with pytest.raises(ConfigError, match="mode"):
         load_config(p)
     p.write_text("mode: residual\nresidual_base: olfati-saber\n")
-    with pytest.raises(ConfigError, match="residual_base: expected one of voronoi, voronoi-car"):
+    with pytest.raises(ConfigError, match="residual_base: expected one of voronoi:paper, voronoi:progress"):
         load_config(p)
     for held_out in ("heldout-gaps", "car-heldout-trap"):  # evaluation maps are not training maps
         p.write_text(f"scenario: {held_out}\n")
@@ -459,14 +454,13 @@ def test_residual_and_filter_modes_train_and_bc_warm_start(tmp_path):
                 ppo={"n_steps": 64, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}})
     out = train(TrainConfig(mode="residual", **base), tmp_path / "res")
     pol = PPOPolicy(out)
-    assert pol.residual and pol.residual_base == "voronoi" and type(pol._voronoi) is VoronoiPolicy
+    assert pol.residual and pol.residual_base == "voronoi:paper" and pol._voronoi.name == "voronoi:paper"
     # the residual's base is saved with the model and read back when it acts
-    out = train(TrainConfig(mode="residual", residual_base="voronoi-car", **base), tmp_path / "res-car")
-    from baselines.policies import VoronoiCarPolicy
-
+    out = train(TrainConfig(mode="residual", residual_base="voronoi:car", **base), tmp_path / "res-car")
     pol = PPOPolicy(out)
-    assert pol.residual_base == "voronoi-car" and type(pol._voronoi) is VoronoiCarPolicy
-    assert PPOPolicy(out, residual_base="voronoi").residual_base == "voronoi"
+    assert pol.residual_base == "voronoi:car" and pol._voronoi.options.car_aware
+    with pytest.warns(DeprecationWarning, match="'voronoi' is deprecated: write 'voronoi:paper'"):
+        assert PPOPolicy(out, residual_base="voronoi").residual_base == "voronoi:paper"
     with pytest.raises(ConfigError, match="residual_base"):
         PPOPolicy(out, residual_base="greedy")
     # the guard too (per-copy envs only); it acts as residual_actions(guard=True) says
@@ -478,7 +472,7 @@ def test_residual_and_filter_modes_train_and_bc_warm_start(tmp_path):
     genv = voroflock_env.parallel_env("random", **base["overrides"])
     gobs, _ = genv.reset(seed=1)
     pol.reset(genv, seed=1)
-    ref = VoronoiPolicy()
+    ref = VoronoiPolicy("paper")
     ref.reset(genv, seed=1)
     got = pol.predict(gobs)
     agents = list(gobs)
@@ -488,7 +482,7 @@ def test_residual_and_filter_modes_train_and_bc_warm_start(tmp_path):
     # demos for behaviour cloning (the `voroflock demos` keys used): Voronoi actions, env layout
     env = voroflock_env.parallel_env("random", **base["overrides"])
     obs, _ = env.reset(seed=0)
-    voronoi = VoronoiPolicy()
+    voronoi = VoronoiPolicy("paper")
     voronoi.reset(env, seed=0)
     rows, acts = [], []
     while env.agents:
@@ -506,14 +500,16 @@ def test_residual_and_filter_modes_train_and_bc_warm_start(tmp_path):
 
 
 def test_make_ppo_policy_without_a_shipped_model_says_how_to_train(monkeypatch, tmp_path):
-    monkeypatch.setattr(learned, "SHIPPED_MODEL", tmp_path / "models" / "ppo_integrator" / "model.zip")
+    shipped = {k: (tmp_path / "models" / k / "model.zip", cmd) for k, (_, cmd) in learned.SHIPPED_PPO.items()}
+    monkeypatch.setattr(learned, "SHIPPED_PPO", shipped)
     with pytest.raises(ConfigError, match="voroflock train configs/train/ppo_families.yaml"):
-        make_ppo_policy()
+        make_ppo_policy(arg="integrator")
+    with pytest.raises(ConfigError, match="voroflock train configs/train/ppo_families.yaml"):
+        make_ppo_policy().reset(voroflock_env.parallel_env("random"))  # bare ppo: chosen by the env
     with pytest.raises(ConfigError, match="no such file"):
         make_ppo_policy(arg=str(tmp_path / "nothing.zip"))
-    monkeypatch.setattr(learned, "SHIPPED_CAR_MODEL", tmp_path / "models" / "ppo_car" / "model.zip")
     with pytest.raises(ConfigError, match="voroflock train configs/train/ppo_car.yaml"):
-        learned.make_ppo_car_policy()
+        make_ppo_policy(arg="car")
 
 
 def test_keep_best_ships_the_best_evaluation_and_eval_with_filter(tmp_path):

@@ -132,5 +132,5 @@ def test_integrators_on_the_fig6_map_gather():
     from baselines.policies.scripted import VoronoiPolicy
 
     env = voroflock_env.parallel_env(as_dynamics("paper-fig6", "integrator"))
-    m = run_episode(env, VoronoiPolicy(), 0).metrics(env)
+    m = run_episode(env, VoronoiPolicy("paper"), 0).metrics(env)
     assert m["gathered"] and m["collisions"] == 0 and m["nav_increases"] == 0

@@ -38,7 +38,7 @@ def test_bound_rejects_a_nonpositive_speed():
     assert steps_lower_bound(np.zeros((0, 2)), (1.0, 1.0), 0.5, 0.3) == 0
 
 
-@pytest.mark.parametrize("policy", ["greedy+filter", "voronoi-progress"])
+@pytest.mark.parametrize("policy", ["greedy+filter", "voronoi:progress"])
 @pytest.mark.parametrize("seed", [3, 11])
 def test_no_episode_gathers_faster_than_the_bound(policy, seed):
     spec = parse_policy(policy)

@@ -10,7 +10,8 @@ The algorithm is a library of pure functions on arrays:
   (Section III), with :class:`ControllerParams`;
 * :func:`simulate` — the paper's integrator loop p(k+1) = p(k) + u(k).
 
-The environment: :func:`parallel_env` (PettingZoo ParallelEnv, registered as ``voroflock_v0``)
+The environment: :func:`parallel_env` (PettingZoo ParallelEnv, registered as
+``voroflock/VoronoiFlock-v1``; the old ``voroflock_v0`` still works, with a DeprecationWarning)
 and :func:`env` (its AEC form), over scenario files (:mod:`voroflock_env.scenario`);
 :func:`vector_env` steps E copies as one array program (:mod:`voroflock_env.vector`).
 
@@ -27,7 +28,7 @@ import importlib.abc
 import importlib.util
 import sys
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 # public name -> the submodule that defines it
 _EXPORTS = {
@@ -53,9 +54,12 @@ _EXPORTS = {
     "VectorEnv": "vector",
     "LoopVectorEnv": "vector",
     "vector_env": "vector",
+    "VoronoiOptions": "voronoi",
+    "PRESETS": "voronoi",
+    "voronoi_step": "voronoi",
 }
 
-__all__ = sorted(_EXPORTS) + ["register_with_pettingzoo"]
+__all__ = sorted(_EXPORTS) + ["register_with_pettingzoo", "ENV_ID", "LEGACY_ENV_ID"]
 
 
 def __getattr__(name: str):
@@ -71,9 +75,16 @@ def __dir__():
     return sorted(set(globals()) | set(_EXPORTS))
 
 
+#: The env's id in PettingZoo's registry (``namespace/Name-vN``), and the id of earlier releases
+#: (the same env, with a DeprecationWarning).  Here, so that registering does not import the env.
+ENV_ID = "voroflock/VoronoiFlock-v1"
+LEGACY_ENV_ID = "voroflock_v0"
+
+
 @functools.lru_cache(maxsize=None)
 def register_with_pettingzoo() -> bool:
-    """Register ``voroflock_v0`` (parallel and AEC) in PettingZoo's registry (PettingZoo >= 1.26).
+    """Register ``voroflock/VoronoiFlock-v1`` (parallel and AEC) in PettingZoo's registry
+    (PettingZoo >= 1.26), and the deprecated ``voroflock_v0``.
 
     Done for you when PettingZoo is imported; the entry points are strings, so this does not
     import the env.
@@ -86,15 +97,17 @@ def register_with_pettingzoo() -> bool:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        register("parallel", "voroflock_v0", entry_point="voroflock_env.environment:parallel_env")
-        register("aec", "voroflock_v0", entry_point="voroflock_env.environment:env")
+        register("parallel", ENV_ID, entry_point="voroflock_env.environment:parallel_env")
+        register("aec", ENV_ID, entry_point="voroflock_env.environment:env")
+        register("parallel", LEGACY_ENV_ID, entry_point="voroflock_env.environment:legacy_parallel_env")
+        register("aec", LEGACY_ENV_ID, entry_point="voroflock_env.environment:legacy_env")
     return True
 
 
 class _RegisterWhenPettingZooLoads(importlib.abc.MetaPathFinder):
-    """Registers ``voroflock_v0`` with PettingZoo as soon as PettingZoo itself is imported.
+    """Registers the env's ids with PettingZoo as soon as PettingZoo itself is imported.
 
-    Why a hook: ``pettingzoo.make("parallel", "voroflock_v0")`` after a plain
+    Why a hook: ``pettingzoo.make("parallel", "voroflock/VoronoiFlock-v1")`` after a plain
     ``import voroflock_env`` must work, yet importing PettingZoo here would load it for users of
     the pure core too.  The hook only wraps the loading of the top-level ``pettingzoo`` module
     and removes itself after.

@@ -1,7 +1,11 @@
 """The voroflock ParallelEnv.
 
-voroflock_v0
-============
+voroflock/VoronoiFlock-v1
+=========================
+
+``pettingzoo.make("parallel", "voroflock/VoronoiFlock-v1", scenario="forest")`` (and ``"aec"``),
+or :func:`parallel_env` / :func:`env` directly.  The id of earlier releases, ``voroflock_v0``,
+still makes this env, with a DeprecationWarning.
 
 N vehicles flock to a goal among general (non-convex) polygon obstacles.  The scenario (map,
 vehicles, goal, parameters) is data: a built-in name, a YAML file or a
@@ -51,7 +55,7 @@ Per vehicle, the weighted sum of named terms (weights from the scenario's ``rewa
 section); the raw terms are in the infos as ``reward_<term>``:
 
 * ``progress``  : f(p_before) − f(p_after) (m): motion towards the goal along the free path;
-* ``formation`` : −mean over neighbours within R of |distance − d| / d (0 without neighbours);
+* ``formation`` : −mean over neighbours within R of ``|distance − d| / d`` (0 without neighbours);
 * ``collision`` : −(collision events of the vehicle this step);
 * ``goal``      : +1 on the step the vehicle first enters the goal region;
 * ``effort``    : −|u|² / u_max².
@@ -125,12 +129,15 @@ program (observations (E, N, D), actions (E, N, 2)); copy e equals this env rese
 
 Version history
 ---------------
-* v0: first release (integrator dynamics).  Later in v0: flat infos (``reward_<term>`` instead
-  of the ``reward_terms`` dict, ``manoeuvre`` as an int code), ``state()``, action validation;
-  cars: ``dynamics.motion: flow`` and the ``end_speed`` info key (default ``stop``: rollouts
-  unchanged bit for bit); the car variants' 8-connected f; the tracker's safety shield and the
-  ``shielded`` info key (a car rollout changes from the first car-step the shield fires in:
-  measured, only where cars jam or crowd a gap).
+* v1: the namespaced id ``voroflock/VoronoiFlock-v1``.  Car rollouts differ from the first
+  v0 release: the car variants (``car-NAME``) build an 8-connected f (4-connected before; the
+  4-connected staircase makes every turn on a bending geodesic climb), and the tracker's safety
+  shield (the ``shielded`` info key) stops a car whose stopping arc would leave W_i (a rollout
+  changes from the first car-step it fires in: only where cars jam or crowd a gap).
+  Integrator rollouts are unchanged.  Added during v0 and part of v1: flat infos
+  (``reward_<term>``, ``manoeuvre`` as an int code), ``state()``, action validation, cars'
+  ``dynamics.motion: flow`` with the ``end_speed`` info key (default ``stop``).
+* v0: first release (``voroflock_v0``; deprecated alias of v1).
 """
 
 from __future__ import annotations
@@ -142,6 +149,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseWrapper
 
+from . import ENV_ID, LEGACY_ENV_ID  # the ids (defined where registering needs no env import)
 from .actions import ActionError, actions_to_array, clip_to_unit_disc
 from .controller import ControllerParams
 from .dynamics.integrator import Walls, resolve_moves
@@ -151,7 +159,8 @@ from .observation import ObservationLayout
 from .scenario import Scenario, load_scenario
 from .sensing import formation_terms, nearest_neighbours, neighbour_pairs, observation_fields, reward_terms
 
-__all__ = ["VoroflockEnv", "parallel_env", "env", "raw_env", "ActionError", "INFO_KEYS", "CAR_INFO_KEYS",
+__all__ = ["VoroflockEnv", "parallel_env", "env", "raw_env", "ENV_ID", "LEGACY_ENV_ID", "ActionError", "INFO_KEYS",
+           "CAR_INFO_KEYS",
            "WAYPOINT_INFO_KEYS", "REWARD_TERMS", "STATE_FIELDS", "CAR_STATE_FIELDS"]
 
 #: The reward terms; each is in the infos as ``reward_<term>``.
@@ -176,7 +185,7 @@ class VoroflockEnv(ParallelEnv):
     """PettingZoo ParallelEnv of the voroflock task; see the module docstring (the env card)."""
 
     metadata = {
-        "name": "voroflock_v0",
+        "name": ENV_ID,
         "render_modes": ["human", "rgb_array"],
         "render_fps": 10,
         "is_parallelizable": True,
@@ -623,6 +632,24 @@ def env(scenario="paper-fig3", render_mode=None, **overrides):
     from pettingzoo.utils import wrappers
 
     return wrappers.OrderEnforcingWrapper(raw_env(scenario, render_mode, **overrides))
+
+
+def _warn_legacy_id() -> None:
+    import warnings
+
+    warnings.warn(f"the env id {LEGACY_ENV_ID!r} is deprecated: use {ENV_ID!r}", DeprecationWarning, stacklevel=4)
+
+
+def legacy_parallel_env(scenario="paper-fig3", render_mode=None, **overrides) -> VoroflockEnv:
+    """:func:`parallel_env` under the deprecated id ``voroflock_v0`` (warns)."""
+    _warn_legacy_id()
+    return parallel_env(scenario, render_mode, **overrides)
+
+
+def legacy_env(scenario="paper-fig3", render_mode=None, **overrides):
+    """:func:`env` under the deprecated id ``voroflock_v0`` (warns)."""
+    _warn_legacy_id()
+    return env(scenario, render_mode, **overrides)
 
 
 class _CheckedAEC(BaseWrapper):

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._lazy import kernels as _kernels
+from ._lazy import geometry_kernels as _kernels
 
 __all__ = [
     "TRIANGLE_RULES",

@@ -58,13 +58,13 @@ zero observations, zero rewards and ``terminations`` True until their copy reset
 
 from __future__ import annotations
 
-import dataclasses
+import warnings
 
 import numpy as np
 from gymnasium import spaces
 
 from .actions import ActionError, clip_to_unit_disc
-from .controller import Terrain, compute_safe_sets, flock_step, nearest_safe_points
+from .controller import Terrain, compute_safe_sets, nearest_safe_points
 from .dynamics.integrator import WallStack, resolve_moves
 from .environment import REWARD_TERMS, VoroflockEnv, _flatten_overrides, _World
 from .errors import ConfigError, EnvStateError
@@ -73,11 +73,23 @@ from .navigation import NavigationStack
 from .safety import FILTER_MODES, SafetyFilter
 from .scenario import Scenario, load_scenario
 from .sensing import formation_terms, nearest_neighbours, neighbour_pairs, observation_fields, reward_terms
+from .voronoi import VoronoiOptions, env_step, resolve_options, voronoi_step
 
 __all__ = ["vector_env", "VectorEnv", "LoopVectorEnv", "FILTER_INFO_KEYS"]
 
 #: Info keys added by a filter (``filter="safe" | "safe+progress"``).
 FILTER_INFO_KEYS = {"filter_changed": bool, "filter_correction": float}
+
+
+def _voronoi_options(preset, progress, step_gain, dynamics: str) -> VoronoiOptions:
+    """The options of ``voronoi_actions(preset)``; the deprecated keywords make a VoronoiOptions."""
+    if progress is not None or step_gain is not None:
+        if preset is not None:
+            raise ConfigError("voronoi_actions: give a preset, or the deprecated progress/step_gain, not both")
+        warnings.warn("voronoi_actions(progress=..., step_gain=...) is deprecated: pass a preset "
+                      "(e.g. 'progress') or a VoronoiOptions", DeprecationWarning, stacklevel=3)
+        return VoronoiOptions(progress=progress, step_gain=step_gain)
+    return resolve_options(preset, dynamics)[1]
 
 
 def vector_env(scenario="paper-fig3", num_envs: int = 8, filter: str | None = None, **overrides):
@@ -461,38 +473,39 @@ class VectorEnv(_Spaces):
         return lay.pack(len(rows), **fields, neighbours=np.clip(rel, -1, 1), neighbour_mask=mask, ranges=ranges)
 
     # ---------------------------------------------------------------- the analytic policy, batched
-    def voronoi_actions(self, progress: str | None = None, step_gain: float | None = None,
-                        copies=None) -> np.ndarray:
+    def voronoi_actions(self, preset=None, copies=None, *, progress: str | None = None,
+                        step_gain: float | None = None) -> np.ndarray:
         """(E, N, 2) float64: the Voronoi policy's action of every vehicle of every copy, from
-        one :func:`~voroflock_env.controller.flock_step` call (``progress`` / ``step_gain``
-        override the scenario's, like :class:`baselines.policies.VoronoiPolicy`; the
-        ``voronoi-progress`` policy is ``progress="descent", step_gain=1.5``).  float64 on
-        purpose: a float32 action rounds the step by more than ε.
+        one :func:`~voroflock_env.voronoi.voronoi_step` call over all copies.
+
+        ``preset``: a :data:`~voroflock_env.voronoi.PRESETS` name or a
+        :class:`~voroflock_env.voronoi.VoronoiOptions`; None adapts to the vehicles (as the
+        bare ``voronoi`` policy: integrators ``progress``).  ``progress`` / ``step_gain``:
+        deprecated, a ``VoronoiOptions(progress=..., step_gain=...)``.  float64 on purpose: a
+        float32 action rounds the step by more than ε.
 
         ``copies``: compute only these copies' actions (the others are zero), e.g. the copies
         an evaluation still records; each copy's actions are the same either way (a vehicle's
         step depends only on its own copy).  ``last_flock_step`` holds the computed rows.
         """
         self._require_reset()
-        params = self.params
-        over = {k: v for k, v in (("progress", progress), ("step_gain", step_gain)) if v is not None}
-        if over:
-            params = dataclasses.replace(params, **over)
+        options = _voronoi_options(preset, progress, step_gain, self._template.dynamics.model)
         e, n = self.num_envs, self.num_agents
         if copies is None:
-            self.last_flock_step = flock_step(self._positions, self._nav, params, validate=False, maps=self._maps,
-                                              groups=self._groups)
-            return (self.last_flock_step.steps / params.u_max).reshape(e, n, 2)
+            step = voronoi_step(self._positions, self._nav, self.params, options, maps=self._maps,
+                                groups=self._groups)
+            self.last_flock_step = step.flock
+            return step.actions.reshape(e, n, 2)
         copies = np.unique(np.asarray(copies, dtype=np.intp))
         if copies.size and (copies[0] < 0 or copies[-1] >= e):
             raise ConfigError(f"voronoi_actions: copies must lie in 0..{e - 1}, got {copies.tolist()}")
         rows = (copies[:, None] * n + np.arange(n)).ravel()
         out = np.zeros((e * n, 2))
         if rows.size:
-            self.last_flock_step = flock_step(self._positions[rows], self._nav, params, validate=False,
-                                              maps=None if self._maps is None else self._maps[rows],
-                                              groups=self._groups[rows])
-            out[rows] = self.last_flock_step.steps / params.u_max
+            step = voronoi_step(self._positions[rows], self._nav, self.params, options,
+                                maps=None if self._maps is None else self._maps[rows], groups=self._groups[rows])
+            self.last_flock_step = step.flock
+            out[rows] = step.actions
         return out.reshape(e, n, 2)
 
     def close(self) -> None:
@@ -589,20 +602,22 @@ class LoopVectorEnv(_Spaces):
         self._steps[done] = 0
         return obs, rewards, term, trunc, columns
 
-    def voronoi_actions(self, progress: str | None = None, step_gain: float | None = None,
-                        copies=None) -> np.ndarray:
-        """(E, N, 2): the Voronoi policy's actions, one flock_step per copy (cars: see the class);
-        ``copies``: only these (the others zero), as :meth:`VectorEnv.voronoi_actions`."""
+    @property
+    def template(self) -> Scenario:
+        """The scenario every copy is made from."""
+        return self._template
+
+    def voronoi_actions(self, preset=None, copies=None, *, progress: str | None = None,
+                        step_gain: float | None = None) -> np.ndarray:
+        """(E, N, 2): the Voronoi policy's actions, one :func:`~voroflock_env.voronoi.env_step`
+        per copy (the car-aware step for the car presets; None adapts: cars ``car-queue``);
+        ``preset``, ``copies`` and the deprecated keywords as for :meth:`VectorEnv.voronoi_actions`."""
+        options = _voronoi_options(preset, progress, step_gain, self._template.dynamics.model)
         out = np.zeros((self.num_envs, self.num_agents, 2))
-        over = {k: v for k, v in (("progress", progress), ("step_gain", step_gain)) if v is not None}
         wanted = range(self.num_envs) if copies is None else {int(k) for k in np.asarray(copies).ravel()}
         for k, env in enumerate(self._copies):
-            if k not in wanted:
-                continue
-            base = env.unwrapped
-            params = dataclasses.replace(base.controller_params, **over) if over else base.controller_params
-            step = flock_step(base.positions, base.navigation_function, params, validate=False)
-            out[k] = step.steps / params.u_max
+            if k in wanted:
+                out[k] = env_step(env, options).actions
         return out
 
     def close(self) -> None:

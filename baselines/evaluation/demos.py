@@ -1,7 +1,7 @@
 """Expert demonstrations for behaviour cloning: Voronoi-policy rollouts in the env's own
 observation layout.
 
-:func:`collect_demos` plays ``episodes`` episodes of ``make_policy("voronoi")`` on each scenario
+:func:`collect_demos` plays ``episodes`` episodes of ``make_policy("voronoi:paper")`` (the paper's step) on each scenario
 (env seeds ``seed + e``, below the benchmark's :data:`baselines.seeds.BENCHMARK_OFFSET`, so
 demonstrations never use a benchmark episode) and flattens them to one row per
 vehicle-transition, ordered episode by episode (scenario by scenario), then time, then agent
@@ -104,7 +104,7 @@ def collect_demos(scenarios, episodes: int, seed: int = 0, max_steps: int | None
     for sid, env in enumerate(envs):
         names.append(env.scenario.name)
         index = {a: i for i, a in enumerate(env.possible_agents)}
-        policy = make_policy("voronoi", seed=seed)
+        policy = make_policy("voronoi:paper", seed=seed)
         for e in range(int(episodes)):
             s = int(seed) + e
             obs, _ = env.reset(seed=s)

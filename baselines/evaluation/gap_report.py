@@ -52,7 +52,7 @@ def gap_report(scenarios, episodes: int = 3, seed: int = 0, max_steps: int | Non
             env = parallel_env(sc)
             eps = []
             for e in range(episodes):
-                res = run_episode(env, make_policy("voronoi", seed=seed + e), seed + e)
+                res = run_episode(env, make_policy("voronoi:paper", seed=seed + e), seed + e)
                 eps.append(res.metrics(env))
                 if progress is not None:
                     progress()

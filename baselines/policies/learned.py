@@ -12,9 +12,10 @@ passes the actions through :class:`voroflock_env.SafetyFilter`'s ``filter_action
 returning them; to have the filter's interventions counted in the metrics wrap the *env* instead
 (the benchmark's ``ppo:PATH+filter``).
 
-:func:`make_ppo_policy` is the registry factory (``factory(seed=..., arg=PATH)``): ``arg`` is a
-model zip or the folder holding ``model.zip``; without it the shipped model
-``baselines/models/ppo_integrator/model.zip``.
+:func:`make_ppo_policy` is the registry factory (``factory(seed=..., arg=...)``): ``arg`` is a
+shipped model's name (:data:`SHIPPED_PPO`: ``integrator``, ``car``), a model zip or the folder
+holding ``model.zip``; without it :class:`AdaptivePPOPolicy` picks the shipped model for the
+env's vehicles at every reset.
 """
 
 from __future__ import annotations
@@ -30,18 +31,23 @@ from voroflock_env.errors import ConfigError
 
 from ..distributed import RayUnavailableError
 from .base import Policy
-from .scripted import residual_actions, residual_base_policy
+from .scripted import residual_actions, residual_base_name, residual_base_policy
 
-__all__ = ["LearnedPolicy", "PPOPolicy", "RLlibPolicy", "make_ppo_policy", "make_ppo_car_policy", "make_rllib_policy",
-           "torch_threads",
-           "SHIPPED_MODEL", "SHIPPED_CAR_MODEL",
+__all__ = ["LearnedPolicy", "PPOPolicy", "AdaptivePPOPolicy", "RLlibPolicy", "make_ppo_policy", "make_rllib_policy",
+           "torch_threads", "SHIPPED_MODEL", "SHIPPED_CAR_MODEL", "SHIPPED_PPO",
            "SHIPPED_RLLIB", "RLLIB_MODULE_ID", "module_checkpoint_path", "resolve_model_path", "saved_config"]
 
 #: The shipped model (trained with ``configs/train/ppo_families.yaml``: the map-family mix).
 SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "models" / "ppo_integrator" / "model.zip"
-#: The shipped car policy (trained with ``configs/train/ppo_car.yaml``; ``ppo-car``): a guarded
-#: residual on ``voronoi-car-queue``.
+#: The shipped car policy (trained with ``configs/train/ppo_car.yaml``; ``ppo:car``): a guarded
+#: residual on ``voronoi:car-queue``.
 SHIPPED_CAR_MODEL = Path(__file__).resolve().parents[1] / "models" / "ppo_car" / "model.zip"
+#: The shipped PPO models by the vehicles they drive (``ppo:integrator``, ``ppo:car``; bare ``ppo``
+#: picks by the scenario's ``dynamics.model``), with the command that retrains each.
+SHIPPED_PPO = {
+    "integrator": (SHIPPED_MODEL, "voroflock train configs/train/ppo_families.yaml --out baselines/models/ppo_integrator"),
+    "car": (SHIPPED_CAR_MODEL, "voroflock train configs/train/ppo_car.yaml --out baselines/models/ppo_car"),
+}
 #: The shipped RLlib run (trained with ``configs/train/rllib_ppo.yaml``).
 SHIPPED_RLLIB = Path(__file__).resolve().parents[1] / "models" / "rllib_integrator"
 TRAIN_HINT = ("train it with `voroflock train configs/train/ppo_families.yaml "
@@ -110,7 +116,7 @@ class LearnedPolicy(Policy):
     name = "learned"
 
     def __init__(self, deterministic: bool = True, use_filter: bool = False, residual: bool = False,
-                 config: dict | None = None, label: str = "", residual_base: str = "voronoi",
+                 config: dict | None = None, label: str = "", residual_base: str = "voronoi:paper",
                  torch_threads: int | None = None, residual_guard: bool = False) -> None:
         self.config = dict(config or {})
         threads = self.config.get("torch_threads", 1) if torch_threads is None else torch_threads
@@ -118,13 +124,12 @@ class LearnedPolicy(Policy):
             raise ConfigError(f"{label or 'learned policy'}: torch_threads: expected an integer >= 1, got {threads!r}")
         self.torch_threads = threads
         self.residual = bool(residual)
-        self.residual_base = residual_base
+        self.residual_base = residual_base_name(residual_base, f"{label or 'learned policy'}: residual_base")
         self.residual_guard = bool(residual_guard) and self.residual
         self.deterministic = bool(deterministic)
         self.use_filter = bool(use_filter)
         self.label = label
-        base = residual_base_policy(residual_base, f"{label or 'learned policy'}: residual_base")
-        self._voronoi = base if self.residual else None
+        self._voronoi = residual_base_policy(self.residual_base) if self.residual else None
         self._filter = None
         self.interventions = 0
 
@@ -182,8 +187,8 @@ class LearnedPolicy(Policy):
             raise ConfigError(
                 f"{self.label}: observation size {self.obs_shape[0]} does not match the vector env's "
                 f"{venv.single_observation_space.shape[0]}")
-        # a residual's base: the vector env has integrator vehicles only, on which both bases
-        # (voronoi, voronoi-car) are the Voronoi action, venv.voronoi_actions()
+        # a residual's base: venv.voronoi_actions(preset) of the base's preset (on the vector
+        # env's integrators the car presets are the Voronoi action of their controller knobs)
         if self.use_filter:
             raise ConfigError(f"{self.label}: use_filter with a vector env: make it with filter='safe' instead")
         if self.residual_guard:
@@ -207,7 +212,7 @@ class LearnedPolicy(Policy):
         for k in range(e) if copies is None else copies:
             act[k] = np.clip(np.asarray(self._forward(obs[k]), dtype=np.float64).reshape(n, 2), -1.0, 1.0)
         if self.residual:
-            act = clip_to_unit_disc(act + venv.voronoi_actions(copies=copies))
+            act = clip_to_unit_disc(act + venv.voronoi_actions(self.residual_base.partition(":")[2], copies=copies))
         return act
 
 
@@ -225,9 +230,12 @@ class PPOPolicy(LearnedPolicy):
         Project the actions into the safe sets with :class:`voroflock_env.SafetyFilter`.
     residual : bool, optional
         Add the Voronoi action (norm clipped to 1).  Default: what the saved config says.
-    residual_base : {"voronoi", "voronoi-car", "voronoi-car-yield", "voronoi-car-queue"}, optional
-        Which scripted action a residual is added to.  Default: the saved config's
-        ``residual_base`` (``voronoi`` for models saved before the key existed).
+    residual_base : str, optional
+        Which scripted action a residual is added to, a Voronoi preset ``voronoi:PRESET``
+        (:data:`baselines.policies.scripted.RESIDUAL_BASES`).  Default: the saved config's
+        ``residual_base`` (``voronoi:paper`` for models saved before the key existed; the names
+        of earlier releases, :data:`~baselines.policies.scripted.LEGACY_BASES`, are read with a
+        DeprecationWarning).
     residual_guard : bool, optional
         Execute the sum only where it descends and the car reaches it, else the base's action
         (:func:`baselines.policies.scripted.residual_actions`).  Default: the saved config's
@@ -257,7 +265,7 @@ class PPOPolicy(LearnedPolicy):
                 raise ConfigError(f"PPO model {self.path}: cannot load ({type(exc).__name__}: {exc})") from exc
             cfg = saved_config(self.path)
         residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
-        residual_base = str(cfg.get("residual_base", "voronoi")) if residual_base is None else residual_base
+        residual_base = str(cfg.get("residual_base", "voronoi:paper")) if residual_base is None else residual_base
         guard = bool(cfg.get("residual_guard", False)) if residual_guard is None else bool(residual_guard)
         super().__init__(deterministic, use_filter, residual, cfg,
                          "PPO model" + ("" if self.path is None else f" {self.path}"), residual_base, torch_threads,
@@ -305,7 +313,7 @@ class RLlibPolicy(LearnedPolicy):
                 raise ConfigError(f"RLlib checkpoint {self.path}: cannot load ({type(exc).__name__}: {exc})") from exc
             cfg = saved_config(given, folders=(given, given.parent, given.parent.parent))
         residual = bool(cfg.get("mode") == "residual") if residual is None else bool(residual)
-        residual_base = str(cfg.get("residual_base", "voronoi")) if residual_base is None else residual_base
+        residual_base = str(cfg.get("residual_base", "voronoi:paper")) if residual_base is None else residual_base
         guard = bool(cfg.get("residual_guard", False)) if residual_guard is None else bool(residual_guard)
         super().__init__(deterministic, use_filter, residual, cfg,
                          "RLlib module" + ("" if self.path is None else f" {self.path}"), residual_base, torch_threads,
@@ -352,27 +360,67 @@ def quiet_rllib():
             lg.setLevel(level)
 
 
-def _shipped_or_given(name: str, shipped: Path, hint: str, arg: str | None) -> PPOPolicy:
-    """The PPO model ``arg`` (a zip or its folder), or the shipped one with a how-to-train error."""
-    if arg is None or str(arg).strip() == "":
-        if not shipped.is_file():
-            raise ConfigError(f"policy {name}: no shipped model at {shipped}; {hint}, "
-                              f"or pass a model as {name}:PATH")
-        return PPOPolicy(shipped)
-    return PPOPolicy(arg)
-
-
-def make_ppo_policy(seed: int | None = None, arg: str | None = None) -> PPOPolicy:
-    """Registry factory: ``arg`` a model zip or its folder; default the shipped model."""
-    return _shipped_or_given("ppo", SHIPPED_MODEL, TRAIN_HINT, arg)
-
-
-def make_ppo_car_policy(seed: int | None = None, arg: str | None = None) -> PPOPolicy:
-    """Registry factory of ``ppo-car``: the shipped car policy (``arg``: another model, as for ``ppo``)."""
-    hint = "train it with `voroflock train configs/train/ppo_car.yaml --out baselines/models/ppo_car`"
-    policy = _shipped_or_given("ppo-car", SHIPPED_CAR_MODEL, hint, arg)
-    policy.name = "ppo-car"
+def _shipped_ppo(name: str) -> PPOPolicy:
+    """The shipped PPO model ``name`` (:data:`SHIPPED_PPO`), or a how-to-train error."""
+    path, command = SHIPPED_PPO[name]
+    if not path.is_file():
+        raise ConfigError(f"policy ppo:{name}: no shipped model at {path}; train it with `{command}`, "
+                          "or pass a model as ppo:PATH")
+    policy = PPOPolicy(path)
+    policy.name = f"ppo:{name}"
     return policy
+
+
+class AdaptivePPOPolicy(Policy):
+    """The bare ``ppo`` policy: the shipped model for the env's vehicles (:data:`SHIPPED_PPO`, by
+    the scenario's ``dynamics.model``), chosen at every :meth:`reset` and loaded once each."""
+
+    name = "ppo"
+
+    def __init__(self) -> None:
+        self._loaded: dict = {}
+        self.active = None
+
+    def _pick(self, dynamics: str) -> PPOPolicy:
+        if dynamics not in SHIPPED_PPO:
+            raise ConfigError(f"policy ppo: no shipped model for dynamics {dynamics!r}; "
+                              f"expected one of {', '.join(SHIPPED_PPO)}, or pass ppo:PATH")
+        if dynamics not in self._loaded:
+            self._loaded[dynamics] = _shipped_ppo(dynamics)
+        self.active = self._loaded[dynamics]
+        self.name = self.active.name
+        return self.active
+
+    def reset(self, env, seed: int | None = None) -> None:
+        super().reset(env, seed)
+        self._pick(self.env.scenario.dynamics.model).reset(env, seed)
+
+    def predict(self, observations: dict) -> dict:
+        if self.active is None:
+            raise ConfigError("policy ppo: call reset(env) first (the shipped model is chosen by the env)")
+        return self.active.predict(observations)
+
+    def reset_vector(self, venv, seed: int | None = None) -> None:
+        self._pick(venv.scenario.dynamics.model).reset_vector(venv, seed)
+
+    def predict_vector(self, observations, venv, copies=None):
+        return self.active.predict_vector(observations, venv, copies=copies)
+
+    def __getattr__(self, name):  # interventions, last_step, ...: the active model's
+        active = self.__dict__.get("active")
+        if active is None:
+            raise AttributeError(name)
+        return getattr(active, name)
+
+
+def make_ppo_policy(seed: int | None = None, arg: str | None = None):
+    """Registry factory of ``ppo``: ``arg`` a shipped model's name (:data:`SHIPPED_PPO`), a model
+    zip or its folder; None: :class:`AdaptivePPOPolicy`."""
+    if arg is None or str(arg).strip() == "":
+        return AdaptivePPOPolicy()
+    if arg in SHIPPED_PPO:
+        return _shipped_ppo(arg)
+    return PPOPolicy(arg)
 
 
 def make_rllib_policy(seed: int | None = None, arg: str | None = None) -> RLlibPolicy:

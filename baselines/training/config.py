@@ -16,6 +16,7 @@ from pathlib import Path
 from voroflock_env.errors import ConfigError
 from voroflock_env.safety import FILTER_MODES
 
+from ..policies.scripted import LEGACY_BASES, residual_base_name
 from ..policies.scripted import RESIDUAL_BASES as SCRIPTED_BASES
 from ..seeds import check_below_benchmark
 
@@ -74,10 +75,12 @@ class CommonTrainConfig:
     """Seed of the learner (torch, numpy) and of the env copies (copy c: env seed seed + c)."""
     mode: str = "none"
     """``none`` | ``filter_eval`` | ``filter`` | ``residual`` (see :mod:`baselines.training.sb3`)."""
-    residual_base: str = "voronoi"
-    """``residual`` mode: the scripted policy the action is added to, ``voronoi`` | ``voronoi-car``
-    | ``voronoi-car-yield`` | ``voronoi-car-queue`` (the same on integrators; on cars in waypoint
-    mode the car-aware step, without or with yielding, and with holding and turning too)."""
+    residual_base: str = "voronoi:paper"
+    """``residual`` mode: the scripted policy the action is added to, a Voronoi preset
+    ``voronoi:PRESET`` (:data:`RESIDUAL_BASES`; on integrators the car presets are the same as
+    ``voronoi:paper``, on cars in waypoint mode the car-aware step, without or with yielding,
+    and with holding and turning too).  The names of earlier releases (``voronoi``: the paper's
+    step, ``voronoi-car-queue``, ...) are read with a DeprecationWarning."""
     residual_guard: bool = False
     """``residual`` mode: execute the sum only where it descends (f < f(p_i) − ε inside
     W_i ∩ B_{u_max}) and the car reaches it this period, the base's action elsewhere
@@ -125,6 +128,8 @@ class CommonTrainConfig:
         if unknown:
             raise ConfigError(f"{source}: unknown key(s) {', '.join(map(str, unknown))} "
                               f"(known: {', '.join(sorted(known))})")
+        if isinstance(data.get("residual_base"), str) and data["residual_base"] in LEGACY_BASES:
+            data = {**data, "residual_base": residual_base_name(data["residual_base"], f"{source}: residual_base")}
         cfg = cls(**data)
         cfg.validate(source)
         return cfg

@@ -9,9 +9,9 @@ see exactly the same environment for the same mode:
   ``-filter_penalty · info["filter_correction"] / u_max`` added to each vehicle's reward
   (:class:`FilterPenalty`); ``info`` keeps ``filter_changed`` / ``filter_correction``.
 * ``"residual"``: the executed action is the policy's plus the action of
-  :class:`baselines.policies.VoronoiPolicy` (``residual_base="voronoi"``) or of
-  :class:`baselines.policies.VoronoiCarPolicy` (``"voronoi-car"``: the car-aware step; the same
-  action on integrators), its norm clipped to 1 (:class:`ResidualOnVoronoi`, with the env's own
+  :class:`baselines.policies.VoronoiPolicy` with the preset ``residual_base`` (default
+  ``"voronoi:paper"``; ``"voronoi:car"`` etc.: the car-aware step, the same action on
+  integrators), its norm clipped to 1 (:class:`ResidualOnVoronoi`, with the env's own
   clipping, :func:`voroflock_env.actions.clip_to_unit_disc`); observations and rewards are the
   env's.
 * ``"residual+filter"``: ``"residual"`` whose combined action then goes through the filter of
@@ -64,7 +64,7 @@ class ResidualOnVoronoi(BaseParallelWrapper):
     (:func:`baselines.policies.scripted.residual_actions`).
     """
 
-    def __init__(self, env, base: str = "voronoi", guard: bool = False) -> None:
+    def __init__(self, env, base: str = "voronoi:paper", guard: bool = False) -> None:
         super().__init__(env)
         self.voronoi = residual_base_policy(base)
         self.guard = bool(guard)
@@ -91,7 +91,7 @@ class ResidualOnVoronoi(BaseParallelWrapper):
 
 
 def wrap_for_training(env, mode: str, filter_penalty: float = 1.0, filter_mode: str = "safe",
-                      residual_base: str = "voronoi", residual_guard: bool = False):
+                      residual_base: str = "voronoi:paper", residual_guard: bool = False):
     """``env`` wrapped for training ``mode`` (one of :data:`ENV_MODES`)."""
     if mode not in ENV_MODES:
         raise ConfigError(f"training env mode: expected one of {', '.join(ENV_MODES)}, got {mode!r}")

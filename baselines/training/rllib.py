@@ -201,7 +201,7 @@ class VoroflockMultiAgentEnv(_RLlibParallelWrapper):
         env = parallel_env(config.get("scenario", "random"), **dict(config.get("overrides") or {}))
         env = wrap_for_training(env, config.get("mode", "none"), float(config.get("filter_penalty", 1.0)),
                                 filter_mode=config.get("filter_mode", "safe"),
-                                residual_base=config.get("residual_base", "voronoi"),
+                                residual_base=config.get("residual_base", "voronoi:paper"),
                                 residual_guard=bool(config.get("residual_guard", False)))
         super().__init__(env)
         per_runner = int(config.get("envs_per_env_runner", 1))

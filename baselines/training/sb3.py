@@ -11,9 +11,9 @@ Modes (``mode`` in the config)
 * ``filter_eval``: trained as ``none``, evaluated through :class:`voroflock_env.SafetyFilter`.
 * ``filter``: the filter in the loop (each copy wrapped in the filter, reward penalty
   ``filter_penalty · filter_correction / u_max``); evaluated with the filter.
-* ``residual``: the policy's action is added to the Voronoi policy's (norm clipped to 1), or
-  with ``residual_base: voronoi-car`` (``-yield``, ``-queue``) to the car-aware step's (cars in
-  waypoint mode; the same action on integrators); evaluated the same way
+* ``residual``: the policy's action is added to that of the Voronoi preset ``residual_base``
+  (``voronoi:paper`` by default; ``voronoi:car``, ``voronoi:car-yield``, ``voronoi:car-queue`` are
+  the car-aware steps of waypoint-mode cars), its norm clipped to 1; evaluated the same way
   (:class:`baselines.policies.learned.PPOPolicy` reads the saved config).  With
   ``residual_filtered: true`` the sum then goes through the safety filter (``filter_mode``) in
   the loop, with the ``filter_penalty``, and evaluations run through it.
@@ -442,10 +442,12 @@ def train(config: TrainConfig, out_dir) -> Path:
                           "(car dynamics): expected 1")
     if use_vector and cfg.vector_workers > 1:
         venv = SplitVectorVecEnv(cfg.scenario, copies=cfg.copies, workers=cfg.vector_workers, overrides=cfg.overrides,
-                                 mode=cfg.env_mode, filter_penalty=cfg.filter_penalty, filter_mode=cfg.filter_mode)
+                                 mode=cfg.env_mode, filter_penalty=cfg.filter_penalty, filter_mode=cfg.filter_mode,
+                                 residual_base=cfg.residual_base)
     elif use_vector:
         venv = make_vector_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
-                                   filter_penalty=cfg.filter_penalty, filter_mode=cfg.filter_mode)
+                                   filter_penalty=cfg.filter_penalty, filter_mode=cfg.filter_mode,
+                                   residual_base=cfg.residual_base)
     else:
         venv = make_vec_env(cfg.scenario, copies=cfg.copies, overrides=cfg.overrides, mode=cfg.env_mode,
                             filter_penalty=cfg.filter_penalty, filter_mode=cfg.filter_mode,

@@ -37,8 +37,8 @@ Modes (the wrappers of :mod:`baselines.training.modes`, shared with the RLlib pa
   and ``-filter_penalty · info["filter_correction"] / u_max`` is added to each vehicle's reward
   (filter in the loop).  ``info`` keeps ``filter_changed`` / ``filter_correction``.
 * ``"residual"``: the executed action is the sub-env's action plus the action of
-  :class:`baselines.policies.VoronoiPolicy` (or, ``residual_base="voronoi-car"``, of the car-aware
-  :class:`baselines.policies.VoronoiCarPolicy`) on the copy, its norm clipped to 1; the
+  :class:`baselines.policies.VoronoiPolicy` with the preset ``residual_base`` (``"voronoi:paper"``,
+  or a car-aware ``"voronoi:car*"``) on the copy, its norm clipped to 1; the
   observation is the env's.  (A policy trained this way must add the same action when it acts:
   :class:`baselines.policies.learned.PPOPolicy` does it for models whose saved config says
   ``residual``, with the saved ``residual_base``.)
@@ -80,7 +80,7 @@ class _Copy:
     the mode's wrapper).  Runs in the main process or in a worker."""
 
     def __init__(self, env, mode: str, filter_penalty: float, filter_mode: str, t0: float,
-                 residual_base: str = "voronoi", residual_guard: bool = False) -> None:
+                 residual_base: str = "voronoi:paper", residual_guard: bool = False) -> None:
         if callable(env) and not hasattr(env, "possible_agents"):
             env = env()
         env = wrap_for_training(env, mode, filter_penalty, filter_mode, residual_base, residual_guard)
@@ -248,7 +248,7 @@ class VoroflockVecEnv(VecEnv):
         ``"filter"`` / ``"residual+filter"``: reward penalty per unit of ``filter_correction / u_max``.
     filter_mode : {"safe", "safe+progress", "safe+reachable"}
         The :class:`~voroflock_env.SafetyFilter` mode in those modes.
-    residual_base : {"voronoi", "voronoi-car", "voronoi-car-yield", "voronoi-car-queue"}
+    residual_base : str (a Voronoi preset, voronoi:PRESET: see baselines.policies.scripted.RESIDUAL_BASES)
         ``"residual"`` / ``"residual+filter"``: the scripted policy the action is added to.
     residual_guard : bool
         Those modes: the sum only where it descends and the car reaches it, else the base's
@@ -264,7 +264,7 @@ class VoroflockVecEnv(VecEnv):
         filter_penalty: float = 1.0,
         filter_mode: str = "safe",
         subprocess: bool = False,
-        residual_base: str = "voronoi",
+        residual_base: str = "voronoi:paper",
         residual_guard: bool = False,
     ) -> None:
         if mode not in VEC_MODES:
@@ -410,7 +410,7 @@ def make_vec_env(
     filter_penalty: float = 1.0,
     subprocess: bool = False,
     render_mode: str | None = None,
-    residual_base: str = "voronoi",
+    residual_base: str = "voronoi:paper",
     filter_mode: str = "safe",
     residual_guard: bool = False,
 ) -> VoroflockVecEnv:

@@ -30,6 +30,7 @@ from voroflock_env.actions import ActionError, clip_to_unit_disc
 from voroflock_env.errors import ConfigError, EnvStateError
 from voroflock_env.vector import VectorEnv, vector_env
 
+from ..policies.scripted import residual_base_name
 from .modes import ENV_MODES
 from .workers import Background, WorkerHandle, serve
 
@@ -50,7 +51,8 @@ class VectorVecEnv(VecEnv):
         ``"filter"`` mode: reward penalty per unit of ``filter_correction / u_max``.
     """
 
-    def __init__(self, venv: VectorEnv, mode: str = "none", filter_penalty: float = 1.0) -> None:
+    def __init__(self, venv: VectorEnv, mode: str = "none", filter_penalty: float = 1.0,
+                 residual_base: str = "voronoi:paper") -> None:
         if mode not in ENV_MODES:
             raise ConfigError(f"VectorVecEnv mode: expected one of {', '.join(ENV_MODES)}, got {mode!r}")
         if not isinstance(venv, VectorEnv):
@@ -59,6 +61,9 @@ class VectorVecEnv(VecEnv):
             raise ConfigError(f"VectorVecEnv: mode {mode!r} needs a vector env built with filter=")
         self.venv = venv
         self.mode = mode
+        # the residual's base preset (voronoi:PRESET; on integrators the car presets are their
+        # controller knobs' Voronoi action)
+        self.residual_preset = residual_base_name(residual_base).partition(":")[2]
         self.filter_penalty = float(filter_penalty)
         self.copies, self.vehicles = venv.num_envs, venv.num_agents
         self._dim = venv.layout.size
@@ -98,7 +103,7 @@ class VectorVecEnv(VecEnv):
             raise RuntimeError("step_wait() called without step_async()")
         a, self._actions = self._actions, None
         if self.mode in ("residual", "residual+filter"):
-            a = clip_to_unit_disc(a + self.venv.voronoi_actions())
+            a = clip_to_unit_disc(a + self.venv.voronoi_actions(self.residual_preset))
         obs, rew, term, trunc, infos = self.venv.step(a)
         self.last_infos = infos
         if self.mode in ("filter", "residual+filter"):
@@ -140,7 +145,8 @@ class VectorVecEnv(VecEnv):
 
 
 def make_vector_vec_env(scenario="random", copies: int = 1, overrides: dict | None = None, mode: str = "none",
-                        filter_penalty: float = 1.0, filter_mode: str = "safe") -> VectorVecEnv:
+                        filter_penalty: float = 1.0, filter_mode: str = "safe",
+                        residual_base: str = "voronoi:paper") -> VectorVecEnv:
     """``copies`` copies of an integrator scenario as one :class:`VectorVecEnv`."""
     if isinstance(copies, bool) or int(copies) != copies or copies < 1:
         raise ConfigError(f"copies: expected a positive integer, got {copies!r}")
@@ -150,7 +156,7 @@ def make_vector_vec_env(scenario="random", copies: int = 1, overrides: dict | No
         venv.close()
         raise ConfigError("the vector env's SB3 adapter takes integrator scenarios; cars train through "
                           "VoroflockVecEnv (set vector_env: false)")
-    return VectorVecEnv(venv, mode=mode, filter_penalty=filter_penalty)
+    return VectorVecEnv(venv, mode=mode, filter_penalty=filter_penalty, residual_base=residual_base)
 
 
 # ====================================================================== copies in worker processes
@@ -223,7 +229,8 @@ class SplitVectorVecEnv(VecEnv):
     """
 
     def __init__(self, scenario="random", copies: int = 2, workers: int = 2, overrides: dict | None = None,
-                 mode: str = "none", filter_penalty: float = 1.0, filter_mode: str = "safe") -> None:
+                 mode: str = "none", filter_penalty: float = 1.0, filter_mode: str = "safe",
+                 residual_base: str = "voronoi:paper") -> None:
         import multiprocessing as mp
 
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or not 1 <= workers <= copies:
@@ -240,7 +247,7 @@ class SplitVectorVecEnv(VecEnv):
             for start, size in zip(starts, sizes):
                 self.blocks.append(_Block(ctx, int(start), dict(
                     scenario=scenario, copies=int(size), overrides=dict(overrides or {}), mode=mode,
-                    filter_penalty=filter_penalty, filter_mode=filter_mode)))
+                    filter_penalty=filter_penalty, filter_mode=filter_mode, residual_base=residual_base)))
         except BaseException:
             self.close()
             raise

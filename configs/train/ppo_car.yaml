@@ -1,6 +1,6 @@
-# The shipped car policy (`ppo-car`, filtered `ppo-car+filter`: the same actions), a guarded
+# The shipped car policy (`ppo:car`, filtered `ppo:car+filter`: the same actions), a guarded
 # residual on car-like vehicles (pymunk, waypoint mode) on the map-family mix (`car-families`,
-# the car variants' 8-connected f): residual PPO on `voronoi-car-queue` (the car-aware step with
+# the car variants' 8-connected f): residual PPO on `voronoi:car-queue` (the car-aware step with
 # yielding, holding and turning: the analytic car policy that gathers on every car built-in) whose
 # sum (policy's + base's waypoint) is executed only where it descends (f < f(p_i) - eps inside
 # W_i) and the car's planner reaches it this period, the base's waypoint elsewhere
@@ -8,9 +8,9 @@
 #
 #   voroflock train configs/train/ppo_car.yaml --out baselines/models/ppo_car
 #
-# The same recipe on voronoi-car-yield and the 4-connected f (the shipped policy until
+# The same recipe on voronoi:car-yield and the 4-connected f (the shipped policy until
 # 2026-12-25) is configs/train/ppo_car_yield.yaml; the first car policy, an unguarded residual on
-# voronoi-car, configs/train/ppo_car_unguarded.yaml.
+# voronoi:car, configs/train/ppo_car_unguarded.yaml.
 #
 # README, "A learned car policy".
 scenario: car-families
@@ -21,7 +21,7 @@ vector_env: false              # cars: per-copy envs
 total_timesteps: 153600        # agent-transitions (car-steps): 120 PPO iterations
 seed: 0                        # training env seeds 0 and 1, then each copy's own generator
 mode: residual
-residual_base: voronoi-car-queue
+residual_base: voronoi:car-queue
 residual_guard: true
 bc_demos: null
 ppo:

@@ -1,9 +1,9 @@
 # A car policy trained through the reachable filter: residual PPO on the car-aware step with
-# yielding (`residual_base: voronoi-car-yield`), the sum (policy's + base's waypoint) projected
+# yielding (`residual_base: voronoi:car-yield`), the sum (policy's + base's waypoint) projected
 # by the `safe+reachable` safety filter in the loop (`residual_filtered: true`: the policy learns
 # what the filter makes of its residual; a waypoint the car cannot reach inside W_i becomes the
 # nearest one it can), with a reward penalty on the filter's correction.  Evaluate it as
-# `ppo-car:PATH+reach` (the filter it trained through).
+# `ppo:car:PATH+filter:reach` (the filter it trained through).
 #
 #   voroflock train configs/train/ppo_car_reach.yaml --out runs/ppo_car_reach
 #
@@ -16,7 +16,7 @@ vector_env: false              # cars: per-copy envs
 total_timesteps: 76800         # agent-transitions (car-steps): 60 PPO iterations
 seed: 0                        # training env seeds 0 and 1, then each copy's own generator
 mode: residual
-residual_base: voronoi-car-yield
+residual_base: voronoi:car-yield
 residual_filtered: true
 filter_mode: safe+reachable
 filter_penalty: 0.1            # per unit of correction / u_max: a 0.1 m correction

@@ -1,17 +1,17 @@
-# The first car policy (shipped as `ppo-car` until the guarded one replaced it; now
-# `ppo-car:baselines/models/ppo_car_unguarded`): car-like vehicles (pymunk, waypoint
+# The first car policy (shipped as `ppo:car` until the guarded one replaced it; now
+# `ppo:car:baselines/models/ppo_car_unguarded`): car-like vehicles (pymunk, waypoint
 # mode) on the map-family mix (`car-families`: the `families` maps with 10 default cars, a new map
 # from a random family at every reset), trained as a residual on the car-aware Voronoi step
-# (`residual_base: voronoi-car`: executed waypoint = voronoi-car's + the policy's, norm clipped to
+# (`residual_base: voronoi:car`: executed waypoint = voronoi:car's + the policy's, norm clipped to
 # u_max).  Cars keep one ParallelEnv per copy (pymunk spaces are per env).
 #
 #   voroflock train configs/train/ppo_car_unguarded.yaml --out baselines/models/ppo_car_unguarded
 #
-# Why a residual on voronoi-car rather than the filter in the loop: a car env step costs
+# Why a residual on voronoi:car rather than the filter in the loop: a car env step costs
 # 0.2-0.3 s here (planner, tracker and pymunk for 10 cars), so a 45-minute run sees ~10^5
 # transitions, a tenth of what the integrator residual needed to reach its result; a policy
 # learnt from scratch through the filter would still be near random at that budget, while the
-# residual starts as voronoi-car (its mean is ~0 at initialisation).  Measured: 58 min on the
+# residual starts as voronoi:car (its mean is ~0 at initialisation).  Measured: 58 min on the
 # 2-core machine while the integrator policy trained and benchmarks ran beside it (23
 # agent-transitions/s); since issue 15's compiled planner and fused physics loop 3 min 23 s
 # alone (400-416/s), deterministic, but not its model.zip (trained on an earlier main);
@@ -24,7 +24,7 @@ vector_env: false              # cars: per-copy envs
 total_timesteps: 76800         # agent-transitions (car-steps): 60 PPO iterations
 seed: 0                        # training env seeds 0 and 1, then each copy's own generator
 mode: residual
-residual_base: voronoi-car
+residual_base: voronoi:car
 bc_demos: null
 ppo:
   learning_rate: 3.0e-4

@@ -1,8 +1,8 @@
-# The shipped car policy until 2026-12-25 (now `ppo-car:baselines/models/ppo_car_yield`), a guarded
+# The shipped car policy until 2026-12-25 (now `ppo:car:baselines/models/ppo_car_yield`), a guarded
 # residual on car-like vehicles (pymunk, waypoint mode) on the map-family mix (`car-families`:
 # the `families` maps with 10 default cars, a new map from a random family at every reset):
 # residual PPO on the car-aware step with yielding (`residual_base:
-# voronoi-car-yield`) whose sum (policy's + base's waypoint) is executed only where it descends
+# voronoi:car-yield`) whose sum (policy's + base's waypoint) is executed only where it descends
 # (f < f(p_i) - eps inside W_i) and the car's planner reaches it this period, the base's waypoint
 # elsewhere (`residual_guard: true`, voroflock_env.safety.descent_guard): the network chooses
 # among the moves eq. (3) allows and never stands where the car-aware step would move.
@@ -10,8 +10,8 @@
 #   voroflock train configs/train/ppo_car_yield.yaml --out baselines/models/ppo_car_yield
 #
 # Cars keep one ParallelEnv per copy (pymunk spaces are per env).  The first car policy, an
-# unguarded residual on voronoi-car, is configs/train/ppo_car_unguarded.yaml; the shipped one now,
-# the same recipe on voronoi-car-queue, configs/train/ppo_car.yaml.
+# unguarded residual on voronoi:car, is configs/train/ppo_car_unguarded.yaml; the shipped one now,
+# the same recipe on voronoi:car-queue, configs/train/ppo_car.yaml.
 #
 # README, "A learned car policy".
 scenario: car-families
@@ -22,7 +22,7 @@ vector_env: false              # cars: per-copy envs
 total_timesteps: 153600        # agent-transitions (car-steps): 120 PPO iterations
 seed: 0                        # training env seeds 0 and 1, then each copy's own generator
 mode: residual
-residual_base: voronoi-car-yield
+residual_base: voronoi:car-yield
 residual_guard: true
 bc_demos: null
 ppo:

@@ -81,7 +81,7 @@ from typing import Callable
 
 import numpy as np
 
-from .._lazy import car_kernels as _car_kernels
+from .._lazy import car_planner_kernels as _car_kernels
 from .car import STEER_RATE
 from .car_params import CarParams
 

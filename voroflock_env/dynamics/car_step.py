@@ -22,14 +22,14 @@ target it does reach is reached within the tracking error only, so f can rise by
    period as the env's waypoint step), a few per car per round, batched over cars; the first
    candidate with a feasible manoeuvre is the car's target;
 4. none: the car's own position (the env's planner stays: the car brakes inside W_i);
-4b. holding (``hold``, with ``yield_gap`` > 0; in the ``voronoi-car-queue`` policy): a car does not
+4b. holding (``hold``, with ``yield_gap`` > 0; in the ``voronoi:car-queue`` preset): a car does not
    close in on a *stuck* downhill neighbour (one left with no target by 1–4) within
    ``2r + 2·yield_gap``: its candidates that shrink the distance to one are dropped and it is
    planned again; with none left it is stuck too, so the hold spreads back along a queue.
    Without it, the car behind a yielding one takes the room it has just made (the yielding
    car, no longer stuck, then moves back: the pair shuttles) and a crowd packed at a narrow
    mouth never loosens; with it, the room made stays made (measured in the README);
-5. yielding (``yield_gap`` > 0, the ``voronoi-car-yield`` policy; off by default): a car left
+5. yielding (``yield_gap`` > 0, the ``voronoi:car-yield`` preset; off by default): a car left
    with no target in 1–4 whose *downhill* neighbours (``f(p_j) < f(p_i)``) lie within
    ``2r + 2·yield_gap`` of it makes room for them instead: its target is the reachable point
    of the polar grid that moves it away from every such neighbour (its distance to each grows
@@ -39,7 +39,7 @@ target it does reach is reached within the tracking error only, so f can rise by
    the car ahead only gets room when the ones behind give it: yielding breaks that (measured
    in the README).  The cost: f rises at the yielding cars, by at most u_max·√2 a period
    (problem (3)'s descent is given up there, never W_i: a reachable point of W_i is safe).
-6. turning (``turn``; in the ``voronoi-car-queue`` policy): a car that has not yielded and cannot
+6. turning (``turn``; in the ``voronoi:car-queue`` preset): a car that has not yielded and cannot
    reach any of W_i's descent points (not a held one: the leader of a jam, facing along the wall
    beside a mouth) turns towards them instead: every point of its polar grid is planned, and the target
    is the one whose planned end heading points most nearly down −∇f there, less

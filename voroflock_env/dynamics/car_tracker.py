@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._lazy import car_kernels as _car_kernels
+from .._lazy import car_tracker_kernels as _car_kernels
 from ..controller import _least_over_sectors, _sector_directions
 from .car import recorded_drive
 from .car_params import CarParams

@@ -196,12 +196,13 @@ class ControllerSpec:
     R: float
     k: float
     u_max: float
-    epsilon: float = 1e-9
+    # the controller's own defaults are ControllerParams'; the grid's are the scenario's
+    epsilon: float = ControllerParams.epsilon
     grid_resolution: float = 0.1
-    n_rays: int = 64
+    n_rays: int = ControllerParams.n_rays
     connectivity: int = 4
-    progress: str = "paper"
-    step_gain: float = 1.0
+    progress: str = ControllerParams.progress
+    step_gain: float = ControllerParams.step_gain
     centroid_cell: str | None = None
 
     def params(self, radius: float, dynamics: str = "integrator") -> ControllerParams:

@@ -26,7 +26,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon, box
 
-from ..controller import CENTROID_CELLS, PROGRESS_RULES
+from ..controller import CENTROID_CELLS, NUMBER_RANGES, PROGRESS_RULES, expected_range, in_range
 from ..dynamics.car_params import CAR_ACTIONS, CAR_MOTIONS, CarParams
 from ..errors import ConfigError
 from .checks import _check_geometry, _check_grid, _check_procedural
@@ -335,23 +335,25 @@ def _parse_controller(cx: _Ctx, value, radius: float) -> ControllerSpec:
     p = "controller"
     cx.keys(v, p, ("d", "R", "k", "u_max"), ("epsilon", "grid_resolution", "n_rays", "connectivity",
                                                    "progress", "step_gain", "centroid_cell"))
-    d = cx.number(v["d"], "controller.d", minimum=0.0, strict=True)
-    R = cx.number(v["R"], "controller.R", minimum=0.0, strict=True)
-    k = cx.number(v["k"], "controller.k", minimum=0.0)
-    u_max = cx.number(v["u_max"], "controller.u_max", minimum=0.0, strict=True)
-    eps = cx.number(v.get("epsilon", 1e-9), "controller.epsilon", minimum=0.0)
-    h = cx.number(v.get("grid_resolution", 0.1), "controller.grid_resolution", minimum=0.0, strict=True)
-    n_rays = cx.integer(v.get("n_rays", 64), "controller.n_rays", minimum=8, cap=cx.limits.rays,
-                        limit="rays", unit=" rays")
-    conn = v.get("connectivity", 4)
+    default = {f.name: f.default for f in dataclasses.fields(ControllerSpec)}
+
+    def number(name):  # in ControllerParams' range (NUMBER_RANGES), named by this file and field
+        value = cx.number(v.get(name, default[name]), f"controller.{name}")
+        if not in_range(name, value):
+            cx.fail(f"controller.{name}", f"expected {expected_range(name)}, got {_show(v[name])}")
+        return value
+
+    d, R, k, u_max, eps, gain = (number(name) for name in ("d", "R", "k", "u_max", "epsilon", "step_gain"))
+    h = cx.number(v.get("grid_resolution", default["grid_resolution"]), "controller.grid_resolution",
+                  minimum=0.0, strict=True)
+    n_rays = cx.integer(v.get("n_rays", default["n_rays"]), "controller.n_rays",
+                        minimum=int(NUMBER_RANGES["n_rays"][0]), cap=cx.limits.rays, limit="rays", unit=" rays")
+    conn = v.get("connectivity", default["connectivity"])
     if isinstance(conn, bool) or conn not in (4, 8):
         cx.fail("controller.connectivity", f"expected 4 or 8, got {_show(conn)}")
-    progress = v.get("progress", "paper")
+    progress = v.get("progress", default["progress"])
     if not isinstance(progress, str) or progress not in PROGRESS_RULES:
         cx.fail("controller.progress", f"expected one of {', '.join(PROGRESS_RULES)}, got {_show(progress)}")
-    gain = cx.number(v.get("step_gain", 1.0), "controller.step_gain", minimum=1.0)
-    if gain > 2.0:
-        cx.fail("controller.step_gain", f"expected a number in [1, 2], got {_show(v['step_gain'])}")
     cell = v.get("centroid_cell")
     if cell is not None and (not isinstance(cell, str) or cell not in CENTROID_CELLS):
         cx.fail("controller.centroid_cell", f"expected one of {', '.join(CENTROID_CELLS)}, got {_show(cell)}")

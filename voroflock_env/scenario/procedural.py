@@ -104,14 +104,15 @@ def generate_random_scenario(
     controller, dynamics, episode, reward, observation : optional
         Sections of the result (defaults: d 1, R 3, k 1, u_max 0.3; integrator;
         ``max_steps = 40·size``, ``goal_radius = 3 d``; default reward and observation).
+    limits : ScenarioLimits, optional
+        The input caps the result is validated with (a
+        :class:`~voroflock_env.scenario.limits.ScenarioLimits`; default: the defaults with
+        ``VOROFLOCK_LIMITS`` applied).
 
     Raises
     ------
     ConfigError
         If the parameters cannot give a valid scenario.
-
-    ``limits`` (a :class:`~voroflock_env.scenario.limits.ScenarioLimits`) are the input caps the
-    result is validated with (default: the defaults with ``VOROFLOCK_LIMITS`` applied).
     """
     controller = controller or ControllerSpec(d=1.0, R=3.0, k=1.0, u_max=0.3)
     dynamics = dynamics or DynamicsSpec()

@@ -4,7 +4,7 @@ overrides: {}
 total_timesteps: 153600
 seed: 0
 mode: residual
-residual_base: voronoi-car-queue
+residual_base: voronoi:car-queue
 residual_guard: true
 filter_penalty: 1.0
 filter_mode: safe
