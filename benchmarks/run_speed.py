@@ -35,7 +35,7 @@ def measure(steps: int, count: int, seed: int) -> tuple[float, float]:
     sc = load_scenario(SCENARIO)
     if count != sc.vehicles.count:
         sc = sc.with_overrides({"vehicles.count": count})
-    spec = parse_policy("voronoi")
+    spec = parse_policy("voronoi:paper")
     env = spec.wrap_env(parallel_env(sc))
     policy = spec.make(seed=seed)
     run_episode(env, policy, seed, max_steps=3)  # warm-up (kernels compiled, caches built)

@@ -9,7 +9,7 @@ calls named, actions drawn before it starts):
    beside them VMAS's ``flocking`` scenario (20 agents, CPU, its random actions, torch with
    the machine's threads) at the same E when ``vmas`` is installed (``pip install vmas``, a
    benchmark-only dependency like ``mpe2``), and the ratio voroflock / VMAS.
-2. **Voronoi policy and safety filter**, batched: ``voronoi_actions()`` + ``step`` and
+2. **Voronoi policy and safety filter**, batched: ``voronoi_actions("paper")`` + ``step`` and
    ``step`` through ``filter="safe"`` (random actions), on ``random`` with N = 10 (the training
    scenario) and ``paper-fig3`` with N = 20, E in 1, 64, 256: vehicle-steps/s and µs per
    vehicle-step (the E = 1 row is the single env's cost: the vector env's copy is the
@@ -105,12 +105,12 @@ def voroflock_policy(scenario, copies, steps, repeats, overrides, mode) -> float
     n = venv.num_agents
     actions = rng.uniform(-1, 1, (steps, copies, n, 2)).astype(np.float32)
     for _ in range(3):  # warm-up: leave the start block
-        venv.step(venv.voronoi_actions())
+        venv.step(venv.voronoi_actions("paper"))
 
     def once():
         t = time.perf_counter()
         for a in actions:
-            venv.step(venv.voronoi_actions() if mode == "voronoi" else a)
+            venv.step(venv.voronoi_actions("paper") if mode == "voronoi" else a)
         return copies * n * steps / (time.perf_counter() - t)
 
     rate = _median_rate(once, repeats)
@@ -218,12 +218,12 @@ def main(argv=None) -> int:
         steps = 2 if args.quick else 6
         venv = vector_env("paper-fig6", e)
         venv.reset(seed=0)
-        venv.step(venv.voronoi_actions())
+        venv.step(venv.voronoi_actions("paper"))
 
         def once(venv=venv, e=e, steps=steps):
             t = time.perf_counter()
             for _ in range(steps):
-                venv.step(venv.voronoi_actions())
+                venv.step(venv.voronoi_actions("paper"))
             return e * steps / (time.perf_counter() - t)
 
         rate = _median_rate(once, args.repeats)

@@ -1,6 +1,6 @@
-"""Print the README's learned-vs-analytic tables from a benchmark's ``results.json``.
+"""Print the learned-vs-analytic table (docs/results/learned.md) from a benchmark's ``results.json``.
 
-    python docs/learned_tables.py docs/benchmark/learned/fixed/results.json ... \
+    python docs/learned_tables.py runs/results/learned/fixed/results.json ... \
         [--learned ppo+filter] [--analytic voronoi:paper,voronoi:progress] [--steps-ratio 0.6] [--bounds]
 
 One row per scenario (in the order they first appear; several files are concatenated, a later

@@ -2,9 +2,9 @@
 
 Usage: ``python docs/make_paper_figures.py [--out docs/figures] [--quick]``
 
-Writes PNGs and ``paper_figures.json`` (the measured figures quoted in the README) into the
+Writes PNGs and ``paper_figures.json`` (the measured figures quoted in docs/results/paper-figures.md) into the
 output folder, and prints the measurements.  ``--quick`` shortens the runs (smoke test only:
-its numbers are not the README's).
+its numbers are not the results page's).
 """
 
 from __future__ import annotations

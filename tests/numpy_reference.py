@@ -21,7 +21,7 @@ from pymunk.batch import BodyFields as _F
 
 from voroflock_env.dynamics.car import ROLLING_V_EPS, STEER_RATE
 from voroflock_env.dynamics.car_planner import (ARC, CURVATURE_FRACTIONS, REVERSE, REVERSE_LENGTHS, STRAIGHT_TURN,
-                                                TURN_STRAIGHT, _EPS_S, _advance, _trap_time)
+                                                TURN_STRAIGHT, _EPS_S, _trap_time)
 
 from voroflock_env.geometry import _STEEP, _refined_rule, sequential_sum, TRIANGLE_RULES
 from voroflock_env.navigation import _grid_local
@@ -578,6 +578,35 @@ def tree_cast_each(segments, origins, directions, lengths):
 
 
 # ----------------------------------------------------------------------------- car planner candidates
+# The planner's kernels call the C library's trigonometry (numba lowers math.* to it), and
+# numpy's own differs in the last bit where numpy has SIMD versions (x86-64 with AVX-512): at a
+# degenerate arc centre one bit flips a branch, so no tolerance can hold.  This oracle therefore
+# computes with the C library's functions too, element by element, and the comparison is exact
+# on every CPU.
+
+
+def _libm(f, nin, finite_only=False):
+    """numpy-style elementwise ``f`` (a ``math`` function) through the C library."""
+    g = (lambda *a: f(*a) if math.isfinite(a[0]) else math.nan) if finite_only else f
+    uf = np.frompyfunc(g, nin, 1)
+    return lambda *a: np.asarray(uf(*(np.asarray(x, dtype=float) for x in a)), dtype=float)
+
+
+_sin = _libm(math.sin, 1, finite_only=True)
+_cos = _libm(math.cos, 1, finite_only=True)
+_atan = _libm(math.atan, 1)
+_atan2 = _libm(math.atan2, 2)
+
+
+def _advance_libm(x, y, th, k, s):
+    """car_planner._advance with the C library's sin and cos (np.sinc's rule: sin(πx)/(πx), eps at 0)."""
+    dth = k * s
+    half = 0.5 * dth
+    px = np.pi * (half / np.pi)
+    px = np.where(px == 0.0, np.pi * 1.0e-20, px)
+    chord = s * (_sin(px) / px)
+    return x + chord * _cos(th + half), y + chord * _sin(th + half), th + dth
+
 _TWO_PI = 2.0 * np.pi
 
 
@@ -604,7 +633,7 @@ def _arc(X, Y, b, direction):
         # start and end vectors from the circle's middle (0, R)
         ax, ay = b, -R
         bx, by = X, Y - R
-        delta = np.arctan2(ax * by - ay * bx, ax * bx + ay * by)
+        delta = _atan2(ax * by - ay * bx, ax * bx + ay * by)
         s_arc = _signed_turn(delta, k, direction) / np.where(straight, 1.0, k)
     s = np.where(straight, X - b, s_arc)
     k = np.where(straight, 0.0, k)
@@ -619,7 +648,7 @@ def _cs(X, Y, b, k, direction):
     t2 = X * X + (Y - R) ** 2 - R * R
     ok = t2 >= 0.0
     d = direction * np.sqrt(np.maximum(t2, 0.0))
-    th1 = np.arctan2(Y - R, X) - np.arctan2(-R, d)
+    th1 = _atan2(Y - R, X) - _atan2(-R, d)
     s1 = _signed_turn(th1, k, direction) / k
     s2 = d - b
     ok &= s2 * direction >= 0.0
@@ -634,7 +663,7 @@ def _sc(X, Y, b, k, root, direction=1.0):
     xr = root * np.sqrt(np.maximum(q, 0.0))
     s1 = X - xr
     ok &= s1 * direction >= 0.0
-    delta = np.arctan2(b * (Y - R) + R * xr, b * xr - R * (Y - R))
+    delta = _atan2(b * (Y - R) + R * xr, b * xr - R * (Y - R))
     s2 = _signed_turn(delta, k, direction) / k
     return s1, s2, ok
 
@@ -648,7 +677,7 @@ def generate_candidates(start, target_c, b, klim, forward_only: bool = False):
 
     def local(pose, tgt):
         dx, dy = tgt[:, 0] - pose[:, 0], tgt[:, 1] - pose[:, 1]
-        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        c, s = _cos(pose[:, 2]), _sin(pose[:, 2])
         return c * dx + s * dy, -s * dx + c * dy
 
     def forward_set(pose, tgt, car_idx, prefix, kind_override=None):
@@ -688,7 +717,7 @@ def generate_candidates(start, target_c, b, klim, forward_only: bool = False):
         for length in REVERSE_LENGTHS:
             kk = np.full(n, kr)
             ss = np.full(n, -length)
-            x2, y2, th2 = _advance(start[:, 0], start[:, 1], start[:, 2], kk, ss)
+            x2, y2, th2 = _advance_libm(start[:, 0], start[:, 1], start[:, 2], kk, ss)
             pose2 = np.stack([x2, y2, th2], axis=1)
             forward_set(pose2, target_c, cars, [(kk, ss)], kind_override=REVERSE)
     return _pack_candidates(blocks, n)
@@ -751,7 +780,7 @@ def sample_candidates(start0, K, S, b, spacing, brake):
     x, y, th = start0[:, 0], start0[:, 1], start0[:, 2]
     for j in range(4):
         poses[:, j] = np.stack([x, y, th], axis=1)
-        x, y, th = _advance(x, y, th, K[:, j], S[:, j])
+        x, y, th = _advance_libm(x, y, th, K[:, j], S[:, j])
     seg = _segments(S, brake)
     offs = 1 + np.concatenate([np.zeros((nc, 1), np.intp), np.cumsum(cnt, axis=1)[:, :-1]], axis=1)
     flat_cnt = cnt.ravel()
@@ -761,7 +790,7 @@ def sample_candidates(start0, K, S, b, spacing, brake):
     row, slot = pair // 4, pair % 4
     u = S[row, slot] * i_local / cnt[row, slot]
     ps = poses[row, slot]
-    sx, sy, sth = _advance(ps[:, 0], ps[:, 1], ps[:, 2], K[row, slot], u)
+    sx, sy, sth = _advance_libm(ps[:, 0], ps[:, 1], ps[:, 2], K[row, slot], u)
     col = offs[row, slot] + i_local - 1
 
     rear = np.empty((nc, P, 3))
@@ -787,7 +816,7 @@ def sample_candidates(start0, K, S, b, spacing, brake):
     dirs = np.take_along_axis(dirs, idx, axis=1)
     segs = np.take_along_axis(segs, idx, axis=1)
     th = rear[..., 2]
-    centre = rear[..., :2] + b * np.stack([np.cos(th), np.sin(th)], axis=-1)
+    centre = rear[..., :2] + b * np.stack([_cos(th), _sin(th)], axis=-1)
     return dict(centre=centre, heading=th, kappa=kappa, dir=dirs, seg=segs, n=n)
 
 
@@ -802,8 +831,8 @@ def check_points(smp, b, margin, margin_ramp):
     step = np.linalg.norm(np.diff(centre, axis=1), axis=2)
     s = np.concatenate([np.zeros((nc, 1)), np.cumsum(step, axis=1)], axis=1)
     m = margin * np.clip(s / margin_ramp, 0.0, 1.0) if margin_ramp > 0 else np.full_like(s, margin)
-    phi = th + np.arctan(b * kappa)  # direction of the centre's velocity (up to sign)
-    tang = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    phi = th + _atan(b * kappa)  # direction of the centre's velocity (up to sign)
+    tang = np.stack([_cos(phi), _sin(phi)], axis=-1)
     nrm = np.stack([-tang[..., 1], tang[..., 0]], axis=-1)
     left = centre + m[..., None] * nrm
     right = centre - m[..., None] * nrm
@@ -845,7 +874,7 @@ def candidate_durations(c, v0, steer0, params, a):
         new = moving & (d != last_dir)  # the first moving slot always starts a segment
         t = t + np.where(new & (seg_len > 0), _trap_time(seg_len, a, vmax), 0.0)
         seg_len = np.where(new, 0.0, seg_len)
-        delta = np.arctan(wb * c.K[:, j])
+        delta = _atan(wb * c.K[:, j])
         t_servo = t_servo + np.where(new, np.abs(delta - prev_delta) / STEER_RATE, 0.0)
         prev_delta = np.where(moving, delta, prev_delta)
         last_dir = np.where(moving, d, last_dir)

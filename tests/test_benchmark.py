@@ -232,7 +232,7 @@ def _learned_tables():
 
 
 def test_learned_tables_script_reads_a_benchmark_and_judges_the_targets(smoke, tmp_path, capsys):
-    """docs/learned_tables.py (the README's learned-vs-analytic tables) on a real benchmark output,
+    """docs/learned_tables.py (the learned-vs-analytic table of docs/results/learned.md) on a real benchmark output,
     and its target verdicts on records made to sit on either side of each target."""
     mod = _learned_tables()
     _, _, out = smoke

@@ -90,7 +90,7 @@ def _episode(scenario, policy, steps, motion):
 def test_tracked_control_periods_equal_numpy(numpy_cars, scenario, policy, motion):
     """Whole control periods (planner, tracker every physics step, physics): the cars' poses
     after every period equal the numpy tracker's and force law's, bit for bit."""
-    make = (lambda: VoronoiPolicy()) if policy == "voronoi" else (lambda: RandomPolicy(seed=1))
+    make = (lambda: VoronoiPolicy("paper")) if policy == "voronoi" else (lambda: RandomPolicy(seed=1))
     got = _episode(scenario, make(), 3, motion)
     numpy_cars()
     want = _episode(scenario, make(), 3, motion)
@@ -142,7 +142,6 @@ def test_candidate_generation_equals_numpy(forward_only):
     params = CarParams()
     b = 0.5 * params.wheelbase
     klim = 0.9 * cp._rear_curvature_limit(params)
-    exact = _numpy_trig_is_libm()
 
     @settings(max_examples=150, deadline=None, derandomize=True)
     @given(st.integers(0, 2**32 - 1), st.integers(1, 24), st.sampled_from([0.005, 0.05, 0.3, 1.0, 5.0]),
@@ -163,14 +162,10 @@ def test_candidate_generation_equals_numpy(forward_only):
         np.testing.assert_array_equal(got.ok, ok)
         # the values the planner keeps (it zeroes the invalid rows) ...
         Kg, Sg, Kr, Sr = (np.where(ok[:, None], v, 0.0) for v in (got.K, got.S, K, S))
-        if exact:
-            assert Kg.tobytes() == Kr.tobytes() and Sg.tobytes() == Sr.tobytes()
-            # ... and all the others too (NaN and inf where the closed forms have no solution)
-            np.testing.assert_array_equal(got.K, K)
-            np.testing.assert_array_equal(got.S, S)
-        else:
-            np.testing.assert_allclose(Kg, Kr, rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(Sg, Sr, rtol=1e-9, atol=1e-9)
+        assert Kg.tobytes() == Kr.tobytes() and Sg.tobytes() == Sr.tobytes()
+        # ... and all the others too (NaN and inf where the closed forms have no solution)
+        np.testing.assert_array_equal(got.K, K)
+        np.testing.assert_array_equal(got.S, S)
 
     check()
 
@@ -216,7 +211,6 @@ def test_candidate_sampling_and_check_points_equal_numpy():
     params = CarParams()
     b = 0.5 * params.wheelbase
     klim = 0.9 * cp._rear_curvature_limit(params)
-    exact = _numpy_trig_is_libm()
 
     @settings(max_examples=60, deadline=None, derandomize=True)
     @given(st.integers(0, 2**32 - 1), st.integers(1, 12), st.sampled_from([0.02, 0.2, 0.8, 2.0]),
@@ -241,11 +235,7 @@ def test_candidate_sampling_and_check_points_equal_numpy():
         np.testing.assert_array_equal(mask, mask_ref)
         for a, w in ((got["centre"], want["centre"]), (got["heading"], want["heading"]),
                      (got["kappa"], want["kappa"]), (pts, pts_ref)):
-            assert a.shape == w.shape
-            if exact:
-                assert a.tobytes() == w.tobytes()
-            else:
-                np.testing.assert_allclose(a, w, rtol=0, atol=1e-9)
+            assert a.shape == w.shape and a.tobytes() == w.tobytes()
 
     check()
 
@@ -288,7 +278,6 @@ def test_candidate_durations_equal_numpy():
     b = 0.5 * params.wheelbase
     klim = 0.9 * cp._rear_curvature_limit(params)
     a = cp.plan_acceleration(params)
-    exact = _numpy_trig_is_libm()
     rng = np.random.default_rng(7)
     for n in (1, 5, 17):
         start = np.c_[rng.uniform(-5, 5, (n, 2)), rng.uniform(-4, 4, n)]
@@ -301,7 +290,4 @@ def test_candidate_durations_equal_numpy():
         got = cp._durations(c, v0, steer0, params, a)
         want = ref.candidate_durations(c, v0, steer0, params, a)
         for g, w in zip(got, want):
-            if exact:
-                assert g.tobytes() == w.tobytes()
-            else:
-                np.testing.assert_allclose(g, w, rtol=1e-12)
+            assert g.tobytes() == w.tobytes()

@@ -400,9 +400,16 @@ def test_blocking_matches_brute_force(h, r, seed, gx, gy):
     except GoalError:
         return
     X, Y = np.meshgrid(nf.node_x, nf.node_y, indexing="ij")
-    boxes = shapely.box(X - h / 2, Y - h / 2, X + h / 2, Y + h / 2)
-    brute = shapely.intersects(nf.inflated_obstacles, boxes)
-    assert np.array_equal(nf.blocked, brute)
+
+    def meets(grow):  # the brute force: whether each node's closed h-square, grown by ``grow``, meets an obstacle
+        return shapely.intersects(nf.inflated_obstacles, shapely.box(X - h / 2 - grow, Y - h / 2 - grow,
+                                                                     X + h / 2 + grow, Y + h / 2 + grow))
+
+    # exact but for ties: an obstacle that only touches a square (a vertex on its corner, here the
+    # sliver's) is decided by the last bit of the square's coordinates, so within 1e-9 m either
+    # answer is right; everywhere else the blocking equals the brute force
+    assert np.all(nf.blocked[meets(-1e-9)]), "a square the obstacles cut is not blocked"
+    assert not np.any(nf.blocked[~meets(1e-9)]), "a square 1e-9 m clear of the obstacles is blocked"
 
 
 def test_blocking_fixed_map_brute_force():

@@ -12,6 +12,10 @@ import shapely
 from voroflock_env.controller import flock_step
 from voroflock_env.metrics import connected_groups, min_clearance, min_separation
 from voroflock_env.scenario import load_scenario
+import pytest
+
+# the slow tier (make test-fast skips it): training runs, Ray clusters, whole paper runs
+pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -35,6 +35,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# the slow tier (make test-fast skips it): training runs, Ray clusters, whole paper runs
+pytestmark = pytest.mark.slow
+
 ray = pytest.importorskip("ray", reason="needs the distributed extra (pip install -e .[distributed])")
 from ray import cloudpickle  # noqa: E402
 

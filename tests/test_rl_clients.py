@@ -11,6 +11,9 @@ import pytest
 
 import voroflock_env
 
+# the slow tier (make test-fast skips it): training runs, Ray clusters, whole paper runs
+pytestmark = pytest.mark.slow
+
 SMALL = {"procedural": {"size": 10.0, "obstacles": 2}, "vehicles": {"count": 4}, "episode": {"max_steps": 20}}
 
 

@@ -13,6 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# the slow tier (make test-fast skips it): training runs, Ray clusters, whole paper runs
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("torch", reason="needs the train extra (torch)")
 pytest.importorskip("ray.rllib", reason="needs the distributed extra (pip install -e .[distributed])")
 

@@ -9,6 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# the slow tier (make test-fast skips it): training runs, Ray clusters, whole paper runs
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("stable_baselines3")
 
 import voroflock_env  # noqa: E402

@@ -3,7 +3,7 @@
 The radius moves W_i's real bisectors by r (safety); the centroid is taken over the paper's cell
 of point vehicles (:func:`coverage_cells`), so the open-field formation keeps spacing d instead of
 contracting to d - r.  Checked on seeded compact random starts (not a lattice the test built),
-with the paper's Fig. 4 sensing ratio R = 1.5 d (< √3 d: see the README on R >= √3 d).
+with the paper's Fig. 4 sensing ratio R = 1.5 d (< √3 d: with R >= √3 d the mirror rule also mirrors second-ring neighbours).
 """
 
 from __future__ import annotations

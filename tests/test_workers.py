@@ -9,6 +9,10 @@ import threading
 import time
 
 from baselines.training.workers import Background, serve
+import pytest
+
+# the slow tier (make test-fast skips it): training runs, Ray clusters, whole paper runs
+pytestmark = pytest.mark.slow
 
 
 class _Counter:

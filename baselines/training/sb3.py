@@ -41,7 +41,7 @@ Env stepping: for integrator scenarios the copies are one vector env
 the per-copy adapter, bit for bit, with the Voronoi action (residual) and the filter batched
 across copies; cars keep the per-copy adapter (:mod:`baselines.training.sb3_vec_env`).
 Throughput per mode is measured by ``python benchmarks/vector_speed.py`` (section 3; table in the
-README's "Fast path" section).  ``vector_workers: W`` splits the vector env's copies into W
+docs/vector-env.md).  ``vector_workers: W`` splits the vector env's copies into W
 blocks stepped in W worker processes (:class:`baselines.training.sb3_vector.SplitVectorVecEnv`:
 the same transitions and model, bit for bit); it pays where cores are free during the rollout
 (this 2-core machine, the shipped recipe: +17 % without evaluation, +10 % beside a background

@@ -12,7 +12,7 @@
 # 2026-12-25) is configs/train/ppo_car_yield.yaml; the first car policy, an unguarded residual on
 # voronoi:car, configs/train/ppo_car_unguarded.yaml.
 #
-# README, "A learned car policy".
+# docs/results/cars.md.
 scenario: car-families
 overrides: {}                   # the car variants' 8-connected f
 copies: 2

@@ -3,11 +3,11 @@
 # by the `safe+reachable` safety filter in the loop (`residual_filtered: true`: the policy learns
 # what the filter makes of its residual; a waypoint the car cannot reach inside W_i becomes the
 # nearest one it can), with a reward penalty on the filter's correction.  Evaluate it as
-# `ppo:car:PATH+filter:reach` (the filter it trained through).
+# `ppo:PATH+filter:reach` (the filter it trained through).
 #
 #   voroflock train configs/train/ppo_car_reach.yaml --out runs/ppo_car_reach
 #
-# README, "A learned car policy".
+# docs/training.md.
 scenario: car-families
 overrides: {controller.connectivity: 4}   # the f it was trained on (car variants: 8 since 2026-12-25)
 copies: 2

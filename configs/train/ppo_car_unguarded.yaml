@@ -1,5 +1,4 @@
-# The first car policy (shipped as `ppo:car` until the guarded one replaced it; now
-# `ppo:car:baselines/models/ppo_car_unguarded`): car-like vehicles (pymunk, waypoint
+# The first car policy (superseded; the model is no longer shipped: this config retrains it): car-like vehicles (pymunk, waypoint
 # mode) on the map-family mix (`car-families`: the `families` maps with 10 default cars, a new map
 # from a random family at every reset), trained as a residual on the car-aware Voronoi step
 # (`residual_base: voronoi:car`: executed waypoint = voronoi:car's + the policy's, norm clipped to
@@ -15,7 +14,7 @@
 # 2-core machine while the integrator policy trained and benchmarks ran beside it (23
 # agent-transitions/s); since issue 15's compiled planner and fused physics loop 3 min 23 s
 # alone (400-416/s), deterministic, but not its model.zip (trained on an earlier main);
-# README, "A learned car policy".
+# docs/training.md.
 scenario: car-families
 overrides: {controller.connectivity: 4}   # the f it was trained on (car variants: 8 since 2026-12-25)
 copies: 2

@@ -1,4 +1,4 @@
-# The shipped car policy until 2026-12-25 (now `ppo:car:baselines/models/ppo_car_yield`), a guarded
+# A superseded car recipe (the model is no longer shipped: this config retrains it), a guarded
 # residual on car-like vehicles (pymunk, waypoint mode) on the map-family mix (`car-families`:
 # the `families` maps with 10 default cars, a new map from a random family at every reset):
 # residual PPO on the car-aware step with yielding (`residual_base:
@@ -13,7 +13,7 @@
 # unguarded residual on voronoi:car, is configs/train/ppo_car_unguarded.yaml; the shipped one now,
 # the same recipe on voronoi:car-queue, configs/train/ppo_car.yaml.
 #
-# README, "A learned car policy".
+# docs/training.md.
 scenario: car-families
 overrides: {controller.connectivity: 4}   # the f it was trained on (car variants: 8 since 2026-12-25)
 copies: 2

@@ -16,7 +16,7 @@
 # Later that day (the same kind of machine, faster): the previous main 5,602-5,827/s, the compiled
 # pattern search 5,805/s, then 6,520/s between two runs with the next maps drawn during PPO's
 # update (the blocks' prepare_maps): 7,261/s and 6,765/s.  The same model.zip in every run.
-# Benchmarks: README, "Learned policies".
+# Benchmarks: docs/results/learned.md.
 scenario: families
 overrides: {}
 copies: 32                     # one vector env: 32 copies x 10 vehicles = 320 sub-envs

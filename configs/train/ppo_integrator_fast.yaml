@@ -10,7 +10,7 @@
 # 21 min, 978/s); final evaluation success 1.00, return 31.4.  Over 10 seed-matched episodes
 # with the filter it gathers on `stars` 0.70 [0.35, 1.00] (the 2-copy recipe retrained on the same
 # code: 0.90 [0.67, 1.00]) and on `corridor` 1.00 in 81.8 steps (86.5), both 0.00 on `two-gaps`:
-# no better policy, a faster run.  It is not the shipped `ppo` (see the README).
+# no better policy, a faster run.  It is not the shipped `ppo` (see docs/training.md).
 #
 # Why residual rather than the filter in the loop: in 60k-transition pilots (3 evaluation maps,
 # 400 steps) the residual policy gathered 3/3 with return 23-25 from 25k transitions on (Voronoi

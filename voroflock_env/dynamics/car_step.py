@@ -28,7 +28,7 @@ target it does reach is reached within the tracking error only, so f can rise by
    planned again; with none left it is stuck too, so the hold spreads back along a queue.
    Without it, the car behind a yielding one takes the room it has just made (the yielding
    car, no longer stuck, then moves back: the pair shuttles) and a crowd packed at a narrow
-   mouth never loosens; with it, the room made stays made (measured in the README);
+   mouth never loosens; with it, the room made stays made (docs/results/cars.md);
 5. yielding (``yield_gap`` > 0, the ``voronoi:car-yield`` preset; off by default): a car left
    with no target in 1–4 whose *downhill* neighbours (``f(p_j) < f(p_i)``) lie within
    ``2r + 2·yield_gap`` of it makes room for them instead: its target is the reachable point
@@ -37,7 +37,7 @@ target it does reach is reached within the tracking error only, so f can rise by
    the smallest growth), planned like the others.  At a narrow mouth a jam is mutual — each
    car's descent is blocked by the car ahead, whose own W_i is a few centimetres deep — and
    the car ahead only gets room when the ones behind give it: yielding breaks that (measured
-   in the README).  The cost: f rises at the yielding cars, by at most u_max·√2 a period
+   in docs/results/cars.md).  The cost: f rises at the yielding cars, by at most u_max·√2 a period
    (problem (3)'s descent is given up there, never W_i: a reachable point of W_i is safe).
 6. turning (``turn``; in the ``voronoi:car-queue`` preset): a car that has not yielded and cannot
    reach any of W_i's descent points (not a held one: the leader of a jam, facing along the wall
