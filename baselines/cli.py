@@ -349,6 +349,12 @@ def cmd_scenarios(args) -> int:
         print(f"{name:<{width}} {sc.vehicles.count:>4} vehicles  {kind:<14} {sc.description}")
     print(f"car variants ({CAR_PREFIX}NAME: waypoint-mode cars on an integrator built-in's map): "
           f"{', '.join(car_variant_names())}")
+    from voroflock_env.scenario.scale import SCALE_COUNTS, SCALE_OBSTACLES
+
+    print(f"scale family (scale-N-O: N vehicles among O random non-convex obstacles, the map growing with N; "
+          f"any N, O within the limits; {CAR_PREFIX}scale-N-O on cars): N in "
+          f"{', '.join(map(str, SCALE_COUNTS))}, O in {', '.join(map(str, SCALE_OBSTACLES))} "
+          f"(python benchmarks/scale.py)")
     return 0
 
 

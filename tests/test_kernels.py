@@ -549,3 +549,252 @@ def test_empty_segment_sets_cast_nothing():
     assert np.array_equal(stack.cast(o, d, 3.0, np.array([0, 1])), [[3.0], [3.0]])
     assert np.array_equal(stack.cast(o, d, 3.0, np.array([1, 1])), [[1.0], [3.0]])
     assert np.array_equal(stack.cast_each(o, d.repeat(2, 0), np.array([2.0, 2.0]), np.array([1, 0])), [1.0, np.inf])
+
+
+# ---------------------------------------------- neighbour lists, half-planes, polar cells, fan (issue 34):
+# the compiled pipeline equals the numpy formulations it replaced (written out below), bit for bit.
+from voroflock_env import sensing  # noqa: E402
+from voroflock_env.controller import neighbours as ctl_nbr, terrain as ctl_terrain  # noqa: E402
+from voroflock_env._lazy import cell_kernels as _cells, controller_kernels as _ckernels  # noqa: E402
+from voroflock_env.geometry import (candidate_pairs, near_pairs, neighbour_lists, neighbour_order,  # noqa: E402
+                                    star_polygon_area)
+
+
+def _ref_neighbour_pairs(positions, R, groups=None):
+    """sensing.neighbour_pairs' sparse path before the lists: a lexsort of every pair."""
+    pairs = candidate_pairs(positions, R, groups)
+    src = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    dist = np.linalg.norm(positions[dst] - positions[src], axis=1)
+    keep = dist < R
+    src, dst, dist = src[keep], dst[keep], dist[keep]
+    order = np.lexsort((dst, dist, src))
+    return src[order], dst[order], dist[order]
+
+
+def _ref_find_neighbours(positions, R, groups=None):
+    n = len(positions)
+    src, dst, _ = _ref_neighbour_pairs(positions, R, groups)
+    order = np.lexsort((dst, src))  # by index: the table's order
+    src, dst = src[order], dst[order]
+    count = np.bincount(src, minlength=n)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    out = np.full((n, int(count.max(initial=0))), -1, dtype=np.intp)
+    out[src, np.arange(len(src)) - start[src]] = dst
+    return out, count
+
+
+def _ref_halfplanes(positions, params, groups=None):
+    nbr, count = _ref_find_neighbours(positions, params.R, groups)
+    mask = nbr >= 0
+    rel = positions[np.where(mask, nbr, 0)] - positions[:, None, :]
+    rel = np.where(mask[..., None], rel, 0.0)
+    mirrored = ctl.needs_mirrors(rel, mask) & bool(params.mirror_neighbours)
+    dist = np.linalg.norm(rel, axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        unit = np.where(mask[..., None], rel / dist[..., None], 0.0)
+    half = 0.5 * dist - params.radius
+    safe_real = np.where(half >= 0.0, np.maximum(half - params.safety_margin, 0.0), half - params.safety_margin)
+    mirror_off = np.where(mask & mirrored[:, None], 0.5 * params.d, np.inf)
+    normals = np.concatenate([unit, -unit], axis=1)
+    safe_off = np.concatenate([np.where(mask, safe_real, np.inf), mirror_off], axis=1)
+    point_off = np.concatenate([np.where(mask, 0.5 * dist, np.inf), mirror_off], axis=1)
+    return normals, safe_off, point_off, nbr, count, mirrored
+
+
+def _flocks(rng):
+    """Flocks of 70-220: a hexagonal lattice (equal distances: ties everywhere), a jittered one, a
+    cloud with two vehicles at one point (a zero distance), a unit square lattice, an edge."""
+    i, j = np.meshgrid(np.arange(14), np.arange(12))
+    lattice = np.stack([i + 0.5 * (j % 2), j * np.sqrt(3) / 2], axis=-1).reshape(-1, 2) * 0.6
+    cloud = rng.uniform(0, 9, (220, 2))
+    cloud[5] = cloud[9]
+    square = np.stack(np.meshgrid(np.arange(10.0), np.arange(8.0)), axis=-1).reshape(-1, 2)  # |p_j - p_i| = d
+    return [lattice, lattice / 0.6 + rng.normal(scale=0.02, size=lattice.shape), cloud, square, lattice[:70] + 20.0]
+
+
+@pytest.mark.parametrize("R", [3.0, 1.0, 0.7])
+def test_neighbour_lists_equal_numpy(R):
+    rng = np.random.default_rng(11)
+    for p in _flocks(rng):
+        src, dst, dist = _ref_neighbour_pairs(p, R)
+        for a, b in zip(sensing.neighbour_pairs(p, R), (src, dst, dist)):
+            _same(a, b)
+        for a, b in zip(ctl.find_neighbours(p, R), _ref_find_neighbours(p, R)):
+            _same(a, b)
+        start, d2, dist2 = neighbour_lists(p, R)
+        order = neighbour_order(start, dist2)
+        s2 = np.repeat(np.arange(len(p)), np.diff(start))
+        _same(start[s2] + order, np.lexsort((d2, dist2, s2)))  # by distance, ties by index
+        assert {tuple(x) for x in candidate_pairs(p, R)} <= {tuple(x) for x in near_pairs(p, R)}
+    # groups: a vector env's flocks (large ones: the cKDTree path; small ones: the dense table)
+    for size in (80, 30):
+        p = np.concatenate([rng.uniform(0, 6, (size, 2)) for _ in range(3)])
+        groups = np.repeat(np.arange(3), size)
+        for a, b in zip(sensing.neighbour_pairs(p, R, groups), _ref_neighbour_pairs(p, R, groups)):
+            _same(a, b)
+        for a, b in zip(ctl.find_neighbours(p, R, groups), _ref_find_neighbours(p, R, groups)):
+            _same(a, b)
+
+
+def test_neighbour_terms_equal_numpy():
+    rng = np.random.default_rng(12)
+    for p in _flocks(rng) + [rng.uniform(0, 4, (40, 2))]:
+        for k in (0, 6):
+            src, dst, dist = _ref_neighbour_pairs(p, 3.0)
+            want = sensing.formation_terms(len(p), src, dist, 1.0) + sensing.nearest_neighbours(p, src, dst, k, 3.0)
+            for a, b in zip(sensing.neighbour_terms(p, 3.0, 1.0, k), want):
+                _same(a, b)
+
+
+@pytest.mark.parametrize("radius, margin, mirror", [(0.1, 1e-6, True), (0.0, 0.0, True), (0.25, 0.01, False)])
+def test_halfplane_lists_equal_numpy(radius, margin, mirror):
+    """The tables, the mirror rule and both sorted offset sets (what _prune_constraints cuts)."""
+    rng = np.random.default_rng(13)
+    params = ControllerParams(d=1.0, R=3.0, radius=radius, safety_margin=margin, mirror_neighbours=mirror)
+    for p in _flocks(rng):
+        want = _ref_halfplanes(p, params)
+        for a, b in zip(ctl_nbr._halfplanes(p, params), want):
+            _same(a, b)
+        lists, normals = ctl_nbr.HalfplaneLists(p, params), want[0]
+        assert lists.ordered
+        for which, offsets in (("safe", want[1]), ("point", want[2])):
+            order = np.argsort(offsets, axis=1, kind="stable")
+            src = lists.source(which)
+            for width in (0, 1, 8, offsets.shape[1]):
+                got_n, got_b = src.columns(width)
+                _same(got_n, np.take_along_axis(normals, order[:, :width, None], axis=1))
+                _same(got_b, np.take_along_axis(offsets, order[:, :width], axis=1))
+            bound = rng.uniform(0.0, 2.0, len(p))
+            _same(src.count_below(bound), (offsets < bound[:, None]).sum(axis=1))
+
+
+def test_column_order_equals_argsort():
+    rng = np.random.default_rng(14)
+    off = rng.choice([0.0, -0.0, 0.5, 0.5 + 1e-16, 1.0, np.inf, np.nan, -np.inf, 2.0], size=(60, 37))
+    off[:20] = rng.uniform(-1, 1, (20, 37))
+    _same(_cells.column_order(off), np.argsort(off, axis=1, kind="stable"))
+
+
+def test_pruned_cells_from_lists_equal_the_tables():
+    """_prune_constraints from the lists (sorted columns, counts) gives the tables' cut."""
+    rng = np.random.default_rng(15)
+    params = ControllerParams(d=1.0, R=3.0, radius=0.1)
+    for p in _flocks(rng):
+        n, k = len(p), params.n_rays
+        base = (np.arange(k) + 0.5) * (2 * np.pi / k)
+        dirs = np.broadcast_to(np.stack([np.cos(base), np.sin(base)], axis=1), (n, k, 2))
+        angles = np.broadcast_to(base, (n, k))
+        normals, safe_off, point_off, *_ = _ref_halfplanes(p, params)
+        lists = ctl_nbr.HalfplaneLists(p, params)
+        for which, offsets, disc in (("safe", safe_off, params.disc_radius), ("point", point_off, 0.5 * params.R)):
+            got = ctl_cell._prune_constraints(dirs, angles, None, None, disc, lists.source(which))
+            want = ctl_cell._prune_constraints(dirs, angles, normals, offsets, disc)
+            # the numpy formulation of the head's bound
+            order = np.argsort(offsets, axis=1, kind="stable")
+            head_n = np.take_along_axis(normals, order[:, :8, None], axis=1)
+            head_b = np.take_along_axis(offsets, order[:, :8], axis=1)
+            ext, w = halfplane_extent(dirs, head_n, head_b, with_index=True)
+            w = np.where(ext < disc, w, -1)
+            rows, cols, theta, radius = ref._crossings(w, head_n, head_b, disc)
+            trusted = np.isfinite(radius) & ctl_cell._in_sector(theta, rows, cols, angles)
+            bound = np.minimum(ext, disc).max(axis=1)
+            np.maximum.at(bound, rows, np.where(trusted, np.minimum(radius, disc), np.inf))
+            needed = (offsets < bound[:, None]).sum(axis=1)
+            keep = max(8, int(needed.max()))
+            _same(want[0], np.take_along_axis(normals, order[:, :keep, None], axis=1))
+            _same(want[2], np.maximum(needed, 8))
+            for a, b in zip(got, want):
+                _same(a, b)
+
+
+def test_polar_cell_kernels_equal_numpy():
+    """The vertex rays (mod, sector test), the head's bound, the rows' extents and the merge
+    with gathered directions, against their numpy formulations, NaN (parallel lines) included."""
+    rng = np.random.default_rng(16)
+    n, k, disc = 80, 64, 1.2
+    d, nrm, off = _halfplanes(rng, n, k, 12)
+    base = (np.arange(k) + 0.5) * (2 * np.pi / k)
+    dirs = np.broadcast_to(np.stack([np.cos(base), np.sin(base)], axis=1), (n, k, 2))
+    angles = np.broadcast_to(base, (n, k))
+    ext, which = halfplane_extent(dirs, nrm, off, with_index=True)
+    which = np.where(ext < disc, which, -1)
+    rows, cols, px, py = _ckernels.line_crossings(which, nrm, off, disc)
+    real = len(rows)  # (at most one crossing per interval: the merge's input)
+    # parallel lines (NaN), a point at infinity, the centre (a signed zero), the last interval
+    rows, cols = np.r_[rows, 0, 1, 2, 3], np.r_[cols, 5, k - 1, 0, k - 1]
+    px, py = np.r_[px, np.nan, np.inf, 0.0, 1.0], np.r_[py, np.nan, 1.0, -0.0, -1e-3]
+    theta, radius = np.mod(np.arctan2(py, px), 2 * np.pi), np.hypot(px, py)
+    keep = np.isfinite(theta) & ctl_cell._in_sector(theta, rows, cols, angles)
+    for a, b in zip(_cells.vertex_rays(rows, cols, np.arctan2(py, px), angles, 2 * np.pi), (rows, cols, theta)):
+        _same(a, b[keep])
+    trusted = np.isfinite(radius) & ctl_cell._in_sector(theta, rows, cols, angles)
+    bound = np.minimum(ext, disc).max(axis=1)
+    np.maximum.at(bound, rows, np.where(trusted, np.minimum(radius, disc), np.inf))
+    _same(_cells.crossing_bound(ext, disc, rows, cols, np.arctan2(py, px), px, py, angles, 2 * np.pi), bound)
+    keep[real:] = False
+    r, c, t = rows[keep], cols[keep], theta[keep]
+    vdir = np.stack([np.cos(t), np.sin(t)], axis=1)
+    columns = rng.integers(1, 13, n)
+    for cut in (None, columns):
+        want = halfplane_extent(vdir[:, None, :], nrm[r], off[r], columns=None if cut is None else cut[r])[:, 0]
+        _same(_cells.halfplane_rows_extent(vdir, r, nrm, off, np.zeros(0, dtype=np.intp) if cut is None else cut), want)
+    vext = halfplane_extent(vdir[:, None, :], nrm[r], off[r])[:, 0]
+    extra = np.full((n, k), np.inf)
+    extra[r, c] = t
+    extra_ext = np.full((n, k), np.inf)
+    extra_ext[r, c] = vext
+    ang_w, ext_w = _ckernels.merge_vertex_rays(base, ext, extra, extra_ext)
+    for cap in (np.inf, 0.9):
+        got = _cells.merge_vertex_rays_dirs(base, np.ascontiguousarray(dirs[0]), ext, r, c, t, vdir, vext, cap)
+        _same(got[0], ang_w)
+        _same(got[1], np.stack([np.cos(ang_w), np.sin(ang_w)], axis=2))
+        _same(got[2], np.minimum(ext_w, cap))
+    _same(_cells.star_area(got[1], got[2]), star_polygon_area(got[1] * got[2][:, :, None]))
+
+
+@pytest.mark.parametrize("k", [1.0, 3.3])
+def test_live_fan_centroid_equals_fan_centroid(navs, k):
+    """The centroid over the live triangles (GridExponent, compiled) equals fan_centroid's over
+    all of them, one map and a stack, all vehicles and a subset."""
+    rng = np.random.default_rng(17)
+    stack = NavigationStack(navs)
+    for nav, maps in ((navs[1], None), (stack, rng.integers(0, len(navs), 50))):
+        terrain = ctl.Terrain(nav, maps)
+        owners = maps if maps is not None else range(50)
+        centres = np.array([(navs[1] if maps is None else navs[m]).goal + rng.uniform(-6, 6, 2) for m in owners])
+        verts = _stars(rng, 50, 30)
+        f0 = terrain.value(centres)
+        for vehicles in (None, np.sort(rng.choice(50, 20, replace=False))):
+            ge = ctl.GridExponent(terrain, f0, k, vehicles)
+            c, v = (centres, verts) if vehicles is None else (centres[vehicles], verts[vehicles])
+            for rule in ("deg5", "deg2"):
+                got = ctl_terrain.grid_fan_centroid(c, v, ge, rule)
+                want = fan_centroid(c, v, ge, rule)
+                _same(got[0], want[0])
+                _same(got[1], want[1])
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(65, 160), spread=st.floats(0.4, 2.5))
+def test_flock_step_from_lists_equals_tables(seed, n, spread):
+    """A flock beyond the dense table: the step from the neighbour lists (sorted columns) equals
+    the one from the padded tables sorted by numpy (the lists' fallback), bit for bit."""
+    rng = np.random.default_rng(seed)
+    nav = _nav("random", seed % 20)
+    params = ControllerParams(d=1.0, R=3.0, radius=0.1)
+    p = _flock(nav, rng, n, spread, params.radius)
+    a = flock_step(p, nav, params)
+    real_init = ctl_nbr.HalfplaneLists.__init__
+
+    def unordered(self, *args, **kwargs):  # the fallback: the padded tables, sorted by column_order
+        real_init(self, *args, **kwargs)
+        self.ordered = False
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ctl_nbr.HalfplaneLists, "__init__", unordered)
+        b = flock_step(p, nav, params)
+    for name in ("next_positions", "centroid", "coverage", "area", "mirrored", "feasible"):
+        _same(getattr(a, name), getattr(b, name))
+    for name in ("normals", "offsets", "extent", "angles", "columns"):
+        _same(getattr(a.safe_sets, name), getattr(b.safe_sets, name))

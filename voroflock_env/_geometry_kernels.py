@@ -1,6 +1,8 @@
 """Compiled inner loops of :mod:`voroflock_env.geometry` (numba): the grid ray walk, the
-half-plane extents, the fan centroid's nodes and sums, the collinear-vertex drop, and the
-segment candidates of the range rays and the contact check (a grid of cells per map).  The
+half-plane extents, the fan centroid's nodes and sums, the collinear-vertex drop, the
+segment candidates of the range rays and the contact check (a grid of cells per map), and the
+neighbour lists (pairs within R from a cell grid, per vehicle by index and by distance, and the
+observation's neighbour terms, without a lexsort of every pair: issue 34).  The
 navigation function's kernels are in :mod:`voroflock_env.navigation._kernels`, the controller's
 in :mod:`voroflock_env.controller._kernels`; the ray walk and the half-plane reductions here are
 shared with the controller's (inlined there).
@@ -10,7 +12,7 @@ Why compiled (profiled first, cProfile of the vector env's batched Voronoi step,
 10⁴–10⁶ elements, each with its temporaries — f at the quadrature nodes (the fan centroid,
 33 %), the half-plane extents (20 %), the visibility walk (16 %), sorting and gathering the
 polar cells' rays.  One fused loop per element does the same work without them: 2.5–3× the
-batched controller's speed in a same-run A/B against the numpy code (README, "Fast path").
+batched controller's speed in a same-run A/B against the numpy code (docs/decisions/2026-12-25-compiled-kernels-equal-numpy.md).
 numpy stays where it is one call on a large array anyway.
 
 Bit for bit: every kernel performs the numpy formulation's floating-point operations in the
@@ -33,7 +35,9 @@ import numpy as np
 from numba import njit
 
 __all__ = ["bucket_segments", "collinear_compact", "fan_nodes", "fan_sub_nodes", "fan_sub_sums", "fan_sums",
-           "fan_total", "grid_walk", "halfplane_bound", "segment_candidates"]
+           "fan_total", "grid_pairs", "grid_walk", "halfplane_bound", "distance_keys",
+           "distance_order", "neighbour_lists", "pair_keys", "pair_terms", "pairs_in_order",
+           "segment_candidates"]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -353,6 +357,7 @@ def collinear_compact(vertices):  # pragma: no cover - compiled
     for r in range(n):
         c1 = count1[r]
         c = 0
+        ha = 0.0  # hypot of this vertex's incoming edge: the last vertex's outgoing one
         for a in range(c1):
             straight = False
             if c1 > 3:
@@ -365,7 +370,11 @@ def collinear_compact(vertices):  # pragma: no cover - compiled
                 by = vertices[r, s, 1] - vertices[r, q, 1]
                 cross = ax * by - ay * bx
                 dot = ax * bx + ay * by
-                straight = abs(cross) <= 1e-10 * np.hypot(ax, ay) * np.hypot(bx, by) and dot > 0
+                if a == 0:
+                    ha = np.hypot(ax, ay)
+                hb = np.hypot(bx, by)  # the same operands as the next vertex's (ax, ay)
+                straight = abs(cross) <= 1e-10 * ha * hb and dot > 0
+                ha = hb
             if not straight:
                 kept[r, c] = first[r, a]
                 c += 1
@@ -486,3 +495,297 @@ def segment_candidates(origins, slots, distance, segments, grid, dims, cell0, st
                         segs[n] = s
                         n += 1
     return pts[:n], segs[:n]
+
+
+# --------------------------------------------------------------------------- neighbour lists
+# The sensing disc's pairs as per-vehicle lists (sensing.neighbour_pairs, controller.find_neighbours):
+# the exact distances and orders of their numpy formulations (a lexsort of every pair) in O(P).
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _before(a, b):  # pragma: no cover - compiled
+    """numpy's sort order of floats: ``a`` before ``b`` (NaN last)."""
+    return a < b or (b != b and a == a)
+
+
+@njit(cache=True, nogil=True)
+def _stable_sort(keys, idx, tmp, n):  # pragma: no cover - compiled
+    """Sort ``idx[:n]`` by ``keys[idx]`` stably (numpy's stable sort: ties keep their order, NaN
+    last): insertion sort of runs of 16, then bottom-up merges; ``tmp`` is scratch (>= n)."""
+    run = 16
+    for lo in range(0, n, run):
+        hi = min(lo + run, n)
+        for i in range(lo + 1, hi):
+            v = idx[i]
+            kv = keys[v]
+            j = i - 1
+            while j >= lo and _before(kv, keys[idx[j]]):
+                idx[j + 1] = idx[j]
+                j -= 1
+            idx[j + 1] = v
+    width = run
+    in_idx = True
+    while width < n:
+        src = idx if in_idx else tmp
+        dst = tmp if in_idx else idx
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            i, j, k = lo, mid, lo
+            while i < mid and j < hi:
+                if _before(keys[src[j]], keys[src[i]]):  # only a strictly earlier right one goes first
+                    dst[k] = src[j]
+                    j += 1
+                else:
+                    dst[k] = src[i]
+                    i += 1
+                k += 1
+            while i < mid:
+                dst[k] = src[i]
+                i += 1
+                k += 1
+            while j < hi:
+                dst[k] = src[j]
+                j += 1
+                k += 1
+        in_idx = not in_idx
+        width *= 2
+    if not in_idx:
+        for i in range(n):
+            idx[i] = tmp[i]
+
+
+@njit(cache=True, nogil=True)
+def pair_keys(positions, pairs, reach):  # pragma: no cover - compiled
+    """The candidate pairs (P, 2) closer than ``reach`` (the open disc), both ways, as a row per
+    vehicle of keys ``(neighbour << kb) | pair`` ((N, W) uint64, W the largest count, padded
+    with the largest key): sorted along the rows (:func:`neighbour_lists`), they list each
+    vehicle's neighbours in increasing index.  The distance is ``np.linalg.norm(p_j - p_i)``'s
+    arithmetic, ``sqrt(dx·dx + dy·dy)`` (the same bits both ways).
+    Returns (keys, dist (P,), kb)."""
+    n = positions.shape[0]
+    m = pairs.shape[0]
+    dist = np.empty(m)
+    deg = np.zeros(n, dtype=np.intp)
+    for k in range(m):
+        i, j = pairs[k, 0], pairs[k, 1]
+        dx = positions[j, 0] - positions[i, 0]
+        dy = positions[j, 1] - positions[i, 1]
+        d = np.sqrt(dx * dx + dy * dy)
+        dist[k] = d
+        if d < reach:
+            deg[i] += 1
+            deg[j] += 1
+    w = 0
+    for i in range(n):
+        w = max(w, deg[i])
+    kb = 1
+    while (1 << kb) < m:
+        kb += 1
+    keys = np.full((n, w), np.uint64(0xFFFFFFFFFFFFFFFF), dtype=np.uint64)
+    deg[:] = 0
+    for k in range(m):
+        if dist[k] < reach:
+            i, j = pairs[k, 0], pairs[k, 1]
+            keys[i, deg[i]] = (np.uint64(j) << np.uint64(kb)) | np.uint64(k)
+            deg[i] += 1
+            keys[j, deg[j]] = (np.uint64(i) << np.uint64(kb)) | np.uint64(k)
+            deg[j] += 1
+    return keys, dist, kb, deg
+
+
+@njit(cache=True, nogil=True)
+def neighbour_lists(keys, dist, kb, deg):  # pragma: no cover - compiled
+    """:func:`pair_keys`' rows, sorted, as CSR ``(start (N + 1,), dst, dist)``."""
+    n = keys.shape[0]
+    start = np.zeros(n + 1, dtype=np.intp)
+    for i in range(n):
+        start[i + 1] = start[i] + deg[i]
+    out_dst = np.empty(start[n], dtype=np.intp)
+    out_dist = np.empty(start[n])
+    mask = (np.uint64(1) << np.uint64(kb)) - np.uint64(1)
+    for i in range(n):
+        a = start[i]
+        for q in range(deg[i]):
+            key = keys[i, q]
+            out_dst[a + q] = np.intp(key >> np.uint64(kb))
+            out_dist[a + q] = dist[np.intp(key & mask)]
+    return start, out_dst, out_dist
+
+
+@njit(cache=True, nogil=True)
+def distance_keys(start, dist):  # pragma: no cover - compiled
+    """Per row of the lists a sort key per entry, (N, W) uint64 (W the longest row, padding the
+    largest key): the distance's bits (non-negative floats order as their bits) less the row's
+    least, shifted left by ``b`` bits, with the entry's position in the low ``b`` bits, so that
+    the keys are distinct and sort as (distance, position).  Returns (keys, packed (N,) whether
+    a row's keys fit, b); a row whose distances span too many binades for that (or hold a NaN)
+    is sorted by :func:`distance_order` itself."""
+    n = start.shape[0] - 1
+    w = 0
+    for i in range(n):
+        w = max(w, start[i + 1] - start[i])
+    b = 1
+    while (1 << b) < w:
+        b += 1
+    limit = np.uint64(1) << np.uint64(63 - b)
+    keys = np.full((n, w), np.uint64(0xFFFFFFFFFFFFFFFF), dtype=np.uint64)
+    packed = np.ones(n, dtype=np.bool_)
+    bits = dist.view(np.uint64)
+    for i in range(n):
+        a = start[i]
+        c = start[i + 1] - a
+        if c == 0:
+            continue
+        lo = bits[a]
+        hi = bits[a]
+        for q in range(c):
+            v = bits[a + q]
+            lo = min(lo, v)
+            hi = max(hi, v)
+            if not dist[a + q] >= 0.0 or (v >> np.uint64(63)) != 0:  # NaN, or a sign bit (-0.0)
+                packed[i] = False
+        if not packed[i] or hi - lo >= limit:
+            packed[i] = False
+            continue
+        for q in range(c):
+            keys[i, q] = ((bits[a + q] - lo) << np.uint64(b)) | np.uint64(q)
+    return keys, packed, b
+
+
+@njit(cache=True, nogil=True)
+def distance_order(start, dist, keys, packed, b):  # pragma: no cover - compiled
+    """Each row's positions in order of (distance, position) — the stable argsort of its
+    distances — from :func:`distance_keys`' keys sorted along each row (the packed rows) or by
+    a stable merge sort (the others): (P,), row i's at ``start[i]:start[i + 1]``."""
+    n = start.shape[0] - 1
+    order = np.empty(dist.shape[0], dtype=np.intp)
+    mask = (np.uint64(1) << np.uint64(b)) - np.uint64(1)
+    w = keys.shape[1]
+    vals = np.empty(w)
+    idx = np.empty(w, dtype=np.intp)
+    tmp = np.empty(w, dtype=np.intp)
+    for i in range(n):
+        a = start[i]
+        c = start[i + 1] - a
+        if packed[i]:
+            for q in range(c):
+                order[a + q] = np.intp(keys[i, q] & mask)
+        else:
+            for q in range(c):
+                vals[q] = dist[a + q]
+                idx[q] = q
+            _stable_sort(vals, idx, tmp, c)
+            for q in range(c):
+                order[a + q] = idx[q]
+    return order
+
+
+@njit(cache=True, nogil=True)
+def pairs_in_order(start, dst, dist, order):  # pragma: no cover - compiled
+    """The listed pairs by source, then :func:`distance_order`'s order: (src, dst, dist)."""
+    n = start.shape[0] - 1
+    total = start[n]
+    src_out = np.empty(total, dtype=np.intp)
+    dst_out = np.empty(total, dtype=np.intp)
+    dist_out = np.empty(total)
+    for i in range(n):
+        a = start[i]
+        for q in range(start[i + 1] - a):
+            e = a + order[a + q]
+            src_out[a + q] = i
+            dst_out[a + q] = dst[e]
+            dist_out[a + q] = dist[e]
+    return src_out, dst_out, dist_out
+
+
+@njit(cache=True, nogil=True)
+def pair_terms(positions, start, dst, dist, order, k, reach, d):  # pragma: no cover - compiled
+    """``sensing.formation_terms`` and ``sensing.nearest_neighbours`` of the pairs in
+    ``neighbour_pairs``' order (each list by :func:`distance_order`'s ``order``): count (N,),
+    mean ``|dist − d| / d`` (N,) (bincount's left-to-right sum from 0.0, then ``/ count``),
+    ``(p_j − p_i) / reach`` of the K nearest (N, K, 2) and their mask (N, K)."""
+    n = start.shape[0] - 1
+    count = np.empty(n, dtype=np.intp)
+    formation = np.empty(n)
+    rel = np.zeros((n, k, 2))
+    mask = np.zeros((n, k))
+    for i in range(n):
+        a = start[i]
+        c = start[i + 1] - a
+        count[i] = c
+        err = 0.0
+        for q in range(c):
+            err += np.abs(dist[a + order[a + q]] - d) / d
+        formation[i] = err / max(c, 1) if c > 0 else 0.0
+        for q in range(min(c, k)):
+            j = dst[a + order[a + q]]
+            rel[i, q, 0] = (positions[j, 0] - positions[i, 0]) / reach
+            rel[i, q, 1] = (positions[j, 1] - positions[i, 1]) / reach
+            mask[i, q] = 1.0
+    return count, formation, rel, mask
+
+
+@njit(cache=True, nogil=True)
+def grid_pairs(positions, reach, max_cells):  # pragma: no cover - compiled
+    """Every pair i < j (P, 2) within ``reach`` (a superset: a slack of 1e-9 relative, callers
+    measure), in no particular order, from a grid of cells of side >= reach: each cell against
+    itself and its 4 forward neighbours.  Returns (ok, pairs); not ok (no pairs) for a reach or
+    a position that is not finite, or more than ``max_cells`` cells."""
+    n = positions.shape[0]
+    empty = np.zeros((0, 2), dtype=np.intp)
+    if not (reach > 0.0 and reach < np.inf) or n == 0:
+        return False, empty
+    lo_x, hi_x, lo_y, hi_y = np.inf, -np.inf, np.inf, -np.inf
+    for i in range(n):
+        x, y = positions[i, 0], positions[i, 1]
+        if not (x - x == 0.0 and y - y == 0.0):
+            return False, empty
+        lo_x, hi_x, lo_y, hi_y = min(lo_x, x), max(hi_x, x), min(lo_y, y), max(hi_y, y)
+    cell = reach * (1.0 + 1e-9)
+    if not ((hi_x - lo_x) / cell < max_cells and (hi_y - lo_y) / cell < max_cells):
+        return False, empty
+    nx = int((hi_x - lo_x) / cell) + 1
+    ny = int((hi_y - lo_y) / cell) + 1
+    if nx * ny > max_cells:
+        return False, empty
+    start = np.zeros(nx * ny + 1, dtype=np.intp)
+    home = np.empty(n, dtype=np.intp)
+    for i in range(n):
+        home[i] = int((positions[i, 0] - lo_x) / cell) * ny + int((positions[i, 1] - lo_y) / cell)
+        start[home[i] + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    members = np.empty(n, dtype=np.intp)
+    fill = start[:-1].copy()
+    for i in range(n):
+        members[fill[home[i]]] = i
+        fill[home[i]] += 1
+    lim = reach * reach * (1.0 + 1e-9)
+    total = 0
+    pairs = empty
+    for sweep in range(2):
+        k = 0
+        for ix in range(nx):
+            for iy in range(ny):
+                c = ix * ny + iy
+                for u in range(start[c], start[c + 1]):
+                    i = members[u]
+                    for dx_, dy_ in ((0, 0), (0, 1), (1, -1), (1, 0), (1, 1)):
+                        jx, jy = ix + dx_, iy + dy_
+                        if jx >= nx or jy < 0 or jy >= ny:
+                            continue
+                        c2 = jx * ny + jy
+                        for w in range(u + 1 if c2 == c else start[c2], start[c2 + 1]):
+                            j = members[w]
+                            ex = positions[j, 0] - positions[i, 0]
+                            ey = positions[j, 1] - positions[i, 1]
+                            if ex * ex + ey * ey <= lim:
+                                if sweep == 1:
+                                    pairs[k, 0] = min(i, j)
+                                    pairs[k, 1] = max(i, j)
+                                k += 1
+        total = k
+        if sweep == 0:
+            pairs = np.empty((total, 2), dtype=np.intp)
+    return True, pairs

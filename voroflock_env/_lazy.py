@@ -6,6 +6,7 @@ handle                 module                                              its u
 geometry_kernels       :mod:`voroflock_env._geometry_kernels`              geometry.py
 navigation_kernels     :mod:`voroflock_env.navigation._kernels`            navigation/
 controller_kernels     :mod:`voroflock_env.controller._kernels`            controller/
+cell_kernels           :mod:`voroflock_env.controller._cell_kernels`       controller/
 car_kernels            :mod:`voroflock_env.dynamics._car_kernels`          dynamics/car.py
 car_tracker_kernels    :mod:`voroflock_env.dynamics._car_tracker_kernels`  dynamics/car_tracker.py
 car_planner_kernels    :mod:`voroflock_env.dynamics._car_planner_kernels`  dynamics/car_planner.py
@@ -34,6 +35,7 @@ class _Kernels:
 geometry_kernels = _Kernels("voroflock_env._geometry_kernels")
 navigation_kernels = _Kernels("voroflock_env.navigation._kernels")
 controller_kernels = _Kernels("voroflock_env.controller._kernels")
+cell_kernels = _Kernels("voroflock_env.controller._cell_kernels")
 car_kernels = _Kernels("voroflock_env.dynamics._car_kernels")
 car_tracker_kernels = _Kernels("voroflock_env.dynamics._car_tracker_kernels")
 car_planner_kernels = _Kernels("voroflock_env.dynamics._car_planner_kernels")

@@ -157,7 +157,7 @@ from .errors import ConfigError, EnvStateError
 from .geometry import SegmentRayCaster
 from .observation import ObservationLayout
 from .scenario import Scenario, load_scenario
-from .sensing import formation_terms, nearest_neighbours, neighbour_pairs, observation_fields, reward_terms
+from .sensing import neighbour_terms, observation_fields, reward_terms
 
 __all__ = ["VoroflockEnv", "parallel_env", "env", "raw_env", "ENV_ID", "LEGACY_ENV_ID", "ActionError", "INFO_KEYS",
            "CAR_INFO_KEYS",
@@ -357,9 +357,8 @@ class VoroflockEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         f, grad = w.nav.value_and_gradient(self._positions)  # f for the infos, both for the observation
         self._f = f
-        pairs = neighbour_pairs(self._positions, w.params.R)
-        nbr_count, _ = formation_terms(n, pairs[0], pairs[2], w.params.d)
-        obs = self._observe(pairs, grad)
+        nbr_count, _, rel, mask = neighbour_terms(self._positions, w.params.R, w.params.d, self.layout.neighbours)
+        obs = self._observe(rel, mask, grad)
         zero_i = np.zeros(n, dtype=np.intp)
         columns = {"collisions": zero_i, "collisions_obstacle": zero_i, "collisions_vehicle": zero_i,
                    "collisions_total": zero_i, "f": f, "neighbours": nbr_count,
@@ -414,11 +413,12 @@ class VoroflockEnv(ParallelEnv):
         crashed = self._cars.crashed if car_info is not None else np.zeros(n, dtype=bool)
         survivors = ~crashed
         gathered = bool(survivors.any() and inside[survivors].all())  # crashed cars cannot gather
-        pairs = neighbour_pairs(self._positions, w.params.R)  # the formation term's and the observation's
-        nbr_count, formation = formation_terms(n, pairs[0], pairs[2], w.params.d)
+        # the neighbour pairs within R: the formation term's and the observation's
+        nbr_count, formation, rel, mask = neighbour_terms(self._positions, w.params.R, w.params.d,
+                                                          self.layout.neighbours)
         terms, reward = reward_terms(w.scenario.reward, old_f, f, formation, collided, entered, moves, u_max)
         truncated = self._step >= w.max_steps and not gathered
-        obs = self._observe(pairs, grad)
+        obs = self._observe(rel, mask, grad)
         columns = {"collisions": collided, "collisions_obstacle": hit_obstacle, "collisions_vehicle": hit_vehicle,
                    "collisions_total": self._collisions_total, "f": f, "neighbours": nbr_count,
                    "gathered": np.full(n, gathered), **{f"reward_{t}": terms[t] for t in REWARD_TERMS}}
@@ -431,7 +431,7 @@ class VoroflockEnv(ParallelEnv):
                 for key in ("braked", "left_safe_set", "excursion", "target_error", "end_speed", "shielded"):
                     columns[key] = car_info[key]
         infos = self._infos(columns)
-        rewards = dict(zip(self.agents, reward[[self._index[a] for a in self.agents]].tolist()))
+        rewards = dict(zip(self.agents, reward[self._live_rows()].tolist()))
         terms_out = {agent: gathered or bool(crashed[self._index[agent]]) for agent in self.agents}
         truncs = {agent: truncated for agent in self.agents}
         if gathered or truncated:
@@ -442,11 +442,19 @@ class VoroflockEnv(ParallelEnv):
             self.render()
         return obs, rewards, terms_out, truncs, infos
 
+    def _live_rows(self):
+        """The rows of ``self.agents``: a slice of all of them when every agent is live (the rows
+        as they are), else their indices."""
+        if self.agents == self.possible_agents:
+            return slice(None)
+        return [self._index[a] for a in self.agents]
+
     def _infos(self, columns: dict) -> dict:
         """Per live agent, the flat info dict of ``self._info_keys`` from (N,) columns."""
-        rows = [self._index[a] for a in self.agents]
-        values = {key: np.asarray(columns[key])[rows].astype(kind).tolist() for key, kind in self._info_keys.items()}
-        return {agent: {key: values[key][k] for key in self._info_keys} for k, agent in enumerate(self.agents)}
+        rows = self._live_rows()
+        keys = tuple(self._info_keys)
+        values = [np.asarray(columns[key])[rows].astype(kind).tolist() for key, kind in self._info_keys.items()]
+        return {agent: dict(zip(keys, row)) for agent, row in zip(self.agents, zip(*values))}
 
     def state(self) -> np.ndarray:
         """The whole flock as one float32 vector in ``state_space`` (for centralised critics).
@@ -474,14 +482,14 @@ class VoroflockEnv(ParallelEnv):
         return np.concatenate([goal, np.concatenate(cols, axis=1).ravel()]).astype(np.float32)
 
     # ---------------------------------------------------------------- observation & reward
-    def _observe(self, pairs, grad) -> dict:
-        """Observations from the neighbour pairs and ∇f at the current positions (f: ``self._f``)."""
+    def _observe(self, rel, mask, grad) -> dict:
+        """Observations from the K nearest neighbours (``sensing.nearest_neighbours``' relative
+        positions and mask) and ∇f at the current positions (f: ``self._f``)."""
         w = self._world
         p = self._positions
         n = len(p)
         lay = self.layout
         fields = observation_fields(p, self._velocity, self._f, grad, w.goal, w.f_max, w.diagonal, w.params.u_max)
-        rel, mask = nearest_neighbours(p, pairs[0], pairs[1], lay.neighbours, w.params.R)
         m = lay.rays
         ranges = np.ones((n, m))
         if m > 0:
@@ -505,6 +513,8 @@ class VoroflockEnv(ParallelEnv):
             neighbour_mask=mask,
             ranges=ranges,
         )
+        if self.agents == self.possible_agents:  # every agent, in row order: the rows as they come
+            return dict(zip(self.agents, obs))
         return {agent: obs[self._index[agent]] for agent in self.agents}
 
     # ---------------------------------------------------------------- rendering

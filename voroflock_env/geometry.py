@@ -35,6 +35,9 @@ __all__ = [
     "star_polygon_area",
     "drop_collinear_vertices",
     "sequential_sum",
+    "near_pairs",
+    "neighbour_lists",
+    "neighbour_order",
 ]
 
 # Symmetric triangle quadrature rules: (barycentric coordinates (Q, 3), weights (Q,) summing to 1).
@@ -282,7 +285,7 @@ def fan_centroid(
     through the goal) costs accuracy.  Triangles whose nodes deviate from the linear
     interpolant of the corner values are therefore integrated again on a ``4**3`` midpoint
     subdivision, and so are triangles over which the exponent varies by more than 1.5 (large
-    k).  The measured error against a fine reference is in the README.
+    k).  The measured error against a fine reference is tested (``test_centroid_quadrature_error_below_1e_3_d``).
 
     Parameters
     ----------
@@ -491,7 +494,7 @@ class SegmentRayCaster:
     ray–segment intersections are then a single array computation.  Any superset of the
     segments within reach gives the same distances, bit for bit (each distance is a minimum
     over candidates, and a farther segment cannot lower it), so the candidate search is free to
-    be fast: it replaced a shapely STRtree (``dwithin`` queries), same-run A/B in the README.
+    be fast: it replaced a shapely STRtree (``dwithin`` queries), same-run A/B in docs/decisions/2026-12-25-compiled-kernels-equal-numpy.md.
     The grid walk before it was 2.5× slower for 16 rays of 3 m at h = 0.1.
 
     Only *entering* crossings count: each segment is oriented with the blocked side on its left
@@ -695,6 +698,79 @@ def candidate_pairs(positions: np.ndarray, reach: float, groups=None) -> np.ndar
     if len(pairs):
         pairs = pairs[groups[pairs[:, 0]] == groups[pairs[:, 1]]]
     return pairs
+
+
+def near_pairs(positions: np.ndarray, reach: float, groups=None) -> np.ndarray:
+    """:func:`candidate_pairs`' superset of the pairs within ``reach``, in no particular order
+    (for callers that use them as a set): one flock beyond the dense table's from a compiled
+    grid of cells (``_kernels.grid_pairs``), else :func:`candidate_pairs`."""
+    if groups is None and len(positions) > DENSE_PAIRS_MAX:
+        ok, pairs = _kernels.grid_pairs(np.ascontiguousarray(positions, dtype=float), float(reach),
+                                        16 * len(positions) + 4096)
+        if ok:
+            return pairs
+    return candidate_pairs(positions, reach, groups)
+
+
+def neighbour_lists(positions: np.ndarray, R: float, groups=None):
+    """Every vehicle's neighbours closer than R (the open disc), never crossing groups, as lists.
+
+    One :func:`near_pairs` query, the exact distances ``np.linalg.norm(p_j - p_i)``
+    (compiled: the same arithmetic) and a sort of each vehicle's row of (neighbour, pair) keys
+    instead of a lexsort of every pair.  The last call's lists are kept (read-only) and
+    returned again for the same positions, R and groups (bit for bit): the env's observation
+    and the controller's next step read the same positions.
+
+    Returns
+    -------
+    start : (n + 1,) int array
+        Vehicle i's neighbours are ``dst[start[i]:start[i + 1]]``, in increasing index.
+    dst : (P,) int array
+    dist : (P,) float array
+        ``|p_dst - p_i|`` (m).
+    """
+    positions = np.ascontiguousarray(positions, dtype=float)
+    n = len(positions)
+    key = (positions.shape, positions.tobytes(), float(R),
+           None if groups is None else np.ascontiguousarray(groups, dtype=np.intp).tobytes())
+    last = _LAST_LISTS[0]
+    if last is not None and last[0] == key:
+        return last[1]
+    if n < 2:
+        lists = np.zeros(n + 1, dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros(0)
+    else:
+        pairs = np.ascontiguousarray(near_pairs(positions, R, groups), dtype=np.intp).reshape(-1, 2)
+        if n >= 2**31 or len(pairs) >= 2**32:
+            raise ValueError(f"neighbour_lists: {n} vehicles, {len(pairs)} candidate pairs: more than the keys hold")
+        keys, dist, kb, deg = _kernels.pair_keys(positions, pairs, float(R))
+        keys.sort(axis=1)  # distinct integers: numpy's sort, any algorithm, the same order
+        lists = _kernels.neighbour_lists(keys, dist, kb, deg)
+    for a in lists:
+        a.flags.writeable = False
+    _LAST_LISTS[0] = (key, lists, [None])
+    return lists
+
+
+_LAST_LISTS = [None]  # (key, lists, [their order by distance or None]) of the last neighbour_lists call
+
+
+def neighbour_order(start: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Each list of :func:`neighbour_lists` in order of distance, ties by index (the stable
+    argsort of the row's distances): (P,) positions within the rows, row i's at
+    ``start[i]:start[i + 1]``.  The rows' keys (distance bits and position, distinct) are sorted
+    by numpy's sort along the rows: an exact integer sort, any algorithm gives the same order.
+    Kept with the last lists (read-only)."""
+    last = _LAST_LISTS[0]
+    mine = last is not None and last[1][0] is start and last[1][2] is dist
+    if mine and last[2][0] is not None:
+        return last[2][0]
+    keys, packed, bits = _kernels.distance_keys(start, dist)
+    keys.sort(axis=1)
+    order = _kernels.distance_order(start, dist, keys, packed, bits)
+    if mine:
+        order.flags.writeable = False
+        last[2][0] = order
+    return order
 
 
 def _block_size(n: int, groups) -> int | None:

@@ -205,7 +205,10 @@ def summarize_episode(
         ``groups_max``, ``groups_final``, ``splits``, ``rejoins`` (changes of the number of
         connected groups of the R-disc graph); ``nav_increases`` (vehicle-steps where f rose);
         ``stalls`` (vehicle-steps with a move below 1e-3 u_max while outside the goal region);
-        ``compute_ms_per_step`` (mean policy time).  With ``stall_causes``, also
+        ``compute_ms_per_step`` (mean policy time); per vehicle, as in the multi-agent safety
+        literature (GCBF+): ``safe_fraction`` (the share of vehicles with no collision event in the
+        episode), ``reach_fraction`` (the share within goal_radius at the end) and
+        ``success_fraction`` (the share that is both).  With ``stall_causes``, also
         ``stalls_by_cause`` (``{cause: count}``, see :func:`stall_breakdown`) and the same counts
         as flat keys ``stalls_<cause>`` (numbers, so that episode aggregates average them); the
         counts sum to ``stalls``.
@@ -228,6 +231,12 @@ def summarize_episode(
     stalls = int(np.sum(stalled))
     cv = int(np.sum(collisions_vehicle)) if collisions_vehicle is not None else 0
     co = int(np.sum(collisions_obstacle)) if collisions_obstacle is not None else 0
+    n = traj.shape[1]
+    touched = np.zeros(n, dtype=bool)
+    for events in (collisions_vehicle, collisions_obstacle):
+        if events is not None and np.size(events):
+            touched |= np.asarray(events).reshape(-1, n).sum(axis=0) > 0
+    reached = dist_goal[-1] <= goal_radius
     out = {
         "steps": int(steps),
         "collisions": cv + co,
@@ -246,6 +255,9 @@ def summarize_episode(
         "nav_increases": int(np.sum(np.diff(np.asarray(f), axis=0) > 0)) if f is not None else 0,
         "stalls": stalls,
         "compute_ms_per_step": float(np.mean(compute_seconds) * 1e3) if compute_seconds is not None and len(compute_seconds) else None,
+        "safe_fraction": float(np.mean(~touched)) if n else 1.0,
+        "reach_fraction": float(np.mean(reached)) if n else 1.0,
+        "success_fraction": float(np.mean(~touched & reached)) if n else 1.0,
     }
     if stall_causes is not None:
         by_cause = stall_breakdown(stalled, stall_causes)

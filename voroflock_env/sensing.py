@@ -3,19 +3,21 @@
 Shared by :class:`~voroflock_env.VoroflockEnv` (one flock) and
 :class:`~voroflock_env.vector.VectorEnv` (E flocks in one call, told apart by ``groups``): the
 same arithmetic on the same rows, so a vector env's copy observes, bit for bit, what its own
-ParallelEnv observes.  Neighbour pairs come from one cKDTree query for all flocks
-(:func:`~voroflock_env.geometry.candidate_pairs`), with exact distances from the unmoved
-positions and a deterministic order (nearest first, then by index), so ties never depend on the
-tree or on the other flocks.
+ParallelEnv observes.  Neighbour pairs come from one query for all flocks
+(:func:`~voroflock_env.geometry.neighbour_lists`: a cell grid for one flock, a cKDTree for
+several), with exact distances from the unmoved positions and a deterministic order (nearest
+first, then by index), so ties never depend on the search or on the other flocks.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .geometry import DENSE_PAIRS_MAX, _block_size, candidate_pairs
+from ._lazy import geometry_kernels
+from .geometry import DENSE_PAIRS_MAX, _block_size, neighbour_lists, neighbour_order
 
-__all__ = ["neighbour_pairs", "formation_terms", "nearest_neighbours", "observation_fields", "reward_terms"]
+__all__ = ["neighbour_pairs", "formation_terms", "nearest_neighbours", "neighbour_terms", "observation_fields",
+           "reward_terms"]
 
 
 def neighbour_pairs(positions: np.ndarray, R: float, groups=None):
@@ -53,17 +55,10 @@ def neighbour_pairs(positions: np.ndarray, R: float, groups=None):
         src = np.repeat(np.arange(n), keep.sum(axis=1))
         dst = (np.arange(n) // size * size)[:, None] + order
         return src, dst[keep], np.take_along_axis(dist, order, axis=1)[keep]
-    pairs = candidate_pairs(positions, R, groups)
-    if len(pairs) == 0:
-        empty = np.zeros(0, dtype=np.intp)
-        return empty, empty, np.zeros(0)
-    src = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    dist = np.linalg.norm(positions[dst] - positions[src], axis=1)
-    keep = dist < R
-    src, dst, dist = src[keep], dst[keep], dist[keep]
-    order = np.lexsort((dst, dist, src))
-    return src[order], dst[order], dist[order]
+    # the pairs both ways with their exact distances (np.linalg.norm's arithmetic), in
+    # np.lexsort((dst, dist, src))'s order: per-vehicle lists, each sorted by distance (compiled)
+    start, dst, dist = neighbour_lists(positions, R, groups)
+    return geometry_kernels.pairs_in_order(start, dst, dist, neighbour_order(start, dist))
 
 
 def formation_terms(n: int, src, dist, d: float):
@@ -95,6 +90,22 @@ def nearest_neighbours(positions: np.ndarray, src, dst, k: int, R: float):
     rel[s, c] = (positions[t] - positions[s]) / R
     mask[s, c] = 1.0
     return rel, mask
+
+
+def neighbour_terms(positions: np.ndarray, R: float, d: float, k: int):
+    """:func:`formation_terms` and :func:`nearest_neighbours` of :func:`neighbour_pairs` (one
+    flock), bit for bit: (count (n,), formation (n,), relative (n, K, 2), mask (n, K)).  Beyond
+    the dense table's flocks, one compiled pass over the neighbour lists in their order by
+    distance (the same pairs, sums and order), without the pair arrays."""
+    n = len(positions)
+    if n < 2 or n <= DENSE_PAIRS_MAX:
+        src, dst, dist = neighbour_pairs(positions, R)
+        count, formation = formation_terms(n, src, dist, d)
+        return (count, formation) + nearest_neighbours(positions, src, dst, k, R)
+    positions = np.ascontiguousarray(positions, dtype=float)
+    start, dst, dist = neighbour_lists(positions, R)
+    return geometry_kernels.pair_terms(positions, start, dst, dist, neighbour_order(start, dist), int(k), float(R),
+                                       float(d))
 
 
 def observation_fields(positions, velocity, f, grad, goal, f_max, diagonal, u_max):

@@ -3,7 +3,7 @@
 One call, :func:`flock_step`, maps the positions of N vehicles to their next positions, running
 the paper's steps 1–5 for every vehicle at once:
 
-1. *Sensor reading.*  Neighbours ``P_i`` = vehicles in the open disc ``B_R(p_i)`` (cKDTree).
+1. *Sensor reading.*  Neighbours ``P_i`` = vehicles in the open disc ``B_R(p_i)`` (a cell grid).
 2. *Mirror neighbours.*  If ``p_i`` is not in the interior of ``conv(P_i)`` (decided by the
    largest angular gap between neighbour directions: ``>= π`` means not inside; this covers 0, 1
    and 2 neighbours, collinear neighbours and ``p_i`` on the hull boundary), every neighbour
@@ -103,7 +103,8 @@ One idea a module, each importing only the ones below it:
 their extents), :mod:`~voroflock_env.controller.solve` (problem (3) off the fast path, the safety
 filter's projection), :mod:`~voroflock_env.controller.progress` (the stall causes and the progress
 rule), :mod:`~voroflock_env.controller.step` (the flock step).  The compiled inner loops are in
-:mod:`~voroflock_env.controller._kernels` (numba, imported on first use).
+:mod:`~voroflock_env.controller._kernels` and :mod:`~voroflock_env.controller._cell_kernels` (steps
+1–3's tables from the neighbour lists; numba, imported on first use).
 """
 
 from __future__ import annotations

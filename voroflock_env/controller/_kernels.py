@@ -63,6 +63,8 @@ def ray_samples(p, dirs, ext, proj_raw, fractions, lim, margin, u_max, slots,
                 if gap < best_gap:  # argmin: the first minimum
                     best_gap = gap
                     best_t = t
+                    if gap == 0.0:
+                        break  # no later sample is strictly nearer: the argmin is decided
             if best_gap < np.inf:
                 t_best[i, j] = best_t
                 found[i, j] = True

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._lazy import cell_kernels as _cells
 from .._lazy import controller_kernels as _kernels
 from ..geometry import halfplane_extent, star_polygon_area
 from .neighbours import _halfplanes
@@ -72,8 +73,12 @@ class SafeSets:
 
     @property
     def area(self) -> np.ndarray:
-        """(N,) area (m²) of the star polygon through the ray end points."""
-        return star_polygon_area(self.vertices)
+        """(N,) area (m²) of the star polygon through the ray end points
+        (``star_polygon_area(self.vertices)``, compiled without the vertices)."""
+        if self.extent.shape[1] == 0:
+            return star_polygon_area(self.vertices)
+        return _cells.star_area(np.ascontiguousarray(self.directions, dtype=float),
+                                np.ascontiguousarray(self.extent, dtype=float))
 
     def polygon(self, i: int):
         """W_i's star polygon (absolute coordinates) as a shapely Polygon, for plots and tests."""
@@ -111,7 +116,7 @@ def _in_sector(theta, rows, cols, angles):
         return np.mod(theta - lo, _TWO_PI) < (hi - lo)
 
 
-def _prune_constraints(directions, angles, normals, offsets, disc):
+def _prune_constraints(directions, angles, normals, offsets, disc, order=None):
     """Drop half-planes that cannot cut the cell, keeping the cell exact.
 
     The cell of the 8 nearest half-planes contains the true cell.  Its farthest point from p_i
@@ -125,27 +130,43 @@ def _prune_constraints(directions, angles, normals, offsets, disc):
     beyond the disc, where every extent is cut to the disc and no binding line is recorded:
     reading only a row's own columns gives the same extents, bit for bit, at the cost of the
     row's need instead of the flock's widest (one vehicle on the edge of a 20-vehicle flock
-    needs 36 where the others need 8).
+    needs 36 where the others need 8).  ``order``: the rows' stable argsort of ``offsets``
+    when the caller has it, or the sorted columns themselves (``HalfplaneLists.source``, with
+    normals and offsets None).
     """
-    n, c = offsets.shape
     first = 8
     # Sorting every row (even when nothing is pruned) makes the column order, and so the
     # argmax tie-breaks between coinciding lines, a function of the row alone: a stable sort
     # keeps real neighbours before mirrors and both in neighbour order, whatever the padding.
-    order = np.argsort(offsets, axis=1, kind="stable")
-    normals = np.take_along_axis(normals, order[..., None], axis=1)
-    offsets = np.take_along_axis(offsets, order, axis=1)
+    # Compiled: np.take_along_axis(., np.argsort(offsets, axis=1, kind="stable")) of the
+    # columns kept only, or those columns built sorted from the neighbour lists (``order``: a
+    # ``neighbours.HalfplaneLists`` source, normals and offsets None): the same order and numbers.
+    if order is not None and hasattr(order, "columns"):
+        columns_of, count_below, c = order.columns, order.count_below, order.width
+    else:
+        normals = np.ascontiguousarray(normals, dtype=float)
+        offsets = np.ascontiguousarray(offsets, dtype=float)
+        c = offsets.shape[1]
+        order = _cells.column_order(offsets) if order is None else order
+
+        def columns_of(width):
+            return _cells.take_columns(normals, offsets, order, width)
+
+        def count_below(bound):
+            return (offsets < bound[:, None]).sum(axis=1)  # the sorted row's count: the same
     if c <= first:
-        return normals, offsets, None
-    ext, which = halfplane_extent(directions, normals[:, :first], offsets[:, :first], with_index=True)
+        return columns_of(c) + (None,)
+    head_n, head_b = columns_of(first)
+    ext, which = halfplane_extent(directions, head_n, head_b, with_index=True)
     which = np.where(ext < disc, which, -1)
-    rows, cols, theta, radius = _crossings(which, normals[:, :first], offsets[:, :first], disc)
-    trusted = np.isfinite(radius) & _in_sector(theta, rows, cols, angles)
-    bound = np.minimum(ext, disc).max(axis=1)
-    np.maximum.at(bound, rows, np.where(trusted, np.minimum(radius, disc), np.inf))
-    needed = (offsets < bound[:, None]).sum(axis=1)
+    # _crossings, then: trusted = isfinite(radius) & _in_sector(theta, rows, cols, angles);
+    # bound = minimum(ext, disc).max(axis=1); np.maximum.at(bound, rows, where(trusted,
+    # minimum(radius, disc), inf)) -- compiled after numpy's arctan2 (the same arithmetic)
+    rows, cols, px, py = _kernels.line_crossings(which, head_n, head_b, float(disc))
+    bound = _cells.crossing_bound(ext, float(disc), rows, cols, np.arctan2(py, px), px, py, angles, _TWO_PI)
+    needed = count_below(bound)
     keep = max(first, int(needed.max()))
-    return normals[:, :keep], offsets[:, :keep], np.maximum(needed, first)
+    return columns_of(keep) + (np.maximum(needed, first),)
 
 
 def _obstacle_extent(positions, directions, limit, nav, rows=None, owners=None):
@@ -166,7 +187,19 @@ def _near_obstacles(positions, nav, reach):
     return nav.clearance(positions) <= reach + 2.0 * nav.resolution
 
 
-def _polar_cells(positions, normals, offsets, disc, nav, n_rays):
+_NO_COLUMNS = np.zeros(0, dtype=np.intp)  # halfplane_rows_extent: every row reads every half-plane
+
+
+@functools.lru_cache(maxsize=8)
+def _base_dirs(k: int) -> np.ndarray:
+    """(K, 2) unit vectors of the polar cells' K uniform rays (read-only)."""
+    base = (np.arange(k) + 0.5) * (_TWO_PI / k)
+    dirs = np.ascontiguousarray(np.stack([np.cos(base), np.sin(base)], axis=1))
+    dirs.flags.writeable = False
+    return dirs
+
+
+def _polar_cells(positions, normals, offsets, disc, nav, n_rays, order=None):
     """Polar form of ``{n·(q - p_i) <= b} ∩ S_i ∩ B_disc(p_i)`` for every row: ``n_rays``
     uniform rays plus one ray through every vertex of the polygonal part.
 
@@ -175,27 +208,26 @@ def _polar_cells(positions, normals, offsets, disc, nav, n_rays):
     n = len(positions)
     k = int(n_rays)
     base = (np.arange(k) + 0.5) * (_TWO_PI / k)  # half-step offset keeps rays off the axes
-    base_dirs = np.broadcast_to(np.stack([np.cos(base), np.sin(base)], axis=1), (n, k, 2))
+    base_dirs = np.broadcast_to(_base_dirs(k), (n, k, 2))
     base_angles = np.broadcast_to(base, (n, k))
-    normals, offsets, columns = _prune_constraints(base_dirs, base_angles, normals, offsets, disc)
+    normals, offsets, columns = _prune_constraints(base_dirs, base_angles, normals, offsets, disc,
+                                                   *(() if order is None else (order,)))
     base_ext, which = halfplane_extent(base_dirs, normals, offsets, with_index=True, columns=columns)
     which = np.where(base_ext < disc, which, -1)
     # Rays through the cell's vertices make the polar polygon exact for polygonal cells; a
     # crossing that is not a vertex (several edges between two rays) only adds a harmless ray.
-    rows, cols, theta, _ = _crossings(which, normals, offsets, disc)
-    keep_vertex = np.isfinite(theta) & _in_sector(theta, rows, cols, base_angles)
-    rows, cols, theta = rows[keep_vertex], cols[keep_vertex], theta[keep_vertex]
-    extra = np.full((n, k), np.inf)
-    extra[rows, cols] = theta
-    extra_ext = np.full((n, k), np.inf)
-    if rows.size:
-        vdir = np.stack([np.cos(theta), np.sin(theta)], axis=1)
-        extra_ext[rows, cols] = halfplane_extent(vdir[:, None, :], normals[rows], offsets[rows],
-                                                 columns=None if columns is None else columns[rows])[:, 0]
-    # in angle order; padding repeats the last ray (zero-area triangles)
-    angles, cell_ext = _kernels.merge_vertex_rays(base, base_ext, extra, extra_ext)
-    directions = np.stack([np.cos(angles), np.sin(angles)], axis=2)
-    extent = np.minimum(cell_ext, disc)
+    # (_crossings' theta where finite and _in_sector, compiled after numpy's arctan2)
+    rows, cols, px, py = _kernels.line_crossings(which, normals, offsets, float(disc))
+    rows, cols, theta = _cells.vertex_rays(rows, cols, np.arctan2(py, px), base_angles, _TWO_PI)
+    vdir = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    # halfplane_extent(vdir[:, None], normals[rows], offsets[rows], columns=columns[rows])[:, 0]
+    vext = _cells.halfplane_rows_extent(vdir, rows, normals, offsets,
+                                          _NO_COLUMNS if columns is None else columns)
+    # in angle order; padding repeats the last ray (zero-area triangles); each ray's unit vector
+    # is numpy's cos and sin of its angle, computed once (base_dirs, vdir) and gathered
+    # (and extent = np.minimum(cell_ext, disc) in the same pass)
+    angles, directions, extent = _cells.merge_vertex_rays_dirs(base, _base_dirs(k), base_ext, rows, cols,
+                                                               theta, vdir, vext, float(disc))
     near = _near_obstacles(positions, nav, disc)
     rows = np.flatnonzero(near)
     if rows.size:
@@ -228,9 +260,9 @@ def compute_safe_sets(positions, nav, params: ControllerParams, *, halfplanes=No
     if halfplanes is None:
         halfplanes = _halfplanes(positions, params, groups)
         halfplanes = halfplanes[:2] + halfplanes[3:]
-    normals, offsets, nbr, count, mirrored = halfplanes
+    normals, offsets, nbr, count, mirrored, *order = halfplanes  # (the offsets' row order, internally)
     angles, directions, extent, normals, offsets, near, columns = _polar_cells(
-        positions, normals, offsets, params.disc_radius, nav, params.n_rays
+        positions, normals, offsets, params.disc_radius, nav, params.n_rays, *order
     )
     # A vehicle closer than 2r to a neighbour (cars in contact) has no safe set: it stands still
     # until the others make room.
@@ -280,8 +312,8 @@ def coverage_cells(positions, nav, params: ControllerParams, *, halfplanes=None,
     if halfplanes is None:
         normals, _, point_off, nbr, count, mirrored = _halfplanes(positions, params, groups)
         halfplanes = (normals, point_off, nbr, count, mirrored)
-    normals, offsets, *_ = halfplanes
-    _, directions, extent, *_ = _polar_cells(positions, normals, offsets, 0.5 * params.R, nav, params.n_rays)
+    normals, offsets, _, _, _, *order = halfplanes  # (the offsets' row order, internally)
+    _, directions, extent, *_ = _polar_cells(positions, normals, offsets, 0.5 * params.R, nav, params.n_rays, *order)
     return directions * np.maximum(extent, 0.0)[:, :, None]
 
 
@@ -305,15 +337,20 @@ def ray_extent(safe: SafeSets, rows: np.ndarray, directions: np.ndarray, nav, pa
     (n, J) float array of ray lengths (m).
     """
     nav = Terrain(nav, safe.maps)
-    ext = halfplane_extent(directions, safe.normals[rows], safe.offsets[rows],
-                           columns=None if safe.columns is None else safe.columns[rows])
+    n = len(safe.positions)
+    every = len(rows) == n and np.array_equal(rows, np.arange(n))  # the rows as they are: no gather
+    normals, offsets, columns = safe.normals, safe.offsets, safe.columns
+    if not every:
+        normals, offsets = normals[rows], offsets[rows]
+        columns = None if columns is None else columns[rows]
+    ext = halfplane_extent(directions, normals, offsets, columns=columns)
     ext = np.minimum(ext, params.disc_radius)
     near = safe.visible_limited[rows]
     if near.any():
         sub = np.flatnonzero(near)
         vis = _obstacle_extent(safe.positions[rows], directions, params.disc_radius, nav, sub, owners=rows[sub])
         ext[sub] = np.minimum(ext[sub], vis)
-    ext = np.where(_in_contact(safe.offsets[rows])[:, None], 0.0, ext)
+    ext = np.where(_in_contact(offsets)[:, None], 0.0, ext)
     return np.maximum(ext, 0.0)
 
 

@@ -7,7 +7,8 @@ import math
 
 import numpy as np
 
-from ..geometry import candidate_pairs
+from .._lazy import cell_kernels as _cells
+from ..geometry import neighbour_lists, neighbour_order
 from .params import ControllerParams
 
 __all__ = ["find_neighbours", "needs_mirrors", "cell_halfplanes"]
@@ -17,7 +18,8 @@ _GAP_TOL = 1e-9  # rad; an angular gap within this of π counts as "not inside t
 
 
 def find_neighbours(positions: np.ndarray, R: float, groups=None) -> tuple[np.ndarray, np.ndarray]:
-    """Neighbours within the open disc of radius R (a dense table for small flocks, else a cKDTree).
+    """Neighbours within the open disc of radius R (a dense table for small flocks, else a cell
+    grid, or a cKDTree for several flocks: :func:`~voroflock_env.geometry.neighbour_lists`).
 
     Parameters
     ----------
@@ -33,25 +35,8 @@ def find_neighbours(positions: np.ndarray, R: float, groups=None) -> tuple[np.nd
         Neighbour indices in increasing order, padded with -1 (M = largest count, >= 0).
     count : (N,) int array
     """
-    n = len(positions)
-    if n < 2:
-        return np.full((n, 0), -1, dtype=np.intp), np.zeros(n, dtype=np.intp)
-    pairs = candidate_pairs(positions, R, groups)
-    if len(pairs):
-        dist = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
-        pairs = pairs[dist < R]  # the paper's disc is open; cKDTree's is closed
-    if len(pairs) == 0:
-        return np.full((n, 0), -1, dtype=np.intp), np.zeros(n, dtype=np.intp)
-    src = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    order = np.lexsort((dst, src))
-    src, dst = src[order], dst[order]
-    count = np.bincount(src, minlength=n)
-    start = np.concatenate([[0], np.cumsum(count)[:-1]])
-    col = np.arange(len(src)) - start[src]
-    out = np.full((n, int(count.max())), -1, dtype=np.intp)
-    out[src, col] = dst
-    return out, count
+    # the paper's disc is open (the searches' are closed): neighbour_lists keeps |p_j - p_i| < R
+    return _cells.neighbour_table(*neighbour_lists(positions, R, groups)[:2])
 
 
 def needs_mirrors(relative: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -121,23 +106,95 @@ def cell_halfplanes(positions: np.ndarray, params: ControllerParams, *, point_ve
 
 def _halfplanes(positions, params, groups=None):
     """Both offset sets of :func:`cell_halfplanes` from one neighbour query: (normals, W_i's
-    offsets, the point-vehicle offsets, neighbours, count, mirrored)."""
-    nbr, count = find_neighbours(positions, params.R, groups)
-    mask = nbr >= 0
-    rel = positions[np.where(mask, nbr, 0)] - positions[:, None, :]
-    rel = np.where(mask[..., None], rel, 0.0)
-    mirrored = needs_mirrors(rel, mask) & bool(params.mirror_neighbours)
-    dist = np.linalg.norm(rel, axis=2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        unit = np.where(mask[..., None], rel / dist[..., None], 0.0)
-    # Moved by r + the safety margin: safe sets stay 2 (r + margin) apart, so moves ending
-    # anywhere inside them (not only a margin inside along their ray) never touch.  Closer than
-    # that but not in contact: b = 0, the vehicle may move away or along, never closer; in
-    # contact (< 2r, cars): b < 0, no safe set at all.
-    half = 0.5 * dist - params.radius
-    safe_real = np.where(half >= 0.0, np.maximum(half - params.safety_margin, 0.0), half - params.safety_margin)
-    mirror_off = np.where(mask & mirrored[:, None], 0.5 * params.d, np.inf)
-    normals = np.concatenate([unit, -unit], axis=1)
-    safe_off = np.concatenate([np.where(mask, safe_real, np.inf), mirror_off], axis=1)
-    point_off = np.concatenate([np.where(mask, 0.5 * dist, np.inf), mirror_off], axis=1)
-    return normals, safe_off, point_off, nbr, count, mirrored
+    offsets, the point-vehicle offsets, neighbours, count, mirrored).
+
+    The numpy formulation, which the compiled lists (:class:`HalfplaneLists`) reproduce bit for
+    bit (arctan2 stays numpy's)::
+
+        mask = nbr >= 0
+        rel = where(mask, positions[nbr] - positions[:, None], 0.0)
+        mirrored = needs_mirrors(rel, mask) & mirror_neighbours
+        dist = norm(rel, axis=2); unit = where(mask, rel / dist, 0.0)
+        half = 0.5 dist - r
+        safe_real = where(half >= 0, maximum(half - margin, 0), half - margin)
+        mirror_off = where(mask & mirrored, d / 2, inf)
+        normals = [unit, -unit]
+        safe_off = [where(mask, safe_real, inf), mirror_off]
+        point_off = [where(mask, dist / 2, inf), mirror_off]
+    """
+    lists = HalfplaneLists(positions, params, groups)
+    normals, safe_off = lists.table("safe")
+    _, point_off = lists.table("point", normals=False)
+    return normals, safe_off, point_off, lists.neighbours, lists.count, lists.mirrored
+
+
+class HalfplaneLists:
+    """The half-planes of every V_i (:func:`_halfplanes`) held per neighbour pair, with each
+    row's order by offset, for both offset sets (``"safe"``: W_i's, ``"point"``: the
+    point-vehicle cell's): the padded (N, 2M) tables, and their rows sorted by offset (what
+    ``cell._prune_constraints`` cuts), are built from them only as far as they are read.
+
+    Attributes: ``neighbours`` (N, M), ``count`` (N,), ``mirrored`` (N,); ``ordered``: whether
+    every row's order came out of the distances (else :meth:`source` is None and callers sort
+    the tables themselves, as before: a NaN offset, say).
+    """
+
+    def __init__(self, positions, params, groups=None) -> None:
+        positions = np.ascontiguousarray(positions, dtype=float)
+        start, dst, dist = neighbour_lists(positions, params.R, groups)
+        rel = _cells.neighbour_offsets(positions, start, dst)
+        ang = np.arctan2(rel[:, 1], rel[:, 0])
+        # Moved by r + the safety margin: safe sets stay 2 (r + margin) apart, so moves ending
+        # anywhere inside them (not only a margin inside along their ray) never touch.  Closer
+        # than that but not in contact: b = 0, the vehicle may move away or along, never
+        # closer; in contact (< 2r, cars): b < 0, no safe set at all.
+        (self.neighbours, self.count, self.mirrored, self._unit, safe_b, point_b, safe_rank, point_rank,
+         safe_split, point_split, self.ordered) = _cells.halfplane_lists(
+            start, dst, dist, rel, ang, neighbour_order(start, dist), float(params.radius),
+            float(params.safety_margin), float(params.d), bool(params.mirror_neighbours), _TWO_PI,
+            math.pi - _GAP_TOL)
+        self._start = start
+        self._half_d = 0.5 * float(params.d)
+        self._sets = {"safe": (safe_b, safe_rank, safe_split), "point": (point_b, point_rank, point_split)}
+
+    @property
+    def width(self) -> int:
+        """2M, the tables' columns."""
+        return 2 * self.neighbours.shape[1]
+
+    def table(self, which: str, normals: bool = True):
+        """(normals (N, 2M, 2) or None, offsets (N, 2M)): :func:`_halfplanes`' tables."""
+        b = self._sets[which][0]
+        nrm, off = _cells.halfplane_table(self._start, self._unit, b, self.mirrored, self.neighbours.shape[1],
+                                            self._half_d)
+        return (nrm if normals else None), off
+
+    def source(self, which: str):
+        """The sorted columns of one offset set for ``cell._prune_constraints``, or None."""
+        return _SortedColumns(self, which) if self.ordered else None
+
+
+class _SortedColumns:
+    """One offset set of a :class:`HalfplaneLists`, its rows sorted by offset (stably)."""
+
+    __slots__ = ("lists", "which")
+
+    def __init__(self, lists: HalfplaneLists, which: str) -> None:
+        self.lists, self.which = lists, which
+
+    @property
+    def width(self) -> int:
+        return self.lists.width
+
+    def columns(self, width: int):
+        """The first ``width`` columns of the sorted tables: (normals (N, width, 2), offsets (N, width))."""
+        lists = self.lists
+        b, rank, split = lists._sets[self.which]
+        return _cells.sorted_halfplanes(lists._start, lists._unit, b, rank, split, lists.mirrored,
+                                          lists.neighbours.shape[1], lists._half_d, int(width))
+
+    def count_below(self, bound):
+        """(N,) how many of each row's offsets are below ``bound`` (N,)."""
+        lists = self.lists
+        return _cells.count_below(lists._start, lists._sets[self.which][0], lists.mirrored, lists._half_d,
+                                    np.ascontiguousarray(bound, dtype=float))

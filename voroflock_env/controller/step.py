@@ -9,13 +9,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigurationError
-from ..geometry import candidate_pairs, drop_collinear_vertices, fan_centroid
+from ..geometry import candidate_pairs, drop_collinear_vertices
 from .cell import SafeSets, compute_safe_sets, coverage_cells, ray_extent
-from .neighbours import _halfplanes
+from .neighbours import HalfplaneLists
 from .params import ControllerParams
 from .progress import _progress, stall_causes
 from .solve import _accept_or_solve, _usable
-from .terrain import GridExponent, Terrain
+from .terrain import GridExponent, Terrain, grid_fan_centroid
 
 __all__ = ["FlockStep", "flock_step", "validate_positions", "is_settled", "VoronoiController"]
 
@@ -173,18 +173,26 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
     else:
         p = np.asarray(positions, dtype=float)
     n = len(p)
-    normals, safe_off, point_off, nbr, count, mirrored = _halfplanes(p, params, groups)
-    safe = compute_safe_sets(p, nav, params, halfplanes=(normals, safe_off, nbr, count, mirrored))
+    lists = HalfplaneLists(p, params, groups)
+    if lists.ordered:  # the sorted half-planes straight from the lists (no (N, 2M) tables)
+        safe_planes = (None, None, lists.neighbours, lists.count, lists.mirrored, lists.source("safe"))
+        point_planes = (None, None, lists.neighbours, lists.count, lists.mirrored, lists.source("point"))
+    else:
+        normals, safe_off = lists.table("safe")
+        point_planes = (normals, lists.table("point", normals=False)[1], lists.neighbours, lists.count,
+                        lists.mirrored)
+        safe_planes = (normals, safe_off) + point_planes[2:]
+    safe = compute_safe_sets(p, nav, params, halfplanes=safe_planes)
     f0 = nav.value(p)
     f_limit = f0 - params.epsilon
     # shift by f(p_i): exp(-k (f - f_i)) cannot underflow inside W_i (|f - f_i| <= √2 R/2)
     exponent = GridExponent(nav, f0, float(params.k))
 
     if params.centroid_cell == "point":
-        cover = coverage_cells(p, nav, params, halfplanes=(normals, point_off, nbr, count, mirrored))
+        cover = coverage_cells(p, nav, params, halfplanes=point_planes)
     else:
         cover = safe.vertices
-    centroid, _ = fan_centroid(p, drop_collinear_vertices(cover), exponent, params.quadrature)
+    centroid, _ = grid_fan_centroid(p, drop_collinear_vertices(cover), exponent, params.quadrature)
     cdist, cdir, ext_c = _towards(safe, centroid, nav, params)
     if params.centroid_cell == "point":
         # A point-cell centroid outside W_i (a crowd pressed together by a steep density, where
@@ -193,8 +201,8 @@ def flock_step(positions, nav, params: ControllerParams, *, validate: bool = Tru
         # is taken (always inside W_i, as in the paper, whose W_i is the whole cell).
         outside = np.flatnonzero(~(cdist < ext_c))
         if outside.size:
-            own, _ = fan_centroid(p[outside], drop_collinear_vertices(safe.vertices[outside]),
-                                  GridExponent(nav, f0, float(params.k), outside), params.quadrature)
+            own, _ = grid_fan_centroid(p[outside], drop_collinear_vertices(safe.vertices[outside]),
+                                       GridExponent(nav, f0, float(params.k), outside), params.quadrature)
             centroid[outside] = own
             width = max(cover.shape[1], safe.vertices.shape[1])
             cover = _pad_rays(cover, width)

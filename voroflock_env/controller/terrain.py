@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._lazy import cell_kernels as _cells
 from .._lazy import controller_kernels as _kernels
 from ..errors import ConfigurationError
-from ..geometry import grid_ray_cast
+from ..geometry import _STEEP, TRIANGLE_RULES, _refined_rule, fan_centroid, grid_ray_cast
 
-__all__ = ["Terrain", "GridExponent"]
+__all__ = ["Terrain", "GridExponent", "grid_fan_centroid"]
 
 
 class Terrain:
@@ -117,3 +118,34 @@ class GridExponent:
     def _on_sub_triangles(self, centres, vertices, rows, cols, sub_bary):
         return _kernels.fan_sub_exponent(centres, vertices, rows, cols, sub_bary, self.k,
                                          *self._tables(len(centres)))
+
+
+def grid_fan_centroid(centres, vertices, exponent: GridExponent, rule: str = "deg5"):
+    """:func:`~voroflock_env.geometry.fan_centroid` with the density ``exp(-exponent)``, bit
+    for bit, evaluated at the live (non-zero-area) fan triangles only when the exponent is
+    compiled (4-connectivity): a zero-area triangle (the padding that repeats a row's last
+    vertex, most of a flock's triangles) adds exactly 0.0 and is never refined, so its nodes,
+    whose density ``fan_centroid`` computes anyway, are never read.  Returns (centroid, mass)."""
+    if exponent.on_fan is None:
+        return fan_centroid(centres, vertices, exponent, rule)
+    bary, weights = TRIANGLE_RULES[rule]
+    centres = np.ascontiguousarray(centres, dtype=float)
+    vertices = np.ascontiguousarray(vertices, dtype=float)
+    area, rows, cols = _cells.fan_live(vertices)
+    tables = exponent._tables(len(centres))
+    g, corner = _cells.fan_live_exponent(centres, vertices, rows, cols, bary, exponent.k, *tables)
+    mass, mx, my, refine = _cells.fan_live_sums(vertices, area, rows, cols, g, corner, np.exp(-g), bary, weights,
+                                                _STEEP)
+    which = np.flatnonzero(refine)
+    if which.size:
+        # a kink of f inside the triangle, or a steep density (large k): the 4**3 subdivision,
+        # _REFINE_CHUNK triangles at a time (each on its own: the same numbers, in cache)
+        rb, rw = _refined_rule(rule)
+        for lo in range(0, which.size, _REFINE_CHUNK):
+            part = which[lo: lo + _REFINE_CHUNK]
+            g_sub = _kernels.fan_sub_exponent(centres, vertices, rows[part], cols[part], rb, exponent.k, *tables)
+            _cells.fan_live_sub_sums(vertices, area, rows, cols, part, np.exp(-g_sub), rb, rw, mass, mx, my)
+    return _cells.fan_live_total(centres, area, rows, cols, mass, mx, my)
+
+
+_REFINE_CHUNK = 96  # refined triangles per pass: 96 · 448 nodes, 344 kB of exponents

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import SegmentRayCaster, candidate_pairs
+from ..geometry import SegmentRayCaster, near_pairs
 
 __all__ = ["resolve_moves", "Walls", "WallStack"]
 
@@ -95,7 +95,7 @@ def _conflicts(p, u, radius, groups=None):
     if n < 2:
         return np.zeros((0, 2), dtype=np.intp)
     reach = 2 * radius + 2 * float(np.max(np.linalg.norm(u, axis=1), initial=0.0)) + 1e-12
-    pairs = candidate_pairs(p, reach, groups)
+    pairs = near_pairs(p, reach, groups)  # a set: the conflicts are the same whatever their order
     if len(pairs) == 0:
         return pairs
     dp = p[pairs[:, 0]] - p[pairs[:, 1]]

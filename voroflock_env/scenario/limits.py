@@ -69,8 +69,8 @@ class ScenarioLimits:
     neighbours : int
         ``observation.neighbours`` [6].  Default 1,024.
     vehicles : int
-        ``vehicles.count`` [20; benchmarks: 200 cars, 1,000 integrators].  Default 2,000 (a
-        2,000-vehicle start region at R = 3 m: 3.7 s for check + 1 step).
+        ``vehicles.count`` [20; benchmarks: 200 cars, 4,096 integrators in the scale family].
+        Default 5,000 (the scale family's 4,096 vehicles with room to spare).
     obstacles : int
         Obstacles in ``map.obstacles`` and ``procedural.obstacles`` [12: forest].  Default 1,000.
     polygon_vertices : int
@@ -101,7 +101,7 @@ class ScenarioLimits:
     rays: int = 4_096
     observation_rays: int = 256
     neighbours: int = 1_024
-    vehicles: int = 2_000
+    vehicles: int = 5_000
     obstacles: int = 1_000
     polygon_vertices: int = 1_000
     total_vertices: int = 10_000

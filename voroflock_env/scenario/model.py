@@ -330,6 +330,12 @@ class ProceduralSpec:
         ``gaps``, ``corridor``, ``trap``, ``forest``, ``mixed``), each with its own parameter
         ranges; every map draws one family by weight.  ``obstacles``, ``obstacle_size`` and
         ``shapes`` are the ``scatter`` family's.  None (default): the original generator.
+    layout : {"corner", "across"}
+        Where the start and the goal go (:data:`LAYOUTS`): ``"corner"`` (default, the original
+        ``random`` maps) the start region in a random corner and the goal near the opposite one;
+        ``"across"`` the start region at the middle of the left side and the goal disc (all of
+        ``episode.goal_radius``) inside the map at the right, for flocks whose goal region must
+        be large (the ``scale`` family).  Not with ``families`` (each family has its own).
     """
 
     size: float = 20.0
@@ -337,6 +343,11 @@ class ProceduralSpec:
     obstacle_size: tuple[float, float] = (1.0, 2.5)
     shapes: tuple[tuple[str, float], ...] | None = None
     families: tuple | None = None
+    layout: str = "corner"
+
+
+#: Values of :attr:`ProceduralSpec.layout`.
+LAYOUTS = ("corner", "across")
 
 
 @dataclass(frozen=True)
@@ -395,6 +406,8 @@ class Scenario:
                 out["procedural"]["families"] = {
                     f.name: {"weight": float(f.weight), **{k: [_plain(v) for v in r] for k, r in f.params}}
                     for f in p.families}
+            if p.layout != "corner":
+                out["procedural"]["layout"] = p.layout
         if self.map is not None:
             obstacles = []
             for o in self.map.obstacles:
@@ -585,6 +598,7 @@ class Scenario:
         return _BUILDERS["generate_random_scenario"](
             rng, count=self.vehicles.count, size=p.size, n_obstacles=p.obstacles,
             radius=self.vehicles.radius, obstacle_size=p.obstacle_size, shapes=p.shapes, families=p.families,
+            layout=p.layout,
             spacing=spacing if spacing is not None else _default_spacing(self.controller, self.vehicles.radius),
             controller=self.controller, dynamics=self.dynamics, episode=self.episode,
             reward=self.reward, observation=self.observation, name=self.name,

@@ -157,7 +157,8 @@ def random_obstacles(
             continue
         if clear_zone is not None and poly.intersects(clear_zone):
             continue
-        if any(poly.distance(q) < min_gap for q in placed):
+        # one vectorised distance call (the same distances as one call per placed obstacle)
+        if placed and bool(np.any(shapely.distance(np.asarray(placed, dtype=object), poly) < min_gap)):
             continue
         placed.append(poly)
     return placed

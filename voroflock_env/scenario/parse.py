@@ -33,9 +33,11 @@ from .checks import _check_geometry, _check_grid, _check_procedural
 from .dialect import Point, _Ctx, _fmt, _fmt_box, _num, _show, _yaml_load
 from .lattice import _JITTER, _lattice_size
 from .limits import ScenarioLimits, current_limits
+from .scale import parse_scale_name, scale_spec
 from .model import (
     DYNAMICS_KEYS,
     DYNAMICS_MODELS,
+    LAYOUTS,
     OBSTACLE_KINDS,
     ControllerSpec,
     DynamicsSpec,
@@ -131,7 +133,7 @@ def _parse(data: Mapping, source: str, limits: ScenarioLimits | None) -> Scenari
 
 def _parse_procedural(cx: _Ctx, value) -> ProceduralSpec:
     v = cx.mapping(value, "procedural")
-    cx.keys(v, "procedural", (), ("size", "obstacles", "obstacle_size", "shapes", "families"))
+    cx.keys(v, "procedural", (), ("size", "obstacles", "obstacle_size", "shapes", "families", "layout"))
     d = ProceduralSpec()
     size = cx.number(v.get("size", d.size), "procedural.size", minimum=0.0, strict=True)
     n = cx.integer(v.get("obstacles", d.obstacles), "procedural.obstacles", cap=cx.limits.obstacles,
@@ -156,7 +158,14 @@ def _parse_procedural(cx: _Ctx, value) -> ProceduralSpec:
         if not any(w > 0 for _, w in shapes):
             cx.fail("procedural.shapes", f"expected at least one positive weight, got {_show(dict(raw))}")
     families = _parse_families(cx, v["families"]) if "families" in v else None
-    return ProceduralSpec(size=size, obstacles=n, obstacle_size=(lo, hi), shapes=shapes, families=families)
+    layout = v.get("layout", d.layout)
+    if not isinstance(layout, str) or layout not in LAYOUTS:
+        cx.fail("procedural.layout", f"expected one of {', '.join(LAYOUTS)}, got {_show(layout)}")
+    if families is not None and layout != d.layout:
+        cx.fail("procedural.layout", f"expected {d.layout} (or no layout) with procedural.families: each "
+                                     f"family places its own start and goal, got {_show(layout)}")
+    return ProceduralSpec(size=size, obstacles=n, obstacle_size=(lo, hi), shapes=shapes, families=families,
+                          layout=layout)
 
 
 def _parse_families(cx: _Ctx, value) -> tuple:
@@ -530,7 +539,7 @@ CAR_SPACING_SLACK = 0.1
 #: paper's 4.  The 4-connected f is an L1 (staircase) distance: where the geodesic bends, a car on
 #: it sees every turn of its 0.5 m radius as uphill (a quarter turn gains as much along one axis
 #: as it climbs along the other), and with no reachable descent it stands for ever (car-u-trap,
-#: car-two-gaps; README "Yielding").  Integrators turn on the spot and keep the paper's choice.
+#: car-two-gaps; docs/decisions/2026-12-25-cars-8-connected-f.md).  Integrators turn on the spot and keep the paper's choice.
 CAR_CONNECTIVITY = 8
 
 
@@ -582,7 +591,9 @@ def load_scenario(spec, *, limits: ScenarioLimits | None = None) -> Scenario:
     spec : Scenario, mapping, str or os.PathLike
         A :class:`Scenario` (returned as is), a mapping (validated with source ``"<dict>"``),
         a built-in name (:func:`builtin_names`), the car variant of an integrator built-in
-        (``car-NAME``, :func:`car_variant`) or a path to a ``.yaml``/``.yml`` file.
+        (``car-NAME``, :func:`car_variant`), a member of the scale family (``scale-N-O``, and its
+        car variant ``car-scale-N-O``: :mod:`voroflock_env.scenario.scale`) or a path to a
+        ``.yaml``/``.yml`` file.
     limits : ScenarioLimits, optional
         Input caps (see :func:`parse_scenario`); default: the defaults with ``VOROFLOCK_LIMITS``
         applied.
@@ -600,8 +611,10 @@ def load_scenario(spec, *, limits: ScenarioLimits | None = None) -> Scenario:
         res = builtin_path(spec)
         data = _yaml_load(res.read_text(encoding="utf-8"), str(res), limits)
         return parse_scenario(data, str(res), limits=limits)
+    if isinstance(spec, str) and parse_scale_name(spec) is not None:
+        return parse_scenario(scale_spec(*parse_scale_name(spec)), spec, limits=limits)
     if isinstance(spec, str) and spec.startswith(CAR_PREFIX) and not Path(spec).suffix \
-            and spec[len(CAR_PREFIX):] in builtin_names():
+            and (spec[len(CAR_PREFIX):] in builtin_names() or parse_scale_name(spec[len(CAR_PREFIX):])):
         base = load_scenario(spec[len(CAR_PREFIX):], limits=limits)
         if base.dynamics.model == "car":
             raise ConfigError(f"unknown scenario {_show(spec)}: {base.name} already has car dynamics "
@@ -611,8 +624,8 @@ def load_scenario(spec, *, limits: ScenarioLimits | None = None) -> Scenario:
         path = Path(spec)
         if path.suffix.lower() not in (".yaml", ".yml"):
             raise ConfigError(f"unknown scenario {str(spec)[:300]!r}: expected one of "
-                              f"{', '.join(builtin_names())}, {CAR_PREFIX}NAME for an integrator one "
-                              f"or a path to a .yaml/.yml file")
+                              f"{', '.join(builtin_names())}, {CAR_PREFIX}NAME for an integrator one, "
+                              f"scale-N-O (N vehicles, O obstacles) or a path to a .yaml/.yml file")
         return _load_file(path, str(spec), limits)
     raise ConfigError(f"scenario: expected a built-in name, a path, a mapping or a Scenario, got "
                       f"{type(spec).__name__}")

@@ -61,6 +61,7 @@ def generate_random_scenario(
     obstacle_size: tuple[float, float] = (1.0, 2.5),
     shapes=None,
     families=None,
+    layout: str = "corner",
     spacing: float | None = None,
     controller: ControllerSpec | None = None,
     dynamics: DynamicsSpec | None = None,
@@ -99,6 +100,10 @@ def generate_random_scenario(
         A weighted mix of map families (:mod:`voroflock_env.scenario.families`): every try draws
         one by weight and builds its map (start at one side, goal at the other, one of the
         square's 8 symmetries).  None (default): the original generator, draw for draw.
+    layout : {"corner", "across"}
+        Without ``families``: the start in a random corner and the goal near the opposite one
+        (``"corner"``, the original maps), or the start at the middle of the left side and the
+        whole goal disc of ``episode.goal_radius`` inside the map at the right (``"across"``).
     spacing : float, optional
         Start lattice pitch (m); default ``max(0.6 d, 2.5 radius)``.
     controller, dynamics, episode, reward, observation : optional
@@ -130,6 +135,9 @@ def generate_random_scenario(
             family, region, goal, polys = _family_map(rng, families, float(size), side, margin, radius, n_obstacles,
                                                       obstacle_size, shapes)
             what = f"{description} (map family: {family})".strip()
+        elif layout == "across":
+            region, goal, polys = _across_map(rng, float(size), side, margin, radius, n_obstacles, obstacle_size,
+                                              shapes, episode.goal_radius)
         else:
             region, goal, polys = _corner_map(rng, float(size), side, margin, radius, n_obstacles, obstacle_size,
                                               shapes)
@@ -171,6 +179,24 @@ def _corner_map(rng, size, side, margin, radius, n_obstacles, obstacle_size, sha
                              size_range=tuple(obstacle_size),
                              keep_clear=[shapely.Point(goal), box(*region)], clear_radius=1.0,
                              min_gap=max(0.8, 4.0 * radius + 0.4), shapes=shapes)
+    return region, goal, polys
+
+
+def _across_map(rng, size, side, margin, radius, n_obstacles, obstacle_size, shapes, goal_radius):
+    """The ``across`` layout: the start region at the middle of the left side (jittered), the
+    goal at the right with its whole disc of ``goal_radius`` inside the map, obstacles anywhere
+    clear of the start region and of the goal disc's inner half.  (start region, goal, obstacles)."""
+    y0 = 0.5 * (size - side) + rng.uniform(-0.1, 0.1) * (size - side - 2.0 * margin)
+    region = (margin, float(y0), margin + side, float(y0 + side))
+    reach = min(goal_radius + 1.0, 0.5 * size - margin)
+    gx = size - reach - rng.uniform(0.0, 0.5)
+    gy = 0.5 * size + rng.uniform(-0.1, 0.1) * max(size - 2.0 * reach, 0.0)
+    goal = (round(float(gx), 3), round(float(gy), 3))
+    # many obstacles: enough tries that the count asked for fits when there is room for it
+    polys = random_obstacles(rng, (0.0, 0.0, size, size), n_obstacles, size_range=tuple(obstacle_size),
+                             keep_clear=[shapely.Point(goal).buffer(0.5 * goal_radius), box(*region)],
+                             clear_radius=1.0, min_gap=max(0.8, 4.0 * radius + 0.4), shapes=shapes,
+                             max_tries=max(200, 40 * n_obstacles))
     return region, goal, polys
 
 
