@@ -4,9 +4,16 @@ from __future__ import annotations
 
 import functools
 import os
+import signal
 
 import numpy as np
 import pytest
+
+# A shell without job control starts background commands with SIGINT ignored, and Python then
+# installs no KeyboardInterrupt handler (nor do the subprocesses it starts): the interrupt tests
+# need the default, however the suite was launched.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
