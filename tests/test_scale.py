@@ -89,7 +89,7 @@ def test_per_vehicle_rates_count_vehicles_not_events():
     assert m["safe_fraction"] == 0.75 and m["reach_fraction"] == 0.75 and m["success_fraction"] == 0.5
 
 
-def test_benchmark_script_table(tmp_path, capsys):
+def test_benchmark_script_table(tmp_path, capsys, monkeypatch):
     spec = importlib.util.spec_from_file_location("scale_bench", ROOT / "benchmarks" / "scale.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -97,6 +97,14 @@ def test_benchmark_script_table(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| scale-16-0 | `voronoi:progress` | 1 | 1.000 | 1.000 | 1.000 | 1.00 | 0 |" in out
     assert (tmp_path / "scale.json").is_file() and (tmp_path / "scale.md").is_file()
-    # a re-run skips the cell that is done
+    # a re-run skips the cell that is done (running it again would fail here) and keeps its row
+    def no_run(*args, **kwargs):
+        raise AssertionError("a finished cell was run again")
+
+    monkeypatch.setattr(mod, "run_cell", no_run)
     assert mod.main(["--quick", "--out", str(tmp_path)]) == 0
-    assert not any(p.name == "cells" and len(list(p.iterdir())) > 1 for p in tmp_path.iterdir())
+    assert "| scale-16-0 | `voronoi:progress` | 1 | 1.000 |" in capsys.readouterr().out
+    # ... and a cell that is not done is run
+    with pytest.raises(AssertionError, match="run again"):
+        mod.main(["--counts", "16", "--obstacles", "0", "--policies", "voronoi:progress", "--episodes", "2",
+                  "--out", str(tmp_path)])
